@@ -1,0 +1,1 @@
+//! rmap-approx (work in progress).

@@ -1,0 +1,1 @@
+//! rmap-eval (work in progress).

@@ -1,0 +1,1 @@
+//! rmap-io (work in progress).

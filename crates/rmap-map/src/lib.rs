@@ -1,0 +1,1 @@
+//! rmap-map (work in progress).
