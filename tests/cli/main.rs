@@ -1,1 +1,10 @@
+//! The CLI tests: one test binary, one module per subcommand.
 
+mod util;
+
+mod approximate3d;
+mod approximate_poly;
+mod compare;
+mod insert;
+mod query;
+mod stats;

@@ -1,1 +1,80 @@
-fn main() {}
+//! `rmap`: 3D environment representation for robot mapping.
+//!
+//! A thin main: parse the command line, dispatch to a subcommand, map the
+//! outcome to an exit code (0 ok, 1 runtime error, 2 usage error).
+
+use std::io::Write;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod cmd;
+
+/// 3D environment representation for robot mapping: occupancy grids on four
+/// structures (octree, hash, k-d tree, R-tree) and RMAP rectangle approximation.
+#[derive(Debug, Parser)]
+#[command(name = "rmap", version, about, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Describe point-cloud files: format, counts, bounds, density, poses.
+    Stats(cmd::stats::Args),
+    /// Integrate scans into a probabilistic occupancy map.
+    Insert(cmd::insert::Args),
+    /// Query an occupancy map or a rectangle set.
+    Query(cmd::query::Args),
+    /// Approximate a registered cloud by axis-aligned cuboids (RMAP, thesis §3.2).
+    #[command(name = "approximate3d")]
+    Approximate3d(cmd::approximate3d::Args),
+    /// Approximate planar polygons or planar segments by rectangles (thesis ch. 4).
+    ApproximatePoly(cmd::approximate_poly::Args),
+    /// Run the thesis's experiments: structures side by side on workloads.
+    Compare(cmd::compare::Args),
+    /// Write the simulated urban LiDAR scene as scan files.
+    Simulate(cmd::simulate::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            // clap prints help/version to stdout (exit 0) and usage errors to stderr (exit 2).
+            let _ = e.print();
+            return if e.use_stderr() { ExitCode::from(2) } else { ExitCode::SUCCESS };
+        }
+    };
+    let result = match cli.command {
+        Command::Stats(a) => cmd::stats::run(a),
+        Command::Insert(a) => cmd::insert::run(a),
+        Command::Query(a) => cmd::query::run(a),
+        Command::Approximate3d(a) => cmd::approximate3d::run(a),
+        Command::ApproximatePoly(a) => cmd::approximate_poly::run(a),
+        Command::Compare(a) => cmd::compare::run(a),
+        Command::Simulate(a) => cmd::simulate::run(a),
+    };
+    match result {
+        Ok(code) => code,
+        Err(err) => {
+            // A closed pipe (`rmap ... | head`) is not an error.
+            if err.chain().any(|c| {
+                c.downcast_ref::<std::io::Error>()
+                    .is_some_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe)
+            }) {
+                return ExitCode::SUCCESS;
+            }
+            let code = if err.downcast_ref::<cmd::UsageError>().is_some() { 2 } else { 1 };
+            let mut stderr = std::io::stderr().lock();
+            let _ = writeln!(stderr, "rmap: error: {}", one_line(&format!("{err:#}")));
+            ExitCode::from(code)
+        }
+    }
+}
+
+/// Errors are one line: join whatever a source put on several.
+fn one_line(s: &str) -> String {
+    s.lines().map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join(" ")
+}

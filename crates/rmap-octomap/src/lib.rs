@@ -1,0 +1,1 @@
+//! The OctoMap peer (work in progress).

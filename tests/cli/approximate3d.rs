@@ -1,0 +1,4 @@
+//! CLI tests of `rmap approximate3d`.
+
+#[allow(unused_imports)]
+use crate::util::*;

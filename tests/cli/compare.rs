@@ -1,0 +1,4 @@
+//! CLI tests of `rmap compare`.
+
+#[allow(unused_imports)]
+use crate::util::*;

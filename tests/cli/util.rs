@@ -1,0 +1,154 @@
+//! The CLI test harness: a temp dir per test, a command wrapper, real-data lookup.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::Output;
+
+/// A fresh temporary directory, removed when dropped.
+pub struct TestDir {
+    dir: tempfile::TempDir,
+}
+
+impl TestDir {
+    /// A new empty directory.
+    pub fn new() -> TestDir {
+        TestDir { dir: tempfile::Builder::new().prefix("rmap-cli-").tempdir().expect("tempdir") }
+    }
+
+    /// The directory's path.
+    pub fn path(&self) -> &Path {
+        self.dir.path()
+    }
+
+    /// `name` inside the directory.
+    pub fn join(&self, name: &str) -> PathBuf {
+        self.dir.path().join(name)
+    }
+
+    /// Write `contents` to `name` and return its path.
+    pub fn create(&self, name: &str, contents: impl AsRef<[u8]>) -> PathBuf {
+        let p = self.join(name);
+        if let Some(parent) = p.parent() {
+            std::fs::create_dir_all(parent).expect("mkdir");
+        }
+        std::fs::write(&p, contents).expect("write");
+        p
+    }
+
+    /// The names of the files in the directory, sorted.
+    pub fn listing(&self) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(self.path())
+            .expect("read_dir")
+            .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    }
+}
+
+/// An `rmap` command, run from the workspace root.
+pub fn rmap_cmd() -> assert_cmd::Command {
+    let mut c = assert_cmd::Command::new(env!("CARGO_BIN_EXE_rmap"));
+    c.current_dir(env!("CARGO_MANIFEST_DIR"));
+    c
+}
+
+/// Run `rmap args...`, returning its output (whatever the exit code).
+pub fn rmap(args: &[&str]) -> Output {
+    rmap_cmd().args(args).output().expect("run rmap")
+}
+
+/// The command's stdout as UTF-8.
+pub fn stdout(o: &Output) -> String {
+    String::from_utf8(o.stdout.clone()).expect("stdout is UTF-8")
+}
+
+/// The command's stderr as UTF-8.
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Assert success and return stdout; on failure show both streams.
+#[track_caller]
+pub fn ok(o: &Output) -> String {
+    assert!(
+        o.status.success(),
+        "rmap failed ({:?})\n~~~ stderr ~~~\n{}\n~~~ stdout ~~~\n{}",
+        o.status.code(),
+        stderr(o),
+        String::from_utf8_lossy(&o.stdout)
+    );
+    stdout(o)
+}
+
+/// Assert the exit code and a one-line stderr containing every needle; return stderr.
+#[track_caller]
+pub fn fails(o: &Output, code: i32, needles: &[&str]) -> String {
+    let err = stderr(o);
+    assert_eq!(o.status.code(), Some(code), "exit code; stderr:\n{err}");
+    for n in needles {
+        assert!(err.contains(n), "stderr lacks {n:?}:\n{err}");
+    }
+    assert!(!err.contains("panicked"), "panic:\n{err}");
+    err
+}
+
+/// Compare two texts; on a difference show both between rulers.
+#[track_caller]
+pub fn eqnice(expected: &str, got: &str) {
+    if expected != got {
+        panic!(
+            "\n~~~ expected ~~~\n{expected}\n~~~ got ~~~\n{got}\n~~~~~~~~~~~~~~~~\n{}",
+            first_difference(expected, got)
+        );
+    }
+}
+
+fn first_difference(a: &str, b: &str) -> String {
+    for (i, (la, lb)) in a.lines().zip(b.lines()).enumerate() {
+        if la != lb {
+            return format!("first difference at line {}:\n- {la}\n+ {lb}", i + 1);
+        }
+    }
+    format!("line counts differ: {} vs {}", a.lines().count(), b.lines().count())
+}
+
+/// The real-data folder (`RMAP_DATA`, default `../shared/data`), or `None` when it is
+/// missing outside CI. Under CI a missing folder fails the test.
+pub fn data_dir() -> Option<PathBuf> {
+    let dir = std::env::var_os("RMAP_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
+    if dir.join("SOURCES.md").is_file() {
+        return Some(dir);
+    }
+    if std::env::var_os("CI").is_some() {
+        panic!("real data not found at {} (set RMAP_DATA); CI requires it", dir.display());
+    }
+    eprintln!("note: real data not found at {}: test skipped", dir.display());
+    None
+}
+
+/// A file of the real data set, as a string path; `None` skips (see [`data_dir`]).
+pub fn data(rel: &str) -> Option<String> {
+    let p = data_dir()?.join(rel);
+    assert!(p.exists(), "{} is missing from the data folder", p.display());
+    Some(p.to_string_lossy().into_owned())
+}
+
+/// Skip the rest of the test when the real data are not there (outside CI).
+#[macro_export]
+macro_rules! need_data {
+    ($rel:expr) => {
+        match $crate::util::data($rel) {
+            Some(p) => p,
+            None => return,
+        }
+    };
+}
+
+/// The fixture `name` under `fixtures/`.
+pub fn fixture(name: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures").join(name).to_string_lossy().into_owned()
+}
