@@ -1,1 +1,39 @@
-//! rmap-io (work in progress).
+/*!
+Point-cloud input and output for rmap.
+
+# Brief overview
+* [`Reader`] reads every format rmap knows — XYZ/CSV text, PLY, PCD, LAS/LAZ, KITTI
+  `.bin`, 3DTK/Osnabrück scan folders, OctoMap scan graphs — in [`Chunk`]s, so a huge file
+  never sits in memory whole. Points come out in metres, right-handed, z up, in the world
+  frame (each scan's pose applied), and each scan keeps its sensor origin ([`ScanInfo`]).
+* [`read_all`] collects an input into whole [`Scan`]s.
+* [`AtomicFile`] is an output that appears whole or not at all.
+* [`Error`] names the input and the line or byte offset of every problem.
+
+# Example
+```
+use std::io::Cursor;
+use rmap_io::{Format, ReadOptions, Reader};
+let text = "# x y z\n1 2 3\n4,5,6\nnan 0 0\n";
+let reader = Reader::new(Cursor::new(text), "inline", Format::Xyz, &ReadOptions::default())?;
+let scans: Vec<_> = reader.scans_iter().collect::<Result<_, _>>()?;
+assert_eq!(scans[0].points.len(), 2);
+assert_eq!(scans[0].skipped, 1); // the NaN point is dropped and counted
+# Ok::<(), rmap_io::Error>(())
+```
+*/
+#![deny(missing_docs)]
+
+mod atomic;
+mod backends;
+mod error;
+mod folder;
+mod format;
+mod kitti;
+mod reader;
+mod text;
+
+pub use atomic::AtomicFile;
+pub use error::{Error, Location, Result};
+pub use format::Format;
+pub use reader::{Chunk, Details, ReadOptions, Reader, Scan, ScanInfo, ScanIter, read_all};

@@ -1,0 +1,88 @@
+//! KITTI Velodyne `.bin`: little-endian float32 records `x y z reflectance`, no header.
+
+use std::io::{BufRead, Read};
+
+use rmap_geom::Point3;
+
+use crate::reader::{Backend, Chunk, Ctx, Details, Input, ScanInfo};
+use crate::{Location, Result};
+
+const RECORD: usize = 16;
+
+pub(crate) struct KittiBackend {
+    ctx: Ctx,
+    read: Box<dyn BufRead + Send>,
+    offset: u64,
+    scans: Vec<ScanInfo>,
+    buf: Vec<u8>,
+    done: bool,
+}
+
+impl KittiBackend {
+    pub(crate) fn open(input: Input, ctx: Ctx) -> Result<KittiBackend> {
+        let read = input.into_read(&ctx)?;
+        let scans = vec![ScanInfo {
+            index: 0,
+            name: ctx.name.clone(),
+            origin: Point3::origin(),
+            pose: None,
+        }];
+        Ok(KittiBackend { ctx, read, offset: 0, scans, buf: Vec::new(), done: false })
+    }
+}
+
+/// Fill `buf` as far as the stream allows; returns the bytes read.
+fn read_full(read: &mut dyn Read, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut n = 0;
+    while n < buf.len() {
+        match read.read(&mut buf[n..]) {
+            Ok(0) => break,
+            Ok(k) => n += k,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(n)
+}
+
+impl Backend for KittiBackend {
+    fn read_chunk(&mut self, chunk: &mut Chunk, max: usize) -> Result<bool> {
+        chunk.scan = 0;
+        if self.done {
+            return Ok(false);
+        }
+        let want = (max - chunk.points.len().min(max)).max(1) * RECORD;
+        self.buf.resize(want, 0);
+        let n = read_full(&mut self.read, &mut self.buf).map_err(|e| self.ctx.io(e))?;
+        if n < want {
+            self.done = true;
+        }
+        if n % RECORD != 0 {
+            let at = self.offset + (n - n % RECORD) as u64;
+            return Err(self.ctx.invalid(
+                Location::Byte(at),
+                format!("truncated record: {} of {RECORD} bytes", n % RECORD),
+            ));
+        }
+        if n == 0 && self.offset == 0 {
+            return Err(self.ctx.invalid(Location::Byte(0), "empty file"));
+        }
+        chunk.points.reserve(n / RECORD);
+        for (i, rec) in self.buf[..n].chunks_exact(RECORD).enumerate() {
+            let f = |k: usize| f32::from_le_bytes([rec[k], rec[k + 1], rec[k + 2], rec[k + 3]]);
+            let p = Point3::new(f(0) as f64, f(4) as f64, f(8) as f64);
+            let at = self.offset + (i * RECORD) as u64;
+            chunk.push(p, &self.ctx, || Location::Byte(at))?;
+        }
+        self.offset += n as u64;
+        Ok(n > 0)
+    }
+
+    fn scans(&self) -> &[ScanInfo] {
+        &self.scans
+    }
+
+    fn details(&self) -> Details {
+        vec![("record_bytes".to_owned(), RECORD.to_string()), ("fields".to_owned(), "x y z reflectance (float32 LE)".to_owned())]
+    }
+}

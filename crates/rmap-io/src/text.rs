@@ -1,0 +1,253 @@
+//! Plain-text point clouds: one point per line, `x y z` first (or the columns a header
+//! names), whitespace or comma separated, `#` comments, extra columns ignored.
+
+use std::io::BufRead;
+
+use rmap_geom::Point3;
+
+use crate::reader::{Backend, Chunk, Ctx, Details, Input, ScanInfo};
+use crate::{Location, Result};
+
+/// Splits a text line into numeric fields and picks the x, y, z columns.
+#[derive(Debug, Clone)]
+pub(crate) struct LineParser {
+    /// Column indices of x, y, z.
+    cols: [usize; 3],
+    /// The highest of `cols` (fields past it are not parsed).
+    last: usize,
+}
+
+impl Default for LineParser {
+    fn default() -> Self {
+        LineParser { cols: [0, 1, 2], last: 2 }
+    }
+}
+
+/// What a text line holds.
+#[derive(Debug, PartialEq)]
+pub(crate) enum Line {
+    /// Empty or a comment.
+    Blank,
+    /// A point.
+    Point(Point3),
+    /// Not a point: the reason.
+    Bad(&'static str),
+}
+
+#[inline]
+fn is_sep(b: u8) -> bool {
+    b == b' ' || b == b'\t' || b == b',' || b == b';' || b == b'\r'
+}
+
+/// The fields of a line (comment stripped), split at whitespace or commas.
+pub(crate) fn fields(line: &[u8]) -> impl Iterator<Item = &[u8]> {
+    let end = line.iter().position(|&b| b == b'#').unwrap_or(line.len());
+    line[..end].split(|&b| is_sep(b)).filter(|f| !f.is_empty())
+}
+
+#[inline]
+fn parse_f64(field: &[u8]) -> Option<f64> {
+    // Fields are ASCII in every valid file; anything else is simply not a number.
+    std::str::from_utf8(field).ok()?.parse::<f64>().ok()
+}
+
+impl LineParser {
+    /// A parser taking x, y, z from the given columns.
+    pub(crate) fn with_columns(cols: [usize; 3]) -> Self {
+        LineParser { cols, last: cols.into_iter().max().unwrap_or(2) }
+    }
+
+    /// If `line` is a header naming x, y and z columns (or any non-numeric first line),
+    /// the parser it implies.
+    pub(crate) fn from_header(line: &[u8]) -> Option<LineParser> {
+        let names: Vec<String> =
+            fields(line).map(|f| String::from_utf8_lossy(f).trim_matches('"').to_ascii_lowercase()).collect();
+        let first = names.first()?;
+        if first.parse::<f64>().is_ok() {
+            return None;
+        }
+        let find = |n: &str| names.iter().position(|c| c == n || c == &format!("//{n}"));
+        Some(match (find("x"), find("y"), find("z")) {
+            (Some(x), Some(y), Some(z)) => LineParser::with_columns([x, y, z]),
+            _ => LineParser::default(),
+        })
+    }
+
+    /// Parse one line.
+    #[inline]
+    pub(crate) fn parse(&self, line: &[u8]) -> Line {
+        let mut v = [0.0f64; 3];
+        let mut seen = 0usize;
+        let mut n = 0usize;
+        for (i, f) in fields(line).enumerate() {
+            n = i + 1;
+            for (k, &c) in self.cols.iter().enumerate() {
+                if c == i {
+                    match parse_f64(f) {
+                        Some(x) => {
+                            v[k] = x;
+                            seen += 1;
+                        }
+                        None => return Line::Bad("a coordinate is not a number"),
+                    }
+                }
+            }
+            if i >= self.last {
+                break;
+            }
+        }
+        if n == 0 {
+            Line::Blank
+        } else if seen < 3 {
+            Line::Bad("fewer than three coordinates")
+        } else {
+            Line::Point(Point3::new(v[0], v[1], v[2]))
+        }
+    }
+}
+
+/// Reads lines into a reused buffer, counting them, rejecting binary data.
+pub(crate) struct Lines {
+    read: Box<dyn BufRead + Send>,
+    buf: Vec<u8>,
+    /// 1-based number of the line in `buf`.
+    pub(crate) line: u64,
+}
+
+impl Lines {
+    pub(crate) fn new(read: Box<dyn BufRead + Send>) -> Lines {
+        Lines { read, buf: Vec::with_capacity(256), line: 0 }
+    }
+
+    /// The next line (without its newline), or `None` at the end.
+    pub(crate) fn next_line(&mut self, ctx: &Ctx) -> Result<Option<&[u8]>> {
+        self.buf.clear();
+        let n = self.read.read_until(b'\n', &mut self.buf).map_err(|e| ctx.io(e))?;
+        if n == 0 {
+            return Ok(None);
+        }
+        self.line += 1;
+        if self.buf.contains(&0) {
+            return Err(ctx.invalid(
+                Location::Line(self.line),
+                "binary data in a text file (wrong format? see --input-format)",
+            ));
+        }
+        if self.buf.last() == Some(&b'\n') {
+            self.buf.pop();
+        }
+        Ok(Some(&self.buf))
+    }
+}
+
+/// The XYZ/CSV/TXT/DAT backend: one scan, sensor at the origin.
+pub(crate) struct XyzBackend {
+    ctx: Ctx,
+    lines: Lines,
+    parser: Option<LineParser>,
+    scans: Vec<ScanInfo>,
+    header: Option<String>,
+    /// Whether any point line was seen (an input without one is an error).
+    seen_point: bool,
+    done: bool,
+}
+
+impl XyzBackend {
+    pub(crate) fn open(input: Input, ctx: Ctx) -> Result<XyzBackend> {
+        let lines = Lines::new(input.into_read(&ctx)?);
+        let scans = vec![ScanInfo {
+            index: 0,
+            name: ctx.name.clone(),
+            origin: Point3::origin(),
+            pose: None,
+        }];
+        Ok(XyzBackend { ctx, lines, parser: None, scans, header: None, seen_point: false, done: false })
+    }
+}
+
+impl Backend for XyzBackend {
+    fn read_chunk(&mut self, chunk: &mut Chunk, max: usize) -> Result<bool> {
+        chunk.scan = 0;
+        let mut any = false;
+        while chunk.points.len() < max && !self.done {
+            // The number of the line about to be read (the borrow of `line` below
+            // keeps `self.lines` from being asked).
+            let n = self.lines.line + 1;
+            let Some(line) = self.lines.next_line(&self.ctx)? else {
+                self.done = true;
+                if !self.seen_point {
+                    let at = Location::Line(n - 1);
+                    return Err(self.ctx.invalid(at, "no points (empty file?)"));
+                }
+                break;
+            };
+            let parser = match &self.parser {
+                Some(p) => p,
+                None => {
+                    // The first non-blank line may be a header.
+                    if fields(line).next().is_none() {
+                        continue;
+                    }
+                    let header = LineParser::from_header(line);
+                    let is_header = header.is_some();
+                    if is_header {
+                        self.header = Some(String::from_utf8_lossy(line).trim().to_owned());
+                    }
+                    self.parser = Some(header.unwrap_or_default());
+                    if is_header {
+                        continue;
+                    }
+                    self.parser.as_ref().expect("set above")
+                }
+            };
+            match parser.parse(line) {
+                Line::Blank => {}
+                Line::Point(p) => {
+                    any = true;
+                    self.seen_point = true;
+                    chunk.push(p, &self.ctx, || Location::Line(n))?;
+                }
+                Line::Bad(why) => return Err(self.ctx.invalid(Location::Line(n), why)),
+            }
+        }
+        Ok(any || !chunk.points.is_empty() || chunk.skipped > 0)
+    }
+
+    fn scans(&self) -> &[ScanInfo] {
+        &self.scans
+    }
+
+    fn details(&self) -> Details {
+        let mut d = vec![("lines".to_owned(), self.lines.line.to_string())];
+        if let Some(h) = &self.header {
+            d.push(("header".to_owned(), h.clone()));
+        }
+        d
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_separators_and_comments() {
+        let p = LineParser::default();
+        assert_eq!(p.parse(b"1 2 3"), Line::Point(Point3::new(1.0, 2.0, 3.0)));
+        assert_eq!(p.parse(b"1,2,3,9,9"), Line::Point(Point3::new(1.0, 2.0, 3.0)));
+        assert_eq!(p.parse(b"\t1.5\t-2e3  3 # c"), Line::Point(Point3::new(1.5, -2000.0, 3.0)));
+        assert_eq!(p.parse(b"  # only a comment"), Line::Blank);
+        assert_eq!(p.parse(b""), Line::Blank);
+        assert!(matches!(p.parse(b"1 2"), Line::Bad(_)));
+        assert!(matches!(p.parse(b"1 x 3"), Line::Bad(_)));
+        // NaN parses: the reader drops and counts it.
+        assert!(matches!(p.parse(b"nan 1 2"), Line::Point(_)));
+    }
+
+    #[test]
+    fn header_picks_columns() {
+        let p = LineParser::from_header(b"id,X,Y,Z,intensity").unwrap();
+        assert_eq!(p.parse(b"7,1,2,3,0.5"), Line::Point(Point3::new(1.0, 2.0, 3.0)));
+        assert!(LineParser::from_header(b"1 2 3").is_none());
+    }
+}
