@@ -1,0 +1,50 @@
+//! Errors of rmap-eval.
+
+use std::path::PathBuf;
+
+/// What went wrong in a workload, a measurement or an output.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// A parameter out of range.
+    #[error("{0}")]
+    Invalid(String),
+    /// Reading or writing a file failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A workload's input could not be read.
+    #[error("{0}")]
+    Input(String),
+    /// A structure under test failed.
+    #[error("{structure}: {message}")]
+    Structure {
+        /// Which structure.
+        structure: String,
+        /// What it said.
+        message: String,
+    },
+    /// Drawing a plot failed.
+    #[error("plot {path}: {message}")]
+    Plot {
+        /// The plot file.
+        path: PathBuf,
+        /// What plotters said.
+        message: String,
+    },
+}
+
+/// The result of rmap-eval's operations.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+impl Error {
+    /// An I/O error on `path`.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Error {
+        Error::Io { path: path.into(), source }
+    }
+}
