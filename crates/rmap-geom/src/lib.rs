@@ -5,6 +5,8 @@ Geometry shared by every rmap crate: points, axis-aligned boxes and rigid poses.
 * [`Point3`] / [`Vector3`] are nalgebra's `f64` types (metres, right-handed, z up).
 * [`Aabb3`] is an axis-aligned box (a cuboid) with inclusive bounds.
 * [`Pose`] is a rigid transform (sensor → world).
+* [`Grid`] maps points to [`CellKey`]s of a grid of cuboid cells (21-bit signed keys per axis).
+* [`for_each_ray_cell`] walks the cells of a sensor ray (3D DDA, OctoMap's traversal).
 
 # Example
 ```
@@ -19,10 +21,14 @@ assert!(b.contains(&Point3::new(0.5, 1.0, 1.5)));
 #![deny(missing_docs)]
 
 mod aabb;
+mod key;
 mod pose;
+mod ray;
 
 pub use aabb::Aabb3;
+pub use key::{CellKey, Grid, GridError, GridResult, KEY_BITS, KEY_MAX, KEY_MIN};
 pub use pose::{Pose, pose_from_matrix};
+pub use ray::{RayArith, for_each_ray_cell, ray_keys, try_for_each_ray_cell};
 
 /// A point in metres.
 pub type Point3 = nalgebra::Point3<f64>;

@@ -1,0 +1,319 @@
+//! Ray traversal: the cells a sensor ray passes through, by 3D DDA
+//! (Amanatides & Woo, "A Fast Voxel Traversal Algorithm for Ray Tracing", 1987).
+//!
+//! The walk is OctoMap's `computeRayKeys` (OcTreeBaseImpl.hxx) step for step:
+//! the origin cell first, then each crossed cell, the end cell excluded; a tie
+//! between axes advances the later axis (z before y before x); the walk stops at
+//! the end cell or once the next cell starts beyond the ray's length. OctoMap
+//! computes the direction and length in `f32`; [`RayArith::OctoMapF32`]
+//! reproduces that rounding bit for bit, [`RayArith::F64`] (the default) keeps
+//! full precision, which matters far from the origin (geo-referenced data).
+
+use crate::Point3;
+use crate::key::{CellKey, Grid, GridResult, KEY_MAX, KEY_MIN};
+
+/// The floating-point arithmetic of a ray walk.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+#[non_exhaustive]
+pub enum RayArith {
+    /// Double precision throughout.
+    #[default]
+    F64,
+    /// OctoMap's: endpoints rounded to `f32`, direction and length in `f32`,
+    /// the walk in `f64` — gives exactly OctoMap's cells.
+    OctoMapF32,
+}
+
+/// Call `visit` for every cell a ray from `origin` to `end` passes through,
+/// in order from the origin's cell, excluding the cell of `end`.
+///
+/// Errors when either end lies outside the grid extent (nothing is visited).
+/// A ray whose ends share a cell visits nothing.
+#[inline]
+pub fn for_each_ray_cell(
+    grid: &Grid,
+    origin: &Point3,
+    end: &Point3,
+    arith: RayArith,
+    mut visit: impl FnMut(CellKey),
+) -> GridResult<()> {
+    try_for_each_ray_cell(grid, origin, end, arith, |k| {
+        visit(k);
+        true
+    })
+}
+
+/// Like [`for_each_ray_cell`], but `visit` returns whether to go on: the walk stops at the
+/// first `false` (used to cast a ray up to its first occupied cell).
+#[inline]
+pub fn try_for_each_ray_cell(
+    grid: &Grid,
+    origin: &Point3,
+    end: &Point3,
+    arith: RayArith,
+    mut visit: impl FnMut(CellKey) -> bool,
+) -> GridResult<()> {
+    let (o, e) = match arith {
+        RayArith::F64 => (*origin, *end),
+        RayArith::OctoMapF32 => (round_f32(origin), round_f32(end)),
+    };
+    let key_origin = grid.key(&o)?;
+    let key_end = grid.key(&e)?;
+    if key_origin == key_end {
+        return Ok(());
+    }
+    if !visit(key_origin) {
+        return Ok(());
+    }
+
+    let (dir, length) = match arith {
+        RayArith::F64 => {
+            let d = e - o;
+            let len = d.norm();
+            ([d.x / len, d.y / len, d.z / len], len)
+        }
+        RayArith::OctoMapF32 => {
+            // point3d direction = end - origin; float length = norm(); direction /= length;
+            let d = [e.x as f32 - o.x as f32, e.y as f32 - o.y as f32, e.z as f32 - o.z as f32];
+            let norm_sq = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+            let len = (norm_sq as f64).sqrt() as f32;
+            ([(d[0] / len) as f64, (d[1] / len) as f64, (d[2] / len) as f64], len as f64)
+        }
+    };
+
+    let size = grid.cell_size();
+    let o = [o.x, o.y, o.z];
+    let mut step = [0i32; 3];
+    let mut t_max = [f64::MAX; 3];
+    let mut t_delta = [f64::MAX; 3];
+    let mut current = key_origin.to_array();
+    for i in 0..3 {
+        step[i] = if dir[i] > 0.0 {
+            1
+        } else if dir[i] < 0.0 {
+            -1
+        } else {
+            0
+        };
+        if step[i] != 0 {
+            let half = step[i] as f64 * size[i] * 0.5;
+            let half = match arith {
+                RayArith::F64 => half,
+                RayArith::OctoMapF32 => half as f32 as f64,
+            };
+            let border = grid.index_to_coord(i, current[i]) + half;
+            t_max[i] = (border - o[i]) / dir[i];
+            t_delta[i] = size[i] / dir[i].abs();
+        }
+    }
+
+    let end = key_end.to_array();
+    loop {
+        let dim = if t_max[0] < t_max[1] {
+            if t_max[0] < t_max[2] { 0 } else { 2 }
+        } else if t_max[1] < t_max[2] {
+            1
+        } else {
+            2
+        };
+        current[dim] += step[dim];
+        t_max[dim] += t_delta[dim];
+        if current == end {
+            break;
+        }
+        let dist = t_max[0].min(t_max[1]).min(t_max[2]);
+        // Past the end without meeting its cell (rounding): stop, as OctoMap does.
+        // The extent check only guards against a walk that rounding pushed out.
+        if dist > length || !(KEY_MIN..=KEY_MAX).contains(&current[dim]) {
+            break;
+        }
+        if !visit(CellKey::from_array(current)) {
+            break;
+        }
+    }
+    Ok(())
+}
+
+/// The cells of a ray (see [`for_each_ray_cell`]), appended to `out` after clearing it.
+pub fn ray_keys(
+    grid: &Grid,
+    origin: &Point3,
+    end: &Point3,
+    arith: RayArith,
+    out: &mut Vec<CellKey>,
+) -> GridResult<()> {
+    out.clear();
+    for_each_ray_cell(grid, origin, end, arith, |k| out.push(k))
+}
+
+#[inline]
+fn round_f32(p: &Point3) -> Point3 {
+    Point3::new(p.x as f32 as f64, p.y as f32 as f64, p.z as f32 as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn keys(g: &Grid, o: [f64; 3], e: [f64; 3], arith: RayArith) -> Vec<[i32; 3]> {
+        let mut v = Vec::new();
+        ray_keys(g, &Point3::from(o), &Point3::from(e), arith, &mut v).unwrap();
+        v.into_iter().map(CellKey::to_array).collect()
+    }
+
+    fn both(g: &Grid, o: [f64; 3], e: [f64; 3]) -> Vec<[i32; 3]> {
+        let a = keys(g, o, e, RayArith::F64);
+        assert_eq!(a, keys(g, o, e, RayArith::OctoMapF32), "arithmetics disagree");
+        a
+    }
+
+    #[test]
+    fn along_an_axis_end_cell_excluded() {
+        let g = Grid::cubic(1.0).unwrap();
+        assert_eq!(
+            both(&g, [0.5, 0.5, 0.5], [3.5, 0.5, 0.5]),
+            vec![[0, 0, 0], [1, 0, 0], [2, 0, 0]]
+        );
+        assert_eq!(
+            both(&g, [0.5, 0.5, 0.5], [0.5, 0.5, -2.5]),
+            vec![[0, 0, 0], [0, 0, -1], [0, 0, -2]]
+        );
+        assert_eq!(both(&g, [0.5, 0.5, 0.5], [0.5, 2.5, 0.5]), vec![[0, 0, 0], [0, 1, 0]]);
+    }
+
+    #[test]
+    fn zero_length_and_same_cell() {
+        let g = Grid::cubic(0.1).unwrap();
+        assert!(both(&g, [1.0, 2.0, 3.0], [1.0, 2.0, 3.0]).is_empty());
+        assert!(both(&g, [0.01, 0.01, 0.01], [0.09, 0.02, 0.05]).is_empty());
+    }
+
+    #[test]
+    fn neighbour_cell_gives_only_the_origin() {
+        let g = Grid::cubic(0.1).unwrap();
+        assert_eq!(both(&g, [0.05, 0.05, 0.05], [0.15, 0.05, 0.05]), vec![[0, 0, 0]]);
+    }
+
+    #[test]
+    fn through_a_cell_corner_ties_advance_the_later_axis() {
+        // The diagonal passes exactly through the corner (1, 1): tMax x == tMax y,
+        // and OctoMap's comparison (`tMax[0] < tMax[1]` false) steps y first.
+        let g = Grid::cubic(1.0).unwrap();
+        assert_eq!(
+            both(&g, [0.5, 0.5, 0.5], [2.5, 2.5, 0.5]),
+            vec![[0, 0, 0], [0, 1, 0], [1, 1, 0], [1, 2, 0]]
+        );
+        // A 3D corner: z first, then y, then x.
+        assert_eq!(
+            both(&g, [0.5, 0.5, 0.5], [1.5, 1.5, 1.5]),
+            vec![[0, 0, 0], [0, 0, 1], [0, 1, 1]]
+        );
+    }
+
+    #[test]
+    fn starting_on_a_cell_boundary() {
+        let g = Grid::cubic(1.0).unwrap();
+        // x = 1.0 belongs to cell 1 (floor), so the walk starts there.
+        assert_eq!(both(&g, [1.0, 0.5, 0.5], [3.5, 0.5, 0.5]), vec![[1, 0, 0], [2, 0, 0]]);
+        // Going backwards from a boundary: starts in cell 1, steps to 0.
+        assert_eq!(
+            both(&g, [1.0, 0.5, 0.5], [-1.5, 0.5, 0.5]),
+            vec![[1, 0, 0], [0, 0, 0], [-1, 0, 0]]
+        );
+    }
+
+    #[test]
+    fn negative_coordinates() {
+        let g = Grid::cubic(0.5).unwrap();
+        assert_eq!(
+            both(&g, [-0.1, -0.1, -0.1], [-1.2, -0.1, -0.1]),
+            vec![[-1, -1, -1], [-2, -1, -1]]
+        );
+        // Crossing zero.
+        assert_eq!(
+            both(&g, [-0.7, 0.2, 0.2], [0.7, 0.2, 0.2]),
+            vec![[-2, 0, 0], [-1, 0, 0], [0, 0, 0]]
+        );
+    }
+
+    #[test]
+    fn cuboid_cells() {
+        let g = Grid::cuboid([1.0, 1.0, 0.25]).unwrap();
+        assert_eq!(
+            both(&g, [0.5, 0.5, 0.1], [0.5, 0.5, 1.1]),
+            vec![[0, 0, 0], [0, 0, 1], [0, 0, 2], [0, 0, 3]]
+        );
+    }
+
+    #[test]
+    fn out_of_extent_is_an_error() {
+        let g = Grid::cubic(0.1).unwrap();
+        let mut v = vec![CellKey::default()];
+        let r = ray_keys(&g, &Point3::origin(), &Point3::new(2e5, 0.0, 0.0), RayArith::F64, &mut v);
+        assert!(r.is_err());
+        assert!(v.is_empty());
+    }
+
+    #[test]
+    fn far_from_the_origin_f64_keeps_precision() {
+        // At 90 km f32 spacing is ~8 mm: the OctoMap arithmetic shifts endpoints, f64 does not.
+        let g = Grid::cubic(0.1).unwrap();
+        let k = keys(&g, [90_000.02, 0.05, 0.05], [90_000.52, 0.05, 0.05], RayArith::F64);
+        assert_eq!(k.len(), 5);
+        assert_eq!(k[0], [900_000, 0, 0]);
+    }
+
+    fn cell_hits_segment(g: &Grid, k: CellKey, o: &Point3, e: &Point3, tol: f64) -> bool {
+        // Slab test of the segment against the cell box, inflated by `tol`.
+        let b = g.cell_box(k);
+        let (mut t0, mut t1) = (0.0f64, 1.0f64);
+        for a in 0..3 {
+            let d = e[a] - o[a];
+            let (lo, hi) = (b.min[a] - tol, b.max[a] + tol);
+            if d.abs() < 1e-15 {
+                if o[a] < lo || o[a] > hi {
+                    return false;
+                }
+            } else {
+                let (mut ta, mut tb) = ((lo - o[a]) / d, (hi - o[a]) / d);
+                if ta > tb {
+                    std::mem::swap(&mut ta, &mut tb);
+                }
+                t0 = t0.max(ta);
+                t1 = t1.min(tb);
+            }
+        }
+        t0 <= t1
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn walk_is_a_face_connected_path_along_the_segment(
+            o in proptest::array::uniform3(-20.0f64..20.0),
+            e in proptest::array::uniform3(-20.0f64..20.0),
+            res in 0.05f64..1.0,
+        ) {
+            let g = Grid::cubic(res).unwrap();
+            let (po, pe) = (Point3::from(o), Point3::from(e));
+            let mut v = Vec::new();
+            ray_keys(&g, &po, &pe, RayArith::F64, &mut v).unwrap();
+            let ko = g.key(&po).unwrap();
+            let ke = g.key(&pe).unwrap();
+            if ko == ke {
+                proptest::prop_assert!(v.is_empty());
+            } else {
+                proptest::prop_assert_eq!(v[0], ko);
+                proptest::prop_assert!(!v.contains(&ke));
+                let mut path = v.clone();
+                path.push(ke);
+                for w in path.windows(2) {
+                    let d: i32 = (0..3).map(|a| (w[0].axis(a) - w[1].axis(a)).abs()).sum();
+                    proptest::prop_assert_eq!(d, 1, "not face-adjacent: {:?}", w);
+                }
+                for k in &v {
+                    proptest::prop_assert!(cell_hits_segment(&g, *k, &po, &pe, 1e-9 * (1.0 + res)));
+                }
+            }
+        }
+    }
+}
