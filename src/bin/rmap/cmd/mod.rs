@@ -2,6 +2,7 @@
 
 pub mod approximate3d;
 pub mod approximate_poly;
+pub mod common;
 pub mod compare;
 pub mod insert;
 pub mod query;

@@ -1,12 +1,215 @@
-//! `rmap stats` (not built yet).
+//! `rmap stats`: what is in a point-cloud input — format, counts, bounds, density, poses.
 
+use std::io::Write;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+
+use anyhow::Context;
+use rmap_geom::{Aabb3, Point3, Vector3};
+use rmap_io::{Chunk, Reader};
+use serde::Serialize;
+
+use super::common::{InputArgs, progress, warn_skipped};
 
 /// Arguments of `rmap stats`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Point-cloud files or scan folders (`-` reads stdin).
+    #[arg(required = true, value_name = "PATH")]
+    pub paths: Vec<PathBuf>,
+    #[command(flatten)]
+    pub input: InputArgs,
+    /// Output: a table for people, one JSON object per input per line, or CSV rows.
+    #[arg(long, value_enum, default_value_t = OutFormat::Table)]
+    pub format: OutFormat,
+}
 
-/// Not built yet: fails with a clear message.
-pub fn run(_args: Args) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`rmap stats` is not built yet")
+/// The output formats of `rmap stats`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum OutFormat {
+    /// Aligned `key value` lines, a blank line between inputs.
+    Table,
+    /// One JSON object per input, one per line.
+    Json,
+    /// One CSV row per input, after a header row.
+    Csv,
+}
+
+/// The statistics of one input.
+#[derive(Debug, Serialize)]
+struct Stats {
+    path: String,
+    format: String,
+    points: u64,
+    skipped: u64,
+    scans: usize,
+    bbox_min: Option<[f64; 3]>,
+    bbox_max: Option<[f64; 3]>,
+    extent: Option<[f64; 3]>,
+    /// Points per m³ of the bounding box (`None` for a flat or empty box).
+    density: Option<f64>,
+    centroid: Option<[f64; 3]>,
+    details: serde_json::Map<String, serde_json::Value>,
+    scan_poses: Vec<ScanPose>,
+}
+
+#[derive(Debug, Serialize)]
+struct ScanPose {
+    index: usize,
+    name: String,
+    origin: [f64; 3],
+    /// Rotation as a unit quaternion `w, x, y, z` (identity when the format has no pose).
+    quaternion: [f64; 4],
+    /// The same rotation as roll, pitch, yaw in degrees (R = Rz(yaw)·Ry(pitch)·Rx(roll)).
+    rpy_deg: [f64; 3],
+}
+
+fn arr(p: &Point3) -> [f64; 3] {
+    [p.x, p.y, p.z]
+}
+
+fn vec_arr(v: &Vector3) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+
+fn collect(path: &Path, input: &InputArgs) -> anyhow::Result<Stats> {
+    let mut reader = Reader::from_path(path, &input.read_options())?;
+    let len = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+    let bar = progress(len, "reading");
+    let mut bbox = Aabb3::empty();
+    let mut sum = Vector3::zeros();
+    let mut chunk = Chunk::default();
+    while reader.read_chunk(&mut chunk)? {
+        for p in &chunk.points {
+            bbox.extend(p);
+            sum += p.coords;
+        }
+        bar.inc(chunk.points.len() as u64 * 12);
+    }
+    bar.finish_and_clear();
+    let points = reader.points_read();
+    warn_skipped(reader.name(), reader.skipped());
+    let has = !bbox.is_empty();
+    let volume = bbox.volume();
+    let details = reader
+        .details()
+        .into_iter()
+        .map(|(k, v)| (k, serde_json::Value::String(v)))
+        .collect();
+    let scan_poses = reader
+        .scans()
+        .iter()
+        .map(|s| {
+            let rot = s.pose.map(|p| p.rotation).unwrap_or_default();
+            let (r, p, y) = rot.euler_angles();
+            ScanPose {
+                index: s.index,
+                name: s.name.clone(),
+                origin: arr(&s.origin),
+                quaternion: [rot.w, rot.i, rot.j, rot.k],
+                // `+ 0.0` turns -0 into 0, so identical poses print identically.
+                rpy_deg: [r.to_degrees() + 0.0, p.to_degrees() + 0.0, y.to_degrees() + 0.0],
+            }
+        })
+        .collect();
+    Ok(Stats {
+        path: reader.name().to_owned(),
+        format: reader.format().to_string(),
+        points,
+        skipped: reader.skipped(),
+        scans: reader.scans().len(),
+        bbox_min: has.then(|| arr(&bbox.min)),
+        bbox_max: has.then(|| arr(&bbox.max)),
+        extent: has.then(|| vec_arr(&bbox.extent())),
+        density: (volume > 0.0).then(|| points as f64 / volume),
+        centroid: (points > 0).then(|| vec_arr(&(sum / points as f64))),
+        details,
+        scan_poses,
+    })
+}
+
+/// Run `rmap stats`.
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    if args.format == OutFormat::Csv {
+        writeln!(out, "{}", CSV_HEADER)?;
+    }
+    for (i, path) in args.paths.iter().enumerate() {
+        let stats = collect(path, &args.input)?;
+        match args.format {
+            OutFormat::Json => writeln!(out, "{}", serde_json::to_string(&stats)?)?,
+            OutFormat::Csv => writeln!(out, "{}", csv_row(&stats))?,
+            OutFormat::Table => {
+                if i > 0 {
+                    writeln!(out)?;
+                }
+                write_table(&mut out, &stats)?;
+            }
+        }
+        out.flush().context("writing stdout")?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+const CSV_HEADER: &str = "path,format,points,skipped,scans,min_x,min_y,min_z,max_x,max_y,max_z,\
+extent_x,extent_y,extent_z,density,centroid_x,centroid_y,centroid_z";
+
+fn fmt3(v: Option<[f64; 3]>, sep: &str) -> String {
+    match v {
+        Some(v) => v.iter().map(|x| format!("{x:.6}")).collect::<Vec<_>>().join(sep),
+        None => vec![""; 3].join(sep),
+    }
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) { format!("\"{}\"", s.replace('"', "\"\"")) } else { s.to_owned() }
+}
+
+fn csv_row(s: &Stats) -> String {
+    format!(
+        "{},{},{},{},{},{},{},{},{},{}",
+        csv_field(&s.path),
+        s.format,
+        s.points,
+        s.skipped,
+        s.scans,
+        fmt3(s.bbox_min, ","),
+        fmt3(s.bbox_max, ","),
+        fmt3(s.extent, ","),
+        s.density.map(|d| format!("{d:.6}")).unwrap_or_default(),
+        fmt3(s.centroid, ","),
+    )
+}
+
+fn write_table(out: &mut impl Write, s: &Stats) -> std::io::Result<()> {
+    let dash = |v: String| if v.trim().is_empty() { "-".to_owned() } else { v };
+    writeln!(out, "{:<10} {}", "path", s.path)?;
+    writeln!(out, "{:<10} {}", "format", s.format)?;
+    writeln!(out, "{:<10} {}", "points", s.points)?;
+    writeln!(out, "{:<10} {}", "skipped", s.skipped)?;
+    writeln!(out, "{:<10} {}", "scans", s.scans)?;
+    writeln!(out, "{:<10} {}", "bbox_min", dash(fmt3(s.bbox_min, " ")))?;
+    writeln!(out, "{:<10} {}", "bbox_max", dash(fmt3(s.bbox_max, " ")))?;
+    writeln!(out, "{:<10} {}", "extent", dash(fmt3(s.extent, " ")))?;
+    let density = s.density.map(|d| format!("{d:.3} points/m³")).unwrap_or_else(|| "-".into());
+    writeln!(out, "{:<10} {}", "density", density)?;
+    writeln!(out, "{:<10} {}", "centroid", dash(fmt3(s.centroid, " ")))?;
+    for (k, v) in &s.details {
+        let v = v.as_str().map(str::to_owned).unwrap_or_else(|| v.to_string());
+        writeln!(out, "{:<10} {k}: {v}", "detail")?;
+    }
+    if s.scan_poses.iter().any(|p| p.quaternion != [1.0, 0.0, 0.0, 0.0] || p.origin != [0.0; 3]) {
+        for p in &s.scan_poses {
+            writeln!(
+                out,
+                "{:<10} {} origin {} rpy_deg {}",
+                "pose",
+                p.name,
+                fmt3(Some(p.origin), " "),
+                fmt3(Some(p.rpy_deg), " ")
+            )?;
+        }
+    }
+    Ok(())
 }

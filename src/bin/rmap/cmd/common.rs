@@ -1,0 +1,117 @@
+//! Flags and helpers shared by the subcommands that read point clouds.
+
+use std::ops::Range;
+use std::path::PathBuf;
+
+use indicatif::{ProgressBar, ProgressStyle};
+use rmap_io::{Format, ReadOptions};
+
+/// How inputs are read (shared by every subcommand that takes point clouds).
+#[derive(Debug, Clone, clap::Args)]
+pub struct InputArgs {
+    /// Input format, overriding the file extension (xyz, ply, pcd, las, kitti, uos,
+    /// riegl_txt, graph, log). Needed for `-` (stdin) unless it is plain XYZ text.
+    #[arg(long, value_name = "FORMAT")]
+    pub input_format: Option<Format>,
+    /// Make a non-finite point (NaN/Inf) an error instead of dropping and counting it.
+    #[arg(long)]
+    pub strict: bool,
+    /// For scan folders: the range of scan numbers to read, `A..B` (B excluded) or `A..=B`.
+    #[arg(long, value_name = "A..B", value_parser = parse_range)]
+    pub scans: Option<Range<usize>>,
+}
+
+impl InputArgs {
+    /// The reader options these flags ask for.
+    pub fn read_options(&self) -> ReadOptions {
+        ReadOptions {
+            format: self.input_format,
+            strict: self.strict,
+            scans: self.scans.clone(),
+            ..ReadOptions::default()
+        }
+    }
+}
+
+/// Parse `A..B`, `A..=B` or a single scan number `A`.
+pub fn parse_range(s: &str) -> Result<Range<usize>, String> {
+    let num = |t: &str| t.trim().parse::<usize>().map_err(|_| format!("{t:?} is not a scan number"));
+    let r = if let Some((a, b)) = s.split_once("..=") {
+        num(a)?..num(b)? + 1
+    } else if let Some((a, b)) = s.split_once("..") {
+        num(a)?..num(b)?
+    } else {
+        let a = num(s)?;
+        a..a + 1
+    };
+    if r.start >= r.end {
+        return Err(format!("the range {s:?} holds no scan"));
+    }
+    Ok(r)
+}
+
+/// Parse `x,y,z` (three finite numbers).
+pub fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
+    let v = parse_floats(s, 3)?;
+    Ok([v[0], v[1], v[2]])
+}
+
+/// Parse exactly `n` comma-separated finite numbers.
+pub fn parse_floats(s: &str, n: usize) -> Result<Vec<f64>, String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f64>().map_err(|_| format!("{t:?} is not a number")))
+        .collect::<Result<_, _>>()?;
+    if v.len() != n {
+        return Err(format!("expected {n} comma-separated numbers, got {}", v.len()));
+    }
+    if v.iter().any(|x| !x.is_finite()) {
+        return Err("numbers must be finite".to_owned());
+    }
+    Ok(v)
+}
+
+/// A progress bar on stderr (drawn only when stderr is a terminal).
+pub fn progress(len: u64, what: &str) -> ProgressBar {
+    let bar = ProgressBar::new(len);
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} {elapsed_precise}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_message(what.to_owned());
+    bar
+}
+
+/// Print the one warning line for dropped non-finite points.
+pub fn warn_skipped(name: &str, skipped: u64) {
+    if skipped > 0 {
+        eprintln!(
+            "rmap: warning: {name}: dropped {skipped} non-finite points (NaN/Inf); --strict rejects them"
+        );
+    }
+}
+
+/// Inputs as given on the command line (kept as paths; `-` is stdin).
+pub type Inputs = Vec<PathBuf>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ranges() {
+        assert_eq!(parse_range("0..2"), Ok(0..2));
+        assert_eq!(parse_range("1..=3"), Ok(1..4));
+        assert_eq!(parse_range("5"), Ok(5..6));
+        assert!(parse_range("3..1").is_err());
+        assert!(parse_range("a..b").is_err());
+    }
+
+    #[test]
+    fn vectors() {
+        assert_eq!(parse_vec3("1, 2,3.5"), Ok([1.0, 2.0, 3.5]));
+        assert!(parse_vec3("1,2").is_err());
+        assert!(parse_vec3("1,2,nan").is_err());
+    }
+}
