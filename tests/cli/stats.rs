@@ -1,4 +1,119 @@
 //! CLI tests of `rmap stats`.
 
-#[allow(unused_imports)]
+use crate::need_data;
 use crate::util::*;
+
+fn json_lines(out: &str) -> Vec<serde_json::Value> {
+    out.lines().map(|l| serde_json::from_str(l).expect("one JSON object per line")).collect()
+}
+
+#[test]
+fn json_has_the_promised_keys_on_real_data() {
+    let kitti = need_data!("lidar/kitti_velodyne_000000.bin");
+    let dat = need_data!("octomap/scan.dat");
+    let out = ok(&rmap(&["stats", "--format", "json", &kitti, &dat]));
+    let rows = json_lines(&out);
+    assert_eq!(rows.len(), 2);
+    for r in &rows {
+        for key in ["path", "format", "points", "skipped", "scans", "bbox_min", "bbox_max"] {
+            assert!(r.get(key).is_some(), "missing {key} in {r}");
+        }
+        assert_eq!(r["bbox_min"].as_array().unwrap().len(), 3);
+    }
+    // True counts from SOURCES.md.
+    assert_eq!(rows[0]["format"], "kitti");
+    assert_eq!(rows[0]["points"], 124668);
+    assert_eq!(rows[1]["format"], "xyz");
+    assert_eq!(rows[1]["points"], 88206);
+    // SOURCES.md: scan.dat spans x 0..27 m, y -15..16 m, z -1..10 m.
+    let min = rows[1]["bbox_min"].as_array().unwrap();
+    let max = rows[1]["bbox_max"].as_array().unwrap();
+    let f = |v: &serde_json::Value| v.as_f64().unwrap();
+    assert!(f(&min[0]) > -0.5 && f(&max[0]) > 26.5 && f(&max[0]) < 28.0);
+    assert!(f(&min[1]) > -16.0 && f(&min[1]) < -15.0 && f(&max[1]) > 16.0 && f(&max[1]) < 17.0);
+    assert!(f(&min[2]) > -1.5 && f(&max[2]) > 10.0 && f(&max[2]) < 11.0);
+}
+
+#[test]
+fn output_is_deterministic() {
+    let kitti = need_data!("lidar/kitti_velodyne_000000.bin");
+    for format in ["json", "csv", "table"] {
+        let a = ok(&rmap(&["stats", "--format", format, &kitti]));
+        let b = ok(&rmap(&["stats", "--format", format, &kitti]));
+        eqnice(&a, &b);
+    }
+}
+
+#[test]
+fn csv_has_a_header_and_one_row_per_input() {
+    let dir = TestDir::new();
+    let a = dir.create("a.xyz", "0 0 0\n1 2 3\n");
+    let b = dir.create("b.csv", "x,y,z\n0,0,0\n2,2,2\n4,4,4\n");
+    let out = ok(&rmap(&["stats", "--format", "csv", a.to_str().unwrap(), b.to_str().unwrap()]));
+    let lines: Vec<&str> = out.lines().collect();
+    assert_eq!(lines.len(), 3);
+    assert!(lines[0].starts_with("path,format,points,skipped,scans,min_x"));
+    let b_row: Vec<&str> = lines[2].split(',').collect();
+    assert_eq!(b_row[1], "xyz");
+    assert_eq!(b_row[2], "3");
+    // density: 3 points in a 4 m cube.
+    assert_eq!(b_row[14], format!("{:.6}", 3.0 / 64.0));
+}
+
+#[test]
+fn stdin_is_read_with_a_dash() {
+    let out = rmap_cmd()
+        .args(["stats", "--format", "json", "-"])
+        .write_stdin("1 1 1\n2 2 2\n")
+        .output()
+        .unwrap();
+    let rows = json_lines(&ok(&out));
+    assert_eq!(rows[0]["path"], "<stdin>");
+    assert_eq!(rows[0]["points"], 2);
+    assert_eq!(rows[0]["bbox_max"], serde_json::json!([2.0, 2.0, 2.0]));
+}
+
+#[test]
+fn non_finite_points_are_counted_with_one_warning_and_rejected_by_strict() {
+    let dir = TestDir::new();
+    let f = dir.create("holes.xyz", "0 0 0\nnan 1 1\n1 inf 1\n2 2 2\n");
+    let p = f.to_str().unwrap();
+    let o = rmap(&["stats", "--format", "json", p]);
+    let rows = json_lines(&ok(&o));
+    assert_eq!(rows[0]["points"], 2);
+    assert_eq!(rows[0]["skipped"], 2);
+    let err = stderr(&o);
+    assert_eq!(err.lines().count(), 1, "one warning line: {err}");
+    assert!(err.contains("warning") && err.contains("holes.xyz"));
+    let err = fails(&rmap(&["stats", "--strict", p]), 1, &["holes.xyz", "line 2"]);
+    assert_eq!(err.lines().count(), 1);
+}
+
+#[test]
+fn bad_inputs_get_one_line_errors() {
+    let dir = TestDir::new();
+    let empty = dir.create("empty.xyz", "");
+    let short = dir.create("short.xyz", "1 2 3\n4 5\n");
+    let binary = dir.create("binary.txt", [0u8, 159, 146, 150, 0, 1, 2, 3]);
+    let truncated = dir.create("cut.bin", [0u8; 16 * 3 + 7]);
+    let cases: Vec<(&std::path::Path, Vec<&str>)> = vec![
+        (&empty, vec!["empty.xyz", "no points"]),
+        (&short, vec!["short.xyz", "line 2"]),
+        (&binary, vec!["binary.txt", "line 1", "binary"]),
+        (&truncated, vec!["cut.bin", "byte 48", "truncated"]),
+    ];
+    for (path, needles) in cases {
+        let err = fails(&rmap(&["stats", path.to_str().unwrap()]), 1, &needles);
+        assert_eq!(err.lines().count(), 1, "{err}");
+    }
+    fails(&rmap(&["stats", "/no/such/file.xyz"]), 1, &["/no/such/file.xyz"]);
+    fails(&rmap(&["stats", "x.unknownext"]), 1, &["x.unknownext"]);
+}
+
+#[test]
+fn bad_flags_are_usage_errors() {
+    fails(&rmap(&["stats"]), 2, &["PATH"]);
+    fails(&rmap(&["stats", "--format", "yaml", "x"]), 2, &["yaml"]);
+    fails(&rmap(&["stats", "--input-format", "docx", "x"]), 2, &["docx"]);
+    fails(&rmap(&["stats", "--scans", "3..1", "x"]), 2, &["3..1"]);
+}
