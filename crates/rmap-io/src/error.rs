@@ -46,7 +46,9 @@ pub enum Error {
         msg: String,
     },
     /// The format could not be told from the name.
-    #[error("{name}: cannot tell the format from the name; name it with --input-format (one of {known})")]
+    #[error(
+        "{name}: cannot tell the format from the name; name it with --input-format (one of {known})"
+    )]
     UnknownFormat {
         /// The input.
         name: String,

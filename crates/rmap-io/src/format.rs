@@ -28,7 +28,8 @@ pub enum Format {
     GraphLog,
 }
 
-const KNOWN: &str = "xyz, csv, ply, pcd, las, laz, kitti, uos, uosr, uos_rgb, riegl_txt, graph, log";
+const KNOWN: &str =
+    "xyz, csv, ply, pcd, las, laz, kitti, uos, uosr, uos_rgb, riegl_txt, graph, log";
 
 impl Format {
     /// Every format, in a fixed order.

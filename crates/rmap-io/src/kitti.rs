@@ -83,6 +83,56 @@ impl Backend for KittiBackend {
     }
 
     fn details(&self) -> Details {
-        vec![("record_bytes".to_owned(), RECORD.to_string()), ("fields".to_owned(), "x y z reflectance (float32 LE)".to_owned())]
+        vec![
+            ("record_bytes".to_owned(), RECORD.to_string()),
+            ("fields".to_owned(), "x y z reflectance (float32 LE)".to_owned()),
+        ]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::io::Cursor;
+
+    use proptest::prelude::*;
+
+    use crate::{Chunk, Format, ReadOptions, Reader};
+
+    fn record(x: f32, y: f32, z: f32) -> Vec<u8> {
+        [x, y, z, 0.5].iter().flat_map(|v| v.to_le_bytes()).collect()
+    }
+
+    #[test]
+    fn reads_records_and_drops_nan() {
+        let mut bytes = record(1.0, 2.0, 3.0);
+        bytes.extend(record(f32::NAN, 0.0, 0.0));
+        bytes.extend(record(-1.0, -2.0, -3.5));
+        let r = Reader::new(Cursor::new(bytes), "k.bin", Format::Kitti, &ReadOptions::default())
+            .unwrap();
+        let scans: Vec<_> = r.scans_iter().collect::<crate::Result<_>>().unwrap();
+        assert_eq!(scans[0].points.len(), 2);
+        assert_eq!(scans[0].skipped, 1);
+        assert_eq!(scans[0].points[1].z, -3.5);
+    }
+
+    proptest! {
+        /// Cut anywhere: a whole number of records reads, anything else is a truncation error
+        /// at the offset of the partial record.
+        #[test]
+        fn truncation_is_reported_at_its_offset(n in 1usize..40, cut in 0usize..16, chunk in 1usize..9) {
+            let mut bytes: Vec<u8> = (0..n).flat_map(|i| record(i as f32, 0.0, 1.0)).collect();
+            bytes.truncate(bytes.len() - cut);
+            let opts = ReadOptions { chunk_size: chunk, ..ReadOptions::default() };
+            let mut r = Reader::new(Cursor::new(bytes), "k.bin", Format::Kitti, &opts).unwrap();
+            let mut c = Chunk::default();
+            let res = (|| { while r.read_chunk(&mut c)? {} Ok::<_, crate::Error>(r.points_read()) })();
+            if cut == 0 {
+                prop_assert_eq!(res.unwrap(), n as u64);
+            } else {
+                let msg = res.unwrap_err().to_string();
+                let expect = format!("byte {}", (n - 1) * 16);
+                prop_assert!(msg.contains(&expect), "{}", msg);
+            }
+        }
     }
 }

@@ -62,7 +62,9 @@ impl Chunk {
         if p.x.is_finite() && p.y.is_finite() && p.z.is_finite() {
             self.points.push(p);
         } else if ctx.strict {
-            return Err(ctx.invalid(at(), "non-finite coordinate (NaN or Inf) rejected by --strict"));
+            return Err(
+                ctx.invalid(at(), "non-finite coordinate (NaN or Inf) rejected by --strict")
+            );
         } else {
             self.skipped += 1;
         }
@@ -164,7 +166,8 @@ impl Reader {
     pub fn from_path(path: impl AsRef<Path>, opts: &ReadOptions) -> Result<Reader> {
         let path = path.as_ref();
         if path == Path::new("-") {
-            let stdin: Box<dyn BufRead + Send> = Box::new(BufReader::with_capacity(1 << 20, std::io::stdin()));
+            let stdin: Box<dyn BufRead + Send> =
+                Box::new(BufReader::with_capacity(1 << 20, std::io::stdin()));
             return Reader::new(stdin, "<stdin>", opts.format.unwrap_or(Format::Xyz), opts);
         }
         let name = path.display().to_string();
@@ -193,7 +196,14 @@ impl Reader {
     fn open(input: Input, name: String, format: Format, opts: &ReadOptions) -> Result<Reader> {
         let ctx = Ctx { name: name.clone(), strict: opts.strict };
         let backend = crate::backends::open(format, input, ctx, opts)?;
-        Ok(Reader { backend, format, name, chunk_size: opts.chunk_size.max(1), skipped: 0, points: 0 })
+        Ok(Reader {
+            backend,
+            format,
+            name,
+            chunk_size: opts.chunk_size.max(1),
+            skipped: 0,
+            points: 0,
+        })
     }
 
     /// The format being read.

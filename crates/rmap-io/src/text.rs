@@ -60,8 +60,9 @@ impl LineParser {
     /// If `line` is a header naming x, y and z columns (or any non-numeric first line),
     /// the parser it implies.
     pub(crate) fn from_header(line: &[u8]) -> Option<LineParser> {
-        let names: Vec<String> =
-            fields(line).map(|f| String::from_utf8_lossy(f).trim_matches('"').to_ascii_lowercase()).collect();
+        let names: Vec<String> = fields(line)
+            .map(|f| String::from_utf8_lossy(f).trim_matches('"').to_ascii_lowercase())
+            .collect();
         let first = names.first()?;
         if first.parse::<f64>().is_ok() {
             return None;
@@ -161,7 +162,15 @@ impl XyzBackend {
             origin: Point3::origin(),
             pose: None,
         }];
-        Ok(XyzBackend { ctx, lines, parser: None, scans, header: None, seen_point: false, done: false })
+        Ok(XyzBackend {
+            ctx,
+            lines,
+            parser: None,
+            scans,
+            header: None,
+            seen_point: false,
+            done: false,
+        })
     }
 }
 
@@ -249,5 +258,44 @@ mod tests {
         let p = LineParser::from_header(b"id,X,Y,Z,intensity").unwrap();
         assert_eq!(p.parse(b"7,1,2,3,0.5"), Line::Point(Point3::new(1.0, 2.0, 3.0)));
         assert!(LineParser::from_header(b"1 2 3").is_none());
+    }
+}
+
+#[cfg(test)]
+mod proptests {
+    use std::io::Cursor;
+
+    use proptest::prelude::*;
+
+    use crate::{Format, ReadOptions, Reader};
+
+    fn read(bytes: Vec<u8>) -> crate::Result<u64> {
+        let opts = ReadOptions { chunk_size: 7, ..ReadOptions::default() };
+        let mut r = Reader::new(Cursor::new(bytes), "p.xyz", Format::Xyz, &opts)?;
+        let mut c = crate::Chunk::default();
+        while r.read_chunk(&mut c)? {}
+        Ok(r.points_read())
+    }
+
+    proptest! {
+        /// Any bytes at all: an answer, never a panic; errors name the input.
+        #[test]
+        fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..400)) {
+            if let Err(e) = read(bytes) {
+                prop_assert!(e.to_string().starts_with("p.xyz"));
+            }
+        }
+
+        /// Well-formed lines in any mix of separators read back exactly, whatever the chunk size.
+        #[test]
+        fn points_round_trip(pts in proptest::collection::vec((-1e6f64..1e6, -1e6f64..1e6, -1e6f64..1e6), 1..50),
+                             sep in prop_oneof![Just(" "), Just(","), Just("\t"), Just(" , ")]) {
+            let text: String = pts.iter().map(|(x, y, z)| format!("{x}{sep}{y}{sep}{z}\n")).collect();
+            let scans = Reader::new(Cursor::new(text), "p", Format::Xyz, &ReadOptions { chunk_size: 3, ..Default::default() })
+                .unwrap().scans_iter().collect::<crate::Result<Vec<_>>>().unwrap();
+            prop_assert_eq!(scans.len(), 1);
+            let got: Vec<(f64, f64, f64)> = scans[0].points.iter().map(|p| (p.x, p.y, p.z)).collect();
+            prop_assert_eq!(got, pts);
+        }
     }
 }

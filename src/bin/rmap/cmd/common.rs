@@ -35,7 +35,8 @@ impl InputArgs {
 
 /// Parse `A..B`, `A..=B` or a single scan number `A`.
 pub fn parse_range(s: &str) -> Result<Range<usize>, String> {
-    let num = |t: &str| t.trim().parse::<usize>().map_err(|_| format!("{t:?} is not a scan number"));
+    let num =
+        |t: &str| t.trim().parse::<usize>().map_err(|_| format!("{t:?} is not a scan number"));
     let r = if let Some((a, b)) = s.split_once("..=") {
         num(a)?..num(b)? + 1
     } else if let Some((a, b)) = s.split_once("..") {

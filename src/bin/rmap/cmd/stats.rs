@@ -91,11 +91,8 @@ fn collect(path: &Path, input: &InputArgs) -> anyhow::Result<Stats> {
     warn_skipped(reader.name(), reader.skipped());
     let has = !bbox.is_empty();
     let volume = bbox.volume();
-    let details = reader
-        .details()
-        .into_iter()
-        .map(|(k, v)| (k, serde_json::Value::String(v)))
-        .collect();
+    let details =
+        reader.details().into_iter().map(|(k, v)| (k, serde_json::Value::String(v))).collect();
     let scan_poses = reader
         .scans()
         .iter()
@@ -163,7 +160,11 @@ fn fmt3(v: Option<[f64; 3]>, sep: &str) -> String {
 }
 
 fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) { format!("\"{}\"", s.replace('"', "\"\"")) } else { s.to_owned() }
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_owned()
+    }
 }
 
 fn csv_row(s: &Stats) -> String {
