@@ -69,7 +69,11 @@ impl ScanFile {
 ///
 /// Numeric (not lexical) order, so `scan1000` follows `scan999`. Two names with the same
 /// number (`scan1.3d`, `scan001.3d`) are ambiguous and rejected.
-pub(crate) fn list_scans(dir: &Path, ext: &str, range: Option<&Range<usize>>) -> Result<Vec<ScanFile>> {
+pub(crate) fn list_scans(
+    dir: &Path,
+    ext: &str,
+    range: Option<&Range<usize>>,
+) -> Result<Vec<ScanFile>> {
     let name = dir.display().to_string();
     let entries = std::fs::read_dir(dir).map_err(|e| Error::io(&name, e))?;
     let mut files = Vec::new();
@@ -99,7 +103,11 @@ pub(crate) fn list_scans(dir: &Path, ext: &str, range: Option<&Range<usize>>) ->
             Some(r) => format!(" with a number in {}..{}", r.start, r.end),
             None => String::new(),
         };
-        return Err(Error::invalid(&name, Location::None, format!("no scanNNN.{ext} files{which}")));
+        return Err(Error::invalid(
+            &name,
+            Location::None,
+            format!("no scanNNN.{ext} files{which}"),
+        ));
     }
     Ok(files)
 }
