@@ -29,9 +29,12 @@ mod backends;
 mod error;
 mod folder;
 mod format;
+mod graph;
 mod kitti;
 mod reader;
+mod riegl;
 mod text;
+mod uos;
 
 pub use atomic::AtomicFile;
 pub use error::{Error, Location, Result};
