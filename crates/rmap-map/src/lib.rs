@@ -1,1 +1,58 @@
-//! rmap-map (work in progress).
+/*!
+Probabilistic 3D occupancy maps on four interchangeable structures.
+
+One occupancy grid (thesis chapter 2 and section 3.1), stored four ways behind one
+trait, [`OccupancyStore`]: an octree, a hash table, a k-d tree and an R*-tree. The
+sensor model, scan integration, map files, dumps and queries are shared code, so for
+the same scans and parameters all four hold exactly the same cells with the same
+log-odds.
+
+# Brief overview
+* [`SensorModel`]: log-odds hit/miss updates with clamping; OctoMap's defaults.
+* [`compute_scan_update`]: a scan's free and occupied cells (3D DDA rays, OctoMap's
+  `insertPointCloud` semantics), computed in parallel, independent of thread count.
+* [`OccupancyStore`]: get/set/update a cell's log-odds, iterate, count, memory; the
+  octree adds answers at coarse depths ([`OccupancyStore::for_each_coarse`]).
+* [`Structure`] picks a backend; [`OccupancyMap`] puts it together with its
+  [`MapParams`] and offers queries, map files ([`OccupancyMap::save`]) and dumps.
+* [`testkit::conformance`] is the test suite every backend passes.
+
+# Example
+```
+use rmap_geom::{Grid, Point3};
+use rmap_map::{CellState, InsertOptions, MapParams, OccupancyMap, Structure};
+
+let grid = Grid::cubic(0.1).unwrap();
+let mut map = OccupancyMap::new(MapParams::new(Structure::Hash, grid)).unwrap();
+let points = [Point3::new(2.05, 0.05, 0.05)];
+map.insert_scan(&Point3::new(0.05, 0.05, 0.05), &points, &InsertOptions::default()).unwrap();
+assert_eq!(map.state_at(&Point3::new(2.05, 0.05, 0.05)).unwrap().0, CellState::Occupied);
+assert_eq!(map.state_at(&Point3::new(1.0, 0.05, 0.05)).unwrap().0, CellState::Free);
+assert_eq!(map.state_at(&Point3::new(0.0, 3.0, 0.0)).unwrap().0, CellState::Unknown);
+```
+*/
+#![deny(missing_docs)]
+// Block masks are parallel arrays of 64-bit words: indexed loops read clearer.
+#![allow(clippy::needless_range_loop)]
+
+mod error;
+mod hash;
+mod hashing;
+mod map;
+mod model;
+mod scan;
+mod store;
+mod structure;
+pub mod testkit;
+
+pub use error::{Error, Result};
+pub use hash::{BlockHash, PlainHash};
+pub use map::{CellCounts, OccupancyMap, RayCast, ScanStats};
+pub use model::{CellState, SensorModel, Update, logodds, probability};
+pub use structure::RTreeAnchor;
+pub use scan::{
+    BLOCK_CELLS, BLOCK_LEVEL, BlockMask, InsertOptions, ScanUpdate, UpdateBlock,
+    compute_scan_update,
+};
+pub use store::{CoarseKey, OccupancyStore};
+pub use structure::{MapParams, Structure};

@@ -1,0 +1,56 @@
+//! The crate's error type.
+
+use std::path::PathBuf;
+
+use rmap_geom::GridError;
+
+/// Errors of occupancy maps: bad parameters, points outside the grid, map files.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// A parameter is out of its domain (a probability outside (0,1), clamps out of order, ...).
+    #[error("invalid parameter {name}: {reason}")]
+    InvalidParameter {
+        /// The parameter's name (as the CLI flag, e.g. `p-hit`).
+        name: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A grid could not be built (bad cell size).
+    #[error(transparent)]
+    Grid(#[from] GridError),
+    /// A scan point (or the sensor origin) lies outside the grid extent or is not finite.
+    #[error("scan point {index}: {source}")]
+    PointOutOfExtent {
+        /// Index of the point within its scan (`usize::MAX` for the sensor origin).
+        index: usize,
+        /// The grid's error.
+        #[source]
+        source: GridError,
+    },
+    /// The requested structure is not available in this build.
+    #[error("structure `{0}` is not available")]
+    StructureUnavailable(&'static str),
+    /// Reading or writing a file failed.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A map file is malformed: truncated, corrupt, a wrong version or inconsistent.
+    #[error("{}: byte {offset}: {reason}", path.display())]
+    BadMapFile {
+        /// The file.
+        path: PathBuf,
+        /// Byte offset of the problem.
+        offset: u64,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// Result alias of this crate.
+pub type Result<T, E = Error> = std::result::Result<T, E>;

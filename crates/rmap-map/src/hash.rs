@@ -1,0 +1,255 @@
+//! The `hash` backend: a hash table of cells.
+//!
+//! Two layouts are kept so that the benchmark can compare them:
+//! [`PlainHash`] (one entry per cell, keyed by Morton code) and [`BlockHash`]
+//! (8×8×8 blocks per entry, each a presence mask and a dense array of its known
+//! cells' values). Rays update long runs of neighbouring cells; with blocks, a
+//! scan's update costs one lookup per block instead of one per cell.
+
+use rmap_geom::CellKey;
+
+use crate::hashing::U64Map;
+use crate::model::Update;
+use crate::scan::{BLOCK_CELLS, BLOCK_LEVEL, BlockMask, ScanUpdate};
+use crate::store::OccupancyStore;
+
+/// One entry per cell: `HashMap<morton, log-odds>`.
+#[derive(Debug, Default, Clone)]
+pub struct PlainHash {
+    cells: U64Map<f32>,
+}
+
+impl PlainHash {
+    /// An empty table.
+    pub fn new() -> Self {
+        Self::default()
+    }
+}
+
+impl OccupancyStore for PlainHash {
+    fn name(&self) -> &'static str {
+        "hash"
+    }
+
+    fn get(&self, key: CellKey) -> Option<f32> {
+        self.cells.get(&key.morton()).copied()
+    }
+
+    fn set(&mut self, key: CellKey, value: f32) {
+        self.cells.insert(key.morton(), value);
+    }
+
+    fn update(&mut self, key: CellKey, update: &Update) -> f32 {
+        let e = self.cells.entry(key.morton());
+        match e {
+            std::collections::hash_map::Entry::Occupied(mut o) => {
+                let v = update.apply(Some(*o.get()));
+                o.insert(v);
+                v
+            }
+            std::collections::hash_map::Entry::Vacant(vac) => *vac.insert(update.apply(None)),
+        }
+    }
+
+    fn for_each_cell(&self, visit: &mut dyn FnMut(CellKey, f32)) {
+        for (&m, &v) in &self.cells {
+            visit(CellKey::from_morton(m), v);
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.cells.len()
+    }
+
+    fn memory_bytes(&self) -> usize {
+        // hashbrown: one (key, value) slot plus one control byte per bucket.
+        let buckets = if self.cells.capacity() == 0 {
+            0
+        } else {
+            (self.cells.capacity() * 8 / 7).next_power_of_two()
+        };
+        std::mem::size_of::<Self>() + buckets * (std::mem::size_of::<(u64, f32)>() + 1)
+    }
+}
+
+const WORDS: usize = BLOCK_CELLS / 64;
+
+/// A block of 8³ cells: which are known, and their values in local-index order.
+#[derive(Debug, Clone, Default)]
+struct Block {
+    known: BlockMask,
+    values: Vec<f32>,
+}
+
+impl Block {
+    /// Position of `bit` in `values` (the number of known cells before it).
+    #[inline]
+    fn rank(&self, bit: usize) -> usize {
+        let w = bit >> 6;
+        let below: usize = self.known[..w].iter().map(|x| x.count_ones() as usize).sum();
+        below + (self.known[w] & ((1u64 << (bit & 63)) - 1)).count_ones() as usize
+    }
+
+    #[inline]
+    fn has(&self, bit: usize) -> bool {
+        self.known[bit >> 6] >> (bit & 63) & 1 == 1
+    }
+
+    /// Make every cell of `add` known (new ones at 0 = unknown-start), keeping values.
+    fn grow(&mut self, add: &BlockMask) {
+        let mut new_known = self.known;
+        for w in 0..WORDS {
+            new_known[w] |= add[w];
+        }
+        if new_known == self.known {
+            return;
+        }
+        let total: usize = new_known.iter().map(|x| x.count_ones() as usize).sum();
+        let mut values = Vec::with_capacity(total);
+        let mut old = self.values.iter();
+        for w in 0..WORDS {
+            let mut bits = new_known[w];
+            while bits != 0 {
+                let i = bits.trailing_zeros();
+                bits &= bits - 1;
+                if self.known[w] >> i & 1 == 1 {
+                    values.push(old.next().copied().unwrap_or(0.0));
+                } else {
+                    values.push(f32::NAN);
+                }
+            }
+        }
+        self.known = new_known;
+        self.values = values;
+    }
+}
+
+/// Spatially blocked hash table: `HashMap<block Morton code, Block>`.
+#[derive(Debug, Default, Clone)]
+pub struct BlockHash {
+    blocks: U64Map<Block>,
+    len: usize,
+}
+
+impl BlockHash {
+    /// An empty table.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    #[inline]
+    fn split(key: CellKey) -> (u64, usize) {
+        let m = key.morton();
+        (m >> (3 * BLOCK_LEVEL), (m as usize) & (BLOCK_CELLS - 1))
+    }
+}
+
+impl OccupancyStore for BlockHash {
+    fn name(&self) -> &'static str {
+        "hash"
+    }
+
+    fn get(&self, key: CellKey) -> Option<f32> {
+        let (code, bit) = Self::split(key);
+        let b = self.blocks.get(&code)?;
+        if b.has(bit) { b.values.get(b.rank(bit)).copied() } else { None }
+    }
+
+    fn set(&mut self, key: CellKey, value: f32) {
+        let (code, bit) = Self::split(key);
+        let b = self.blocks.entry(code).or_default();
+        if !b.has(bit) {
+            let mut m = [0u64; WORDS];
+            m[bit >> 6] = 1 << (bit & 63);
+            b.grow(&m);
+            self.len += 1;
+        }
+        let r = b.rank(bit);
+        if let Some(v) = b.values.get_mut(r) {
+            *v = value;
+        }
+    }
+
+    fn update(&mut self, key: CellKey, update: &Update) -> f32 {
+        let v = update.apply(self.get(key));
+        self.set(key, v);
+        v
+    }
+
+    fn apply_scan(&mut self, scan: &ScanUpdate, hit: &Update, miss: &Update) {
+        for ub in scan.blocks() {
+            let b = self.blocks.entry(ub.code).or_default();
+            let before: usize = b.values.len();
+            let mut touched = ub.free;
+            for w in 0..WORDS {
+                touched[w] |= ub.occupied[w];
+            }
+            // New cells enter as NaN and are recognised as unknown below.
+            b.grow(&touched);
+            self.len += b.values.len() - before;
+            let mut r = 0usize;
+            for w in 0..WORDS {
+                let mut bits = b.known[w];
+                while bits != 0 {
+                    let i = bits.trailing_zeros();
+                    bits &= bits - 1;
+                    if touched[w] >> i & 1 == 1 {
+                        let u = if ub.occupied[w] >> i & 1 == 1 { hit } else { miss };
+                        if let Some(v) = b.values.get_mut(r) {
+                            let old = if v.is_nan() { None } else { Some(*v) };
+                            *v = u.apply(old);
+                        }
+                    }
+                    r += 1;
+                }
+            }
+        }
+    }
+
+    fn for_each_cell(&self, visit: &mut dyn FnMut(CellKey, f32)) {
+        for (&code, b) in &self.blocks {
+            let mut r = 0usize;
+            for w in 0..WORDS {
+                let mut bits = b.known[w];
+                while bits != 0 {
+                    let i = bits.trailing_zeros();
+                    bits &= bits - 1;
+                    let m = code << (3 * BLOCK_LEVEL) | (w as u64 * 64 + i as u64);
+                    if let Some(&v) = b.values.get(r) {
+                        visit(CellKey::from_morton(m), v);
+                    }
+                    r += 1;
+                }
+            }
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.len
+    }
+
+    fn memory_bytes(&self) -> usize {
+        let buckets = if self.blocks.capacity() == 0 {
+            0
+        } else {
+            (self.blocks.capacity() * 8 / 7).next_power_of_two()
+        };
+        let values: usize = self.blocks.values().map(|b| b.values.capacity() * 4).sum();
+        std::mem::size_of::<Self>() + buckets * (std::mem::size_of::<(u64, Block)>() + 1) + values
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn plain_hash_conforms() {
+        crate::testkit::conformance(PlainHash::new);
+    }
+
+    #[test]
+    fn block_hash_conforms() {
+        crate::testkit::conformance(BlockHash::new);
+    }
+}

@@ -1,0 +1,238 @@
+//! [`OccupancyMap`]: a store with its parameters, scan integration and queries.
+
+use rmap_geom::{Aabb3, CellKey, Point3, RayArith, Vector3, try_for_each_ray_cell};
+
+use crate::model::CellState;
+use crate::scan::{InsertOptions, compute_scan_update};
+use crate::store::{CoarseKey, OccupancyStore};
+use crate::structure::MapParams;
+use crate::{Error, Result};
+
+/// What one scan did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ScanStats {
+    /// Points in the scan.
+    pub points: usize,
+    /// Cells updated as free.
+    pub free: usize,
+    /// Cells updated as occupied.
+    pub occupied: usize,
+}
+
+/// Finest-level cells by state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct CellCounts {
+    /// Occupied cells.
+    pub occupied: usize,
+    /// Free cells.
+    pub free: usize,
+}
+
+impl CellCounts {
+    /// Occupied plus free.
+    pub fn total(&self) -> usize {
+        self.occupied + self.free
+    }
+}
+
+/// The outcome of casting a ray (OctoMap's `castRay`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RayCast {
+    /// The first occupied cell along the ray, and the distance from the origin to its centre.
+    Occupied(CellKey, f64),
+    /// The ray reached an unknown cell first (only when unknown cells stop rays).
+    Unknown(CellKey, f64),
+    /// Nothing occupied within the range (or the extent).
+    Nothing,
+}
+
+/// A probabilistic occupancy map: parameters, a store, and what was integrated.
+#[derive(Debug)]
+pub struct OccupancyMap {
+    params: MapParams,
+    store: Box<dyn OccupancyStore>,
+    scans: u64,
+    points: u64,
+}
+
+impl OccupancyMap {
+    /// An empty map (fails on an invalid sensor model or an unavailable structure).
+    pub fn new(params: MapParams) -> Result<Self> {
+        params.model.validate()?;
+        let store = params.structure.create(&params)?;
+        Ok(OccupancyMap { params, store, scans: 0, points: 0 })
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &MapParams {
+        &self.params
+    }
+
+    /// The store.
+    pub fn store(&self) -> &dyn OccupancyStore {
+        self.store.as_ref()
+    }
+
+    /// The store, mutably.
+    pub fn store_mut(&mut self) -> &mut dyn OccupancyStore {
+        self.store.as_mut()
+    }
+
+    /// Scans integrated so far.
+    pub fn scans(&self) -> u64 {
+        self.scans
+    }
+
+    /// Points integrated so far.
+    pub fn points(&self) -> u64 {
+        self.points
+    }
+
+    /// Integrate one scan: `points` in the map frame, rays from `origin`.
+    pub fn insert_scan(
+        &mut self,
+        origin: &Point3,
+        points: &[Point3],
+        opts: &InsertOptions,
+    ) -> Result<ScanStats> {
+        let update = compute_scan_update(&self.params.grid, origin, points, opts)?;
+        let (hit, miss) = (self.params.model.hit(), self.params.model.miss());
+        if self.store.wants_hit_points() {
+            let hits: Vec<Point3> = points
+                .iter()
+                .filter(|p| opts.max_range.is_none_or(|r| (*p - origin).norm() <= r))
+                .copied()
+                .collect();
+            self.store.apply_scan_hits(&update, &hits, &hit, &miss);
+        } else {
+            self.store.apply_scan(&update, &hit, &miss);
+        }
+        self.scans += 1;
+        self.points += points.len() as u64;
+        Ok(ScanStats {
+            points: points.len(),
+            free: update.free_len(),
+            occupied: update.occupied_len(),
+        })
+    }
+
+    /// The key of the cell holding `p`.
+    pub fn key(&self, p: &Point3) -> Result<CellKey> {
+        self.params.grid.key(p).map_err(Error::from)
+    }
+
+    /// The log-odds of the cell holding `p` (`None` = unknown).
+    pub fn log_odds_at(&self, p: &Point3) -> Result<Option<f32>> {
+        Ok(self.store.get(self.key(p)?))
+    }
+
+    /// State and log-odds of the cell holding `p`.
+    pub fn state_at(&self, p: &Point3) -> Result<(CellState, Option<f32>)> {
+        let l = self.log_odds_at(p)?;
+        Ok((self.params.model.state(l), l))
+    }
+
+    /// The state of a log-odds value.
+    pub fn state(&self, l: Option<f32>) -> CellState {
+        self.params.model.state(l)
+    }
+
+    /// Every known finest-level cell, sorted by key `(z, y, x)`.
+    pub fn cells_sorted(&self) -> Vec<(CellKey, f32)> {
+        let mut v = Vec::with_capacity(self.store.len());
+        self.store.for_each_cell(&mut |k, l| v.push((k, l)));
+        v.sort_unstable_by_key(|c| c.0);
+        v
+    }
+
+    /// Finest-level cells by state.
+    pub fn counts(&self) -> CellCounts {
+        let t = self.params.model.threshold_log();
+        let mut c = CellCounts::default();
+        self.store.for_each_cell(&mut |_, l| {
+            if l >= t { c.occupied += 1 } else { c.free += 1 }
+        });
+        c
+    }
+
+    /// The known cells whose box intersects `b`, sorted by key `(z, y, x)`.
+    pub fn cells_in_box(&self, b: &Aabb3) -> Result<Vec<(CellKey, f32)>> {
+        let g = &self.params.grid;
+        let lo = g.key(&b.min)?;
+        let hi = g.key(&b.max)?;
+        let mut v = Vec::new();
+        self.store.for_each_in_box(lo, hi, &mut |k, l| v.push((k, l)));
+        v.sort_unstable_by_key(|c| c.0);
+        Ok(v)
+    }
+
+    /// Blocks of `2^level` cells per axis with the maximum log-odds of their known cells,
+    /// sorted by their minimum cell's key. Octree depth `d` is `level = 21 − d`.
+    pub fn coarse_cells(&self, level: u32) -> Vec<(CoarseKey, f32)> {
+        let mut v = Vec::new();
+        self.store.for_each_coarse(level, &mut |k, l| v.push((k, l)));
+        v.sort_unstable_by_key(|c| c.0.min);
+        v
+    }
+
+    /// Cast a ray from `origin` along `direction` (OctoMap's `castRay`): the first occupied
+    /// cell, starting with the origin's own. Unknown cells stop the ray unless
+    /// `ignore_unknown`. Without `max_range` the ray runs to the edge of the grid extent.
+    pub fn cast_ray(
+        &self,
+        origin: &Point3,
+        direction: &Vector3,
+        max_range: Option<f64>,
+        ignore_unknown: bool,
+    ) -> Result<RayCast> {
+        let g = &self.params.grid;
+        g.key(origin)?;
+        let n = direction.norm();
+        if !(n.is_finite() && n > 0.0) {
+            return Err(Error::InvalidParameter {
+                name: "ray",
+                reason: "the direction must be a finite non-zero vector".into(),
+            });
+        }
+        let dir = direction / n;
+        let ext = g.extent();
+        // Distance to the extent's boundary along the ray (slab method), just inside.
+        let mut t_exit = f64::INFINITY;
+        for a in 0..3 {
+            if dir[a] > 0.0 {
+                t_exit = t_exit.min((ext.max[a] - origin[a]) / dir[a]);
+            } else if dir[a] < 0.0 {
+                t_exit = t_exit.min((ext.min[a] - origin[a]) / dir[a]);
+            }
+        }
+        let cs = g.cell_size();
+        let t_end =
+            max_range.unwrap_or(f64::INFINITY).min(t_exit - cs[0].min(cs[1]).min(cs[2]) * 1e-3);
+        let end = origin + dir * t_end.max(0.0);
+        let classify = |k: CellKey| -> Option<RayCast> {
+            let l = self.store.get(k);
+            let d = (g.center(k) - origin).norm();
+            match self.params.model.state(l) {
+                CellState::Occupied => Some(RayCast::Occupied(k, d)),
+                CellState::Unknown if !ignore_unknown => Some(RayCast::Unknown(k, d)),
+                _ => None,
+            }
+        };
+        let start = g.key(origin)?;
+        let end_key = g.key(&end)?;
+        let mut out = None;
+        if start != end_key {
+            try_for_each_ray_cell(g, origin, &end, RayArith::F64, |k| {
+                out = classify(k);
+                out.is_none()
+            })?;
+        }
+        // The walk excludes its end cell; the cast includes it.
+        Ok(out.or_else(|| classify(end_key)).unwrap_or(RayCast::Nothing))
+    }
+
+    /// Bytes the store holds.
+    pub fn memory_bytes(&self) -> usize {
+        self.store.memory_bytes()
+    }
+}

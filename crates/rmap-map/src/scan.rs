@@ -1,0 +1,448 @@
+//! Scan integration: from a scan's points to the set of cells it updates.
+//!
+//! OctoMap's `insertPointCloud` semantics: rays from the sensor origin to every point
+//! mark the cells they pass through free (end cell excluded), every endpoint's cell is
+//! occupied, each cell is updated at most once per scan, and occupied wins over free.
+//! The sets are computed in parallel (rayon) as sets of 8×8×8 blocks with one bit per
+//! cell: consecutive ray steps mostly stay in one block, so a step costs a bit-set
+//! instead of a hash lookup. Set union is order-free, so the result does not depend on
+//! the number of threads; it is handed out in Morton order.
+
+use rayon::prelude::*;
+use rmap_geom::{CellKey, Grid, GridError, Point3, RayArith, for_each_ray_cell};
+
+use crate::hashing::U64Map;
+use crate::{Error, Result};
+
+/// Cells per axis of an update block is `2^BLOCK_LEVEL`.
+pub const BLOCK_LEVEL: u32 = 3;
+/// Cells in an update block (8³).
+pub const BLOCK_CELLS: usize = 1 << (3 * BLOCK_LEVEL);
+const BLOCK_WORDS: usize = BLOCK_CELLS / 64;
+
+/// A 512-bit mask, bit `i` = the cell with local Morton index `i` of its block.
+pub type BlockMask = [u64; BLOCK_WORDS];
+
+/// How a scan is integrated.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InsertOptions {
+    /// Rays longer than this (metres) clear space up to it and add no hit (`--max-range`).
+    pub max_range: Option<f64>,
+    /// Cast rays (true) or insert endpoints only (false, `--no-rays`).
+    pub rays: bool,
+    /// Ray arithmetic (OctoMap's `f32` or full `f64`).
+    pub arith: RayArith,
+}
+
+impl Default for InsertOptions {
+    fn default() -> Self {
+        InsertOptions { max_range: None, rays: true, arith: RayArith::F64 }
+    }
+}
+
+/// One 8³ block of a scan's update: which of its cells are free and which occupied.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct UpdateBlock {
+    /// The block's Morton code: the Morton code of its cells shifted right by 9.
+    pub code: u64,
+    /// Cells a ray passed through and no endpoint fell into.
+    pub free: BlockMask,
+    /// Cells holding an endpoint.
+    pub occupied: BlockMask,
+}
+
+impl UpdateBlock {
+    /// The key of the cell with local index `bit` (0..512).
+    #[inline]
+    pub fn key(&self, bit: u32) -> CellKey {
+        CellKey::from_morton(self.code << (3 * BLOCK_LEVEL) | bit as u64)
+    }
+}
+
+/// The cells one scan updates, each once, free and occupied disjoint, in Morton order.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ScanUpdate {
+    blocks: Vec<UpdateBlock>,
+    free: usize,
+    occupied: usize,
+}
+
+impl ScanUpdate {
+    /// Blocks in increasing Morton code.
+    pub fn blocks(&self) -> &[UpdateBlock] {
+        &self.blocks
+    }
+
+    /// Number of free cells.
+    pub fn free_len(&self) -> usize {
+        self.free
+    }
+
+    /// Number of occupied cells.
+    pub fn occupied_len(&self) -> usize {
+        self.occupied
+    }
+
+    /// Visit every updated cell in Morton order with `true` for occupied.
+    #[inline]
+    pub fn for_each(&self, mut visit: impl FnMut(CellKey, bool)) {
+        for b in &self.blocks {
+            for w in 0..BLOCK_WORDS {
+                let mut bits = b.free[w] | b.occupied[w];
+                while bits != 0 {
+                    let i = bits.trailing_zeros();
+                    bits &= bits - 1;
+                    let bit = w as u32 * 64 + i;
+                    visit(b.key(bit), b.occupied[w] >> i & 1 == 1);
+                }
+            }
+        }
+    }
+
+    /// The free cells, in Morton order.
+    pub fn free_keys(&self) -> Vec<CellKey> {
+        let mut v = Vec::with_capacity(self.free);
+        self.for_each(|k, occ| {
+            if !occ {
+                v.push(k)
+            }
+        });
+        v
+    }
+
+    /// The occupied cells, in Morton order.
+    pub fn occupied_keys(&self) -> Vec<CellKey> {
+        let mut v = Vec::with_capacity(self.occupied);
+        self.for_each(|k, occ| {
+            if occ {
+                v.push(k)
+            }
+        });
+        v
+    }
+
+    /// An update from explicit cell lists (duplicates merged, occupied wins).
+    pub fn from_keys(free: &[CellKey], occupied: &[CellKey]) -> Self {
+        let mut f = BlockSet::default();
+        let mut o = BlockSet::default();
+        free.iter().for_each(|&k| f.insert(k));
+        occupied.iter().for_each(|&k| o.insert(k));
+        Self::from_sets(f, o)
+    }
+
+    fn from_sets(free: BlockSet, occupied: BlockSet) -> Self {
+        let mut all: Vec<UpdateBlock> =
+            Vec::with_capacity(free.blocks.len() + occupied.blocks.len());
+        all.extend(free.blocks.into_iter().map(|(code, m)| UpdateBlock {
+            code,
+            free: m,
+            occupied: [0; BLOCK_WORDS],
+        }));
+        all.extend(occupied.blocks.into_iter().map(|(code, m)| UpdateBlock {
+            code,
+            free: [0; BLOCK_WORDS],
+            occupied: m,
+        }));
+        all.sort_unstable_by_key(|b| b.code);
+        let mut blocks: Vec<UpdateBlock> = Vec::with_capacity(all.len());
+        for b in all {
+            match blocks.last_mut() {
+                Some(last) if last.code == b.code => {
+                    for w in 0..BLOCK_WORDS {
+                        last.free[w] |= b.free[w];
+                        last.occupied[w] |= b.occupied[w];
+                    }
+                }
+                _ => blocks.push(b),
+            }
+        }
+        let (mut nf, mut no) = (0, 0);
+        for b in &mut blocks {
+            for w in 0..BLOCK_WORDS {
+                b.free[w] &= !b.occupied[w];
+                nf += b.free[w].count_ones() as usize;
+                no += b.occupied[w].count_ones() as usize;
+            }
+        }
+        ScanUpdate { blocks, free: nf, occupied: no }
+    }
+}
+
+/// A set of cells as 8³ blocks of bits, remembering the last block touched.
+#[derive(Debug, Default)]
+struct BlockSet {
+    index: U64Map<u32>,
+    blocks: Vec<(u64, BlockMask)>,
+    last: Option<(u64, u32)>,
+}
+
+impl BlockSet {
+    #[inline]
+    fn insert(&mut self, key: CellKey) {
+        let m = key.morton();
+        let code = m >> (3 * BLOCK_LEVEL);
+        let bit = (m as usize) & (BLOCK_CELLS - 1);
+        let idx = match self.last {
+            Some((c, i)) if c == code => i,
+            _ => {
+                let next = self.blocks.len() as u32;
+                let i = *self.index.entry(code).or_insert(next);
+                if i == next {
+                    self.blocks.push((code, [0; BLOCK_WORDS]));
+                }
+                self.last = Some((code, i));
+                i
+            }
+        };
+        // `idx` always indexes `blocks`: it was pushed when first handed out.
+        if let Some((_, mask)) = self.blocks.get_mut(idx as usize) {
+            mask[bit >> 6] |= 1 << (bit & 63);
+        }
+    }
+
+    fn merge(mut self, mut other: BlockSet) -> BlockSet {
+        if other.blocks.len() > self.blocks.len() {
+            std::mem::swap(&mut self, &mut other);
+        }
+        for (code, m) in other.blocks {
+            let next = self.blocks.len() as u32;
+            let i = *self.index.entry(code).or_insert(next);
+            if i == next {
+                self.blocks.push((code, m));
+            } else if let Some((_, mask)) = self.blocks.get_mut(i as usize) {
+                for w in 0..BLOCK_WORDS {
+                    mask[w] |= m[w];
+                }
+            }
+        }
+        self.last = None;
+        self
+    }
+}
+
+#[derive(Debug, Default)]
+struct Accum {
+    free: BlockSet,
+    occupied: BlockSet,
+    /// The lowest-indexed failing point seen.
+    error: Option<(usize, GridError)>,
+}
+
+impl Accum {
+    fn merge(self, other: Accum) -> Accum {
+        let error = match (self.error, other.error) {
+            (Some(a), Some(b)) => Some(if a.0 <= b.0 { a } else { b }),
+            (a, b) => a.or(b),
+        };
+        Accum {
+            free: self.free.merge(other.free),
+            occupied: self.occupied.merge(other.occupied),
+            error,
+        }
+    }
+}
+
+#[inline]
+fn round_f32(p: &Point3) -> Point3 {
+    Point3::new(p.x as f32 as f64, p.y as f32 as f64, p.z as f32 as f64)
+}
+
+/// Where a ray ends and whether its end is a hit, after `--max-range`.
+#[inline]
+fn ray_end(origin: &Point3, p: &Point3, opts: &InsertOptions) -> (Point3, bool) {
+    let Some(r) = opts.max_range else { return (*p, true) };
+    match opts.arith {
+        RayArith::OctoMapF32 => {
+            // OctoMap: (p - origin).norm() <= maxrange, else origin + direction * (float) maxrange.
+            let (o, q) = (round_f32(origin), round_f32(p));
+            let d = [(q.x - o.x) as f32, (q.y - o.y) as f32, (q.z - o.z) as f32];
+            let len = ((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) as f64).sqrt();
+            if len <= r {
+                return (*p, true);
+            }
+            let l = len as f32;
+            let rf = r as f32;
+            let e = [
+                o.x as f32 + d[0] / l * rf,
+                o.y as f32 + d[1] / l * rf,
+                o.z as f32 + d[2] / l * rf,
+            ];
+            (Point3::new(e[0] as f64, e[1] as f64, e[2] as f64), false)
+        }
+        _ => {
+            let d = p - origin;
+            let len = d.norm();
+            if len <= r { (*p, true) } else { (origin + d * (r / len), false) }
+        }
+    }
+}
+
+/// The cells one scan updates: rays from `origin` through `points` (already in the
+/// map's frame). Errors when the origin or a point lies outside the grid extent
+/// (reporting the lowest such point index). Runs on the current rayon pool.
+pub fn compute_scan_update(
+    grid: &Grid,
+    origin: &Point3,
+    points: &[Point3],
+    opts: &InsertOptions,
+) -> Result<ScanUpdate> {
+    let o = match opts.arith {
+        RayArith::OctoMapF32 => round_f32(origin),
+        _ => *origin,
+    };
+    grid.key(&o).map_err(|source| Error::PointOutOfExtent { index: usize::MAX, source })?;
+    let threads = rayon::current_num_threads().max(1);
+    // A few chunks per thread for balance; big enough that merging stays cheap.
+    let chunk = points.len().div_ceil(threads * 4).max(4096);
+    let acc = points
+        .par_chunks(chunk)
+        .enumerate()
+        .fold(Accum::default, |mut acc, (ci, pts)| {
+            if acc.error.is_some() {
+                return acc;
+            }
+            for (j, p) in pts.iter().enumerate() {
+                let (end, hit) = ray_end(origin, p, opts);
+                let mut step = || -> std::result::Result<(), GridError> {
+                    if opts.rays {
+                        let free = &mut acc.free;
+                        for_each_ray_cell(grid, &o, &end, opts.arith, |k| free.insert(k))?;
+                    }
+                    if hit {
+                        let q = match opts.arith {
+                            RayArith::OctoMapF32 => round_f32(p),
+                            _ => *p,
+                        };
+                        acc.occupied.insert(grid.key(&q)?);
+                    }
+                    Ok(())
+                };
+                if let Err(e) = step() {
+                    acc.error = Some((ci * chunk + j, e));
+                    break;
+                }
+            }
+            acc
+        })
+        .reduce(Accum::default, Accum::merge);
+    if let Some((index, source)) = acc.error {
+        return Err(Error::PointOutOfExtent { index, source });
+    }
+    Ok(ScanUpdate::from_sets(acc.free, acc.occupied))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rmap_geom::ray_keys;
+    use std::collections::BTreeSet;
+
+    fn reference(
+        grid: &Grid,
+        o: &Point3,
+        pts: &[Point3],
+        opts: &InsertOptions,
+    ) -> (BTreeSet<CellKey>, BTreeSet<CellKey>) {
+        let mut free = BTreeSet::new();
+        let mut occ = BTreeSet::new();
+        let mut ray = Vec::new();
+        for p in pts {
+            let (end, hit) = ray_end(o, p, opts);
+            if opts.rays {
+                ray_keys(grid, o, &end, opts.arith, &mut ray).unwrap();
+                free.extend(ray.iter().copied());
+            }
+            if hit {
+                occ.insert(grid.key(p).unwrap());
+            }
+        }
+        let free = free.difference(&occ).copied().collect();
+        (free, occ)
+    }
+
+    fn cloud(n: usize, seed: u64) -> Vec<Point3> {
+        let mut s = seed;
+        let mut next = move || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        (0..n)
+            .map(|_| Point3::new(next() * 20.0 - 10.0, next() * 20.0 - 10.0, next() * 4.0 - 2.0))
+            .collect()
+    }
+
+    #[test]
+    fn matches_a_plain_set_reference_and_occupied_wins() {
+        let g = Grid::cubic(0.2).unwrap();
+        let o = Point3::new(0.1, -0.3, 0.5);
+        let pts = cloud(20_000, 7);
+        for opts in [
+            InsertOptions::default(),
+            InsertOptions { max_range: Some(6.0), ..Default::default() },
+            InsertOptions { rays: false, ..Default::default() },
+        ] {
+            let u = compute_scan_update(&g, &o, &pts, &opts).unwrap();
+            let (free, occ) = reference(&g, &o, &pts, &opts);
+            let f: BTreeSet<_> = u.free_keys().into_iter().collect();
+            let oc: BTreeSet<_> = u.occupied_keys().into_iter().collect();
+            assert_eq!(f, free);
+            assert_eq!(oc, occ);
+            assert_eq!(u.free_len(), free.len());
+            assert!(f.is_disjoint(&oc));
+            if opts.rays {
+                assert!(!free.is_empty());
+            } else {
+                assert!(free.is_empty());
+            }
+        }
+    }
+
+    #[test]
+    fn max_range_adds_no_hit_and_cuts_the_ray() {
+        let g = Grid::cubic(1.0).unwrap();
+        let o = Point3::new(0.5, 0.5, 0.5);
+        let opts = InsertOptions { max_range: Some(3.0), ..Default::default() };
+        let u = compute_scan_update(&g, &o, &[Point3::new(10.5, 0.5, 0.5)], &opts).unwrap();
+        assert_eq!(u.occupied_len(), 0);
+        // Cut at x = 3.5: cells 0, 1, 2 free (the cut end's cell 3 excluded).
+        assert_eq!(
+            u.free_keys(),
+            vec![CellKey::new(0, 0, 0), CellKey::new(1, 0, 0), CellKey::new(2, 0, 0)]
+        );
+    }
+
+    #[test]
+    fn independent_of_thread_count() {
+        let g = Grid::cubic(0.1).unwrap();
+        let o = Point3::origin();
+        let pts = cloud(50_000, 3);
+        let run =
+            |n| {
+                rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap().install(|| {
+                    compute_scan_update(&g, &o, &pts, &InsertOptions::default()).unwrap()
+                })
+            };
+        let one = run(1);
+        assert_eq!(one, run(2));
+        assert_eq!(one, run(3));
+        // Morton order.
+        assert!(one.blocks().windows(2).all(|w| w[0].code < w[1].code));
+    }
+
+    #[test]
+    fn out_of_extent_point_names_its_index() {
+        let g = Grid::cubic(0.1).unwrap();
+        let mut pts = cloud(10_000, 5);
+        pts[7777] = Point3::new(0.0, 2e5, 0.0);
+        pts[9000] = Point3::new(f64::NAN, 0.0, 0.0);
+        let e = compute_scan_update(&g, &Point3::origin(), &pts, &InsertOptions::default())
+            .unwrap_err();
+        assert!(matches!(e, Error::PointOutOfExtent { index: 7777, .. }), "{e}");
+        let e =
+            compute_scan_update(&g, &Point3::new(1e9, 0.0, 0.0), &pts, &InsertOptions::default())
+                .unwrap_err();
+        assert!(e.to_string().contains("outside the grid extent"), "{e}");
+    }
+}

@@ -1,0 +1,115 @@
+//! The storage trait every backend implements.
+
+use rmap_geom::{CellKey, KEY_MIN, Point3};
+
+use crate::model::Update;
+use crate::scan::ScanUpdate;
+
+/// A block of `2^level` cells per axis aligned to the octree's subdivision: a node
+/// `level` levels above the leaves. `level 0` is a single cell; `level 21` the whole extent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct CoarseKey {
+    /// The block's lowest (minimum-corner) finest-level cell.
+    pub min: CellKey,
+    /// Levels above the finest: the block holds `2^level` cells per axis.
+    pub level: u32,
+}
+
+impl CoarseKey {
+    /// The block at `level` that holds `key`.
+    #[inline]
+    pub fn containing(key: CellKey, level: u32) -> Self {
+        // Align in the unsigned (offset) form so that blocks match octree nodes.
+        let align = |v: i32| {
+            let u = v as i64 - KEY_MIN as i64;
+            ((u >> level) << level) as i32 + KEY_MIN
+        };
+        CoarseKey { min: CellKey::new(align(key.x), align(key.y), align(key.z)), level }
+    }
+}
+
+/// Storage of log-odds per finest-level cell: what each structure (octree, hash table,
+/// k-d tree, R-tree) implements. Scan integration, the sensor model, files and queries
+/// are shared code on top of it.
+///
+/// Log-odds are `f32` (as in OctoMap); a cell that was never updated is unknown (`None`).
+pub trait OccupancyStore: Send + Sync + std::fmt::Debug {
+    /// The structure's name: `octree`, `hash`, `kdtree` or `rtree`.
+    fn name(&self) -> &'static str;
+
+    /// The log-odds of a finest-level cell, `None` when unknown.
+    fn get(&self, key: CellKey) -> Option<f32>;
+
+    /// Set a cell's log-odds, creating it when unknown (loading a map file).
+    fn set(&mut self, key: CellKey, value: f32);
+
+    /// Update one cell: its new value is `update.apply(old)`; returns it.
+    fn update(&mut self, key: CellKey, update: &Update) -> f32;
+
+    /// Integrate one scan's updates: each free cell gets `miss`, each occupied cell `hit`,
+    /// every cell at most once. The default calls [`OccupancyStore::update`] per cell in
+    /// Morton order; backends override it to batch.
+    fn apply_scan(&mut self, scan: &ScanUpdate, hit: &Update, miss: &Update) {
+        scan.for_each(|key, occupied| {
+            self.update(key, if occupied { hit } else { miss });
+        });
+    }
+
+    /// Integrate one scan given also its hit points (the endpoints that add a hit, in the
+    /// map frame): for stores that place cells by point rather than by grid cell (the
+    /// R-tree's point anchor). The default ignores `hits` and calls
+    /// [`OccupancyStore::apply_scan`].
+    fn apply_scan_hits(&mut self, scan: &ScanUpdate, hits: &[Point3], hit: &Update, miss: &Update) {
+        let _ = hits;
+        self.apply_scan(scan, hit, miss);
+    }
+
+    /// True when [`OccupancyStore::apply_scan_hits`] needs the hit points (default false).
+    fn wants_hit_points(&self) -> bool {
+        false
+    }
+
+    /// Visit every known finest-level cell once, in any order. A cell that a structure
+    /// stores aggregated (a pruned octree node) is visited as every cell it stands for.
+    fn for_each_cell(&self, visit: &mut dyn FnMut(CellKey, f32));
+
+    /// The number of known finest-level cells.
+    fn len(&self) -> usize;
+
+    /// True when no cell is known.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Bytes the structure holds: its own size plus the capacity of its allocations.
+    fn memory_bytes(&self) -> usize;
+
+    /// Visit the known cells with `lo ≤ key ≤ hi` on every axis, in any order.
+    /// The default filters [`OccupancyStore::for_each_cell`]; spatial structures override it.
+    fn for_each_in_box(&self, lo: CellKey, hi: CellKey, visit: &mut dyn FnMut(CellKey, f32)) {
+        self.for_each_cell(&mut |k, v| {
+            if (lo.x..=hi.x).contains(&k.x)
+                && (lo.y..=hi.y).contains(&k.y)
+                && (lo.z..=hi.z).contains(&k.z)
+            {
+                visit(k, v);
+            }
+        });
+    }
+
+    /// Visit the known blocks at `level` (see [`CoarseKey`]) with the maximum log-odds of
+    /// their known cells — the octree's inner-node value. Any order. The default aggregates
+    /// [`OccupancyStore::for_each_cell`]; the octree answers from its inner nodes.
+    fn for_each_coarse(&self, level: u32, visit: &mut dyn FnMut(CoarseKey, f32)) {
+        let mut blocks: std::collections::HashMap<CoarseKey, f32> = Default::default();
+        self.for_each_cell(&mut |k, v| {
+            let e = blocks.entry(CoarseKey::containing(k, level)).or_insert(v);
+            if v > *e {
+                *e = v;
+            }
+        });
+        for (k, v) in blocks {
+            visit(k, v);
+        }
+    }
+}

@@ -1,0 +1,118 @@
+//! The four structures and the parameters a map is built with.
+
+use rmap_geom::Grid;
+
+use crate::model::SensorModel;
+use crate::store::OccupancyStore;
+use crate::{Error, Result};
+
+/// Which structure stores the cells.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Structure {
+    /// Pointer-free octree: 8 children per inner node, leaves at the finest level.
+    Octree,
+    /// Hash table of cells (spatially blocked).
+    Hash,
+    /// k-d tree of cell centres.
+    KdTree,
+    /// R*-tree of cell cuboids (the thesis's RMAP occupancy grid).
+    RTree,
+}
+
+impl Structure {
+    /// All four, in a fixed order.
+    pub const ALL: [Structure; 4] =
+        [Structure::Octree, Structure::Hash, Structure::KdTree, Structure::RTree];
+
+    /// The CLI name: `octree`, `hash`, `kdtree`, `rtree`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Structure::Octree => "octree",
+            Structure::Hash => "hash",
+            Structure::KdTree => "kdtree",
+            Structure::RTree => "rtree",
+        }
+    }
+
+    /// Parse a CLI name.
+    pub fn from_name(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|x| x.name() == s)
+    }
+
+    /// A stable code for map files.
+    pub fn code(self) -> u8 {
+        match self {
+            Structure::Octree => 1,
+            Structure::Hash => 2,
+            Structure::KdTree => 3,
+            Structure::RTree => 4,
+        }
+    }
+
+    /// Inverse of [`Structure::code`].
+    pub fn from_code(c: u8) -> Option<Self> {
+        Self::ALL.into_iter().find(|x| x.code() == c)
+    }
+
+    /// An empty store of this structure for `params`.
+    pub fn create(self, _params: &MapParams) -> Result<Box<dyn OccupancyStore>> {
+        Ok(match self {
+            Structure::Octree => return Err(Error::StructureUnavailable("octree")),
+            Structure::Hash => Box::new(crate::hash::BlockHash::new()),
+            // The k-d tree and R-tree backends (kdtree.rs, rtree.rs) plug in here.
+            Structure::KdTree => return Err(Error::StructureUnavailable("kdtree")),
+            Structure::RTree => return Err(Error::StructureUnavailable("rtree")),
+        })
+    }
+}
+
+impl std::fmt::Display for Structure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Structure {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        Self::from_name(s).ok_or_else(|| Error::InvalidParameter {
+            name: "structure",
+            reason: format!("unknown structure `{s}` (octree, hash, kdtree, rtree)"),
+        })
+    }
+}
+
+/// Where the R-tree puts a cell's cuboid (until the R-tree backend defines it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum RTreeAnchor {
+    /// On the grid cell holding the point.
+    #[default]
+    Grid,
+    /// Centred on the point itself.
+    Point,
+}
+
+/// Everything a map is built with: structure, grid and sensor model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MapParams {
+    /// The storage structure.
+    pub structure: Structure,
+    /// The cell grid.
+    pub grid: Grid,
+    /// The sensor model.
+    pub model: SensorModel,
+    /// R-tree only: where cuboids sit.
+    pub rtree_anchor: RTreeAnchor,
+}
+
+impl MapParams {
+    /// Parameters with OctoMap's sensor model and grid-anchored cells.
+    pub fn new(structure: Structure, grid: Grid) -> Self {
+        MapParams {
+            structure,
+            grid,
+            model: SensorModel::default(),
+            rtree_anchor: RTreeAnchor::Grid,
+        }
+    }
+}
