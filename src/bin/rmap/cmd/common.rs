@@ -1,7 +1,6 @@
 //! Flags and helpers shared by the subcommands that read point clouds.
 
 use std::ops::Range;
-use std::path::PathBuf;
 
 use indicatif::{ProgressBar, ProgressStyle};
 use rmap_io::{Format, ReadOptions};
@@ -93,8 +92,6 @@ pub fn warn_skipped(name: &str, skipped: u64) {
     }
 }
 
-/// Inputs as given on the command line (kept as paths; `-` is stdin).
-pub type Inputs = Vec<PathBuf>;
 
 #[cfg(test)]
 mod tests {
