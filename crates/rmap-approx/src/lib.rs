@@ -1,1 +1,61 @@
-//! rmap-approx (work in progress).
+/*!
+RMAP rectangle approximation (thesis §3.2 and chapter 4): environments as
+axis-aligned boxes kept in an R-tree.
+
+# Overview
+* [`approximate3d`] — the density splitting of Fig. 3.5: a registered cloud
+  becomes cuboids (plus a few *undefined* points), finer as ε rises.
+* [`approximate_polygon`] — Fig. 4.1: a planar polygon becomes rectangles on
+  its plane, finer as ζ rises, down to pieces of area γ.
+* [`approximate_planar_points`] — section 4.2: a planar segment's points
+  become rectangles by density, following non-convex shapes.
+* [`segment_planes`] — RANSAC plane segmentation, so the planar modes run on
+  a raw cloud; each [`Segment`] has its plane, points, convex hull and area.
+* [`RectSet`] — the rectangles in an rstar R-tree: point-inside and box
+  queries, the thesis's inflated obstacles, memory use.
+* Files: [`write_cuboids`], [`write_planar_rects`], [`write_points`],
+  [`load_polygons`], [`RectSet::load_csv`].
+
+# Example
+```
+use rmap_approx::{approximate3d, Approx3dParams, RectSet};
+use rmap_geom::Point3;
+
+// A uniform 10×10×10 grid of points in the unit cube.
+let pts: Vec<Point3> = (0..1000)
+    .map(|i| Point3::new((i % 10) as f64 / 9.0, (i / 10 % 10) as f64 / 9.0, (i / 100) as f64 / 9.0))
+    .collect();
+let a = approximate3d(&pts, &Approx3dParams { epsilon: 0.0, ..Default::default() })?;
+assert_eq!(a.cuboids.len(), 1); // ε = 0: the cloud's own box is dense enough
+let set = RectSet::new(a.cuboids.iter().map(|c| c.bounds).collect());
+assert!(set.is_inside(&Point3::new(0.5, 0.5, 0.5)));
+assert!(!set.is_inside(&Point3::new(1.5, 0.5, 0.5)));
+# Ok::<(), rmap_approx::Error>(())
+```
+*/
+#![deny(missing_docs)]
+
+mod approx3d;
+mod error;
+mod geom2;
+mod output;
+mod planar;
+mod plane;
+mod rectset;
+mod segment;
+mod split;
+
+pub use approx3d::{Approx3dParams, Approximation3d, Cuboid, approximate3d, check_epsilon_omega};
+pub use error::{Error, Result};
+pub use geom2::{Point2, clip_to_rect, convex_hull, self_intersection, signed_area};
+pub use output::{
+    FileFormat, load_polygons, polygons_from_csv, polygons_from_json, write_boxes_ply,
+    write_cuboids, write_planar_rects, write_points,
+};
+pub use planar::{
+    PlanarApproximation, PlanarPolygon, PlanarRect, approximate_planar_points, approximate_polygon,
+    check_zeta_gamma,
+};
+pub use plane::{Plane, Projection};
+pub use rectset::RectSet;
+pub use segment::{Segment, SegmentParams, segment_planes};

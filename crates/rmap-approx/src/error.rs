@@ -1,0 +1,63 @@
+use std::path::PathBuf;
+
+/// Errors of rectangle approximation and of rectangle-set files.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// A parameter is outside its domain (ε ∉ [0,1), γ ≤ 0, ...).
+    #[error("invalid parameter {name} = {value}: {reason}")]
+    InvalidParameter {
+        /// The parameter's name.
+        name: &'static str,
+        /// Its value as given.
+        value: f64,
+        /// What the domain is.
+        reason: &'static str,
+    },
+    /// There is nothing to approximate.
+    #[error("the point cloud is empty")]
+    EmptyCloud,
+    /// A coordinate is NaN or infinite.
+    #[error("point {index} has a non-finite coordinate")]
+    NonFinitePoint {
+        /// Index of the point in the input.
+        index: usize,
+    },
+    /// A polygon cannot be used (too few vertices, not planar, self-intersecting...).
+    #[error("polygon {index}: {reason}")]
+    InvalidPolygon {
+        /// Index of the polygon in the input.
+        index: usize,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A file could not be parsed.
+    #[error("{}: line {line}: {reason}", path.display())]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line (0 when the position is unknown).
+        line: u64,
+        /// What is wrong.
+        reason: String,
+    },
+    /// Reading or writing failed.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+}
+
+/// The result type of this crate.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+pub(crate) fn check_finite(name: &'static str, value: f64) -> Result<()> {
+    if value.is_finite() {
+        Ok(())
+    } else {
+        Err(Error::InvalidParameter { name, value, reason: "must be finite" })
+    }
+}
