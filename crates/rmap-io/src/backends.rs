@@ -12,10 +12,12 @@ pub(crate) fn open(
     Ok(match format {
         Format::Xyz => Box::new(crate::text::XyzBackend::open(input, ctx)?),
         Format::Kitti => Box::new(crate::kitti::KittiBackend::open(input, ctx)?),
+        Format::Ply => Box::new(crate::ply::PlyBackend::open(input, ctx)?),
+        Format::Pcd => Box::new(crate::pcd::PcdBackend::open(input, ctx)?),
+        Format::Las => Box::new(crate::las::LasBackend::open(input, ctx, opts.chunk_size)?),
         Format::Uos => Box::new(crate::uos::open_uos(input, ctx, opts)?),
         Format::RieglTxt => Box::new(crate::riegl::open_riegl(input, ctx, opts)?),
         Format::Graph => Box::new(crate::graph::GraphBackend::open(input, ctx, opts)?),
         Format::GraphLog => Box::new(crate::graph::GraphLogBackend::open(input, ctx, opts)?),
-        other => return Err(crate::folder::unsupported(other, &ctx, opts)),
     })
 }

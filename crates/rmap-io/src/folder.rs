@@ -3,8 +3,7 @@
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
-use crate::reader::Ctx;
-use crate::{Error, Format, Location, ReadOptions, Result};
+use crate::{Error, Format, Location, Result};
 
 /// The format of a scan folder, from the scan files in it.
 pub(crate) fn detect(dir: &Path) -> Result<Format> {
@@ -29,10 +28,6 @@ pub(crate) fn detect(dir: &Path) -> Result<Format> {
             "folder holds no scanNNN.3d (uos) or scanNNN.txt (riegl_txt) files",
         )),
     }
-}
-
-pub(crate) fn unsupported(format: Format, ctx: &Ctx, _opts: &ReadOptions) -> Error {
-    ctx.invalid(Location::None, format!("reading {format} is not supported yet"))
 }
 
 /// The number of a 3DTK scan file name `scanNNN.<ext>` (any count of digits).

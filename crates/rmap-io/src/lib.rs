@@ -26,17 +26,23 @@ assert_eq!(scans[0].skipped, 1); // the NaN point is dropped and counted
 
 mod atomic;
 mod backends;
+mod binio;
 mod error;
 mod folder;
 mod format;
 mod graph;
 mod kitti;
+mod las;
+mod pcd;
+mod ply;
 mod reader;
 mod riegl;
 mod text;
 mod uos;
+mod write;
 
 pub use atomic::AtomicFile;
 pub use error::{Error, Location, Result};
 pub use format::Format;
 pub use reader::{Chunk, Details, ReadOptions, Reader, Scan, ScanInfo, ScanIter, read_all};
+pub use write::{Column, ColumnType, PointWriter, TableWriter, Value, WriteFormat, write_points};
