@@ -24,14 +24,37 @@ assert_eq!(scans[0].points.len() + scans[0].misses, lidar.rays());
 */
 #![deny(missing_docs)]
 
+mod alloc;
 mod error;
+mod figures;
+mod formula;
 mod lidar;
+mod measure;
+mod output;
+mod plots;
 mod rng;
 mod scene;
+mod subject;
+mod workload;
 mod writers;
 
+pub use alloc::CountingAlloc;
 pub use error::{Error, Result};
+pub use figures::draw_figures;
+pub use formula::{
+    R_TREE_BRANCHES, hash_table_bytes, kd_tree_bytes, octree_bytes, octree_nodes, r_tree_bytes,
+};
 pub use lidar::{DriveParams, LidarParams, SimScan, Trajectory, poses, simulate};
+pub use measure::{
+    ApproxOutcome, ApproxPlan, Approximator, COLUMNS, OccupancyPlan, Progress, Row, Silent, Spread,
+    TIMING_METRICS, fmt_num, fmt_opt, measure_approx, measure_occupancy, series_key,
+};
+pub use output::{
+    Machine, Series, Summary, human, series, write_report, write_results_csv, write_summary,
+};
+pub use plots::{Line, Panel, draw_figure, plots_available};
 pub use rng::SeededRng;
 pub use scene::{Hit, Kind, Primitive, Scene, Shape, UrbanParams};
+pub use subject::{Subject, SubjectFactory, SubjectStats};
+pub use workload::{UrbanSpec, WorkScan, Workload, random_workload, real_workload, urban_workload};
 pub use writers::{ScanFormat, atomic_write, pose_from_uos, pose_to_uos, to_uos, write_scans};

@@ -1,0 +1,92 @@
+//! A counting global allocator: live and peak heap bytes, so a structure's
+//! reported `memory_bytes()` can be set beside what the heap really holds.
+//!
+//! It only counts when the binary registers it:
+//! `#[global_allocator] static ALLOC: rmap_eval::CountingAlloc = rmap_eval::CountingAlloc;`
+//! Without that, [`CountingAlloc::is_active`] is false and compare leaves the
+//! heap columns out rather than reporting zeros.
+#![allow(unsafe_code)] // implementing `GlobalAlloc` needs `unsafe impl`; it only forwards to `System`.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicIsize, AtomicUsize, Ordering};
+
+static LIVE: AtomicIsize = AtomicIsize::new(0);
+static PEAK: AtomicUsize = AtomicUsize::new(0);
+static CALLS: AtomicUsize = AtomicUsize::new(0);
+
+/// The system allocator, counting the bytes it has handed out and not yet taken back.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct CountingAlloc;
+
+impl CountingAlloc {
+    /// Whether this allocator is the process's global allocator (it has seen an allocation).
+    pub fn is_active() -> bool {
+        // Force one allocation through whatever allocator is registered.
+        let probe = std::hint::black_box(vec![0u8; 16]);
+        drop(probe);
+        CALLS.load(Ordering::Relaxed) > 0
+    }
+
+    /// Live heap bytes now.
+    pub fn live() -> usize {
+        LIVE.load(Ordering::Relaxed).max(0) as usize
+    }
+
+    /// The highest live heap bytes since the last [`CountingAlloc::reset_peak`].
+    pub fn peak() -> usize {
+        PEAK.load(Ordering::Relaxed)
+    }
+
+    /// Start a new peak measurement from the current live bytes.
+    pub fn reset_peak() {
+        PEAK.store(Self::live(), Ordering::Relaxed);
+    }
+
+    fn grew(bytes: usize) {
+        CALLS.fetch_add(1, Ordering::Relaxed);
+        let now = LIVE.fetch_add(bytes as isize, Ordering::Relaxed) + bytes as isize;
+        PEAK.fetch_max(now.max(0) as usize, Ordering::Relaxed);
+    }
+
+    fn shrank(bytes: usize) {
+        LIVE.fetch_sub(bytes as isize, Ordering::Relaxed);
+    }
+}
+
+// SAFETY: every method forwards to `System` with the caller's arguments unchanged;
+// the counters are plain atomics and never touch the memory.
+unsafe impl GlobalAlloc for CountingAlloc {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        // SAFETY: forwarded with the caller's guarantees.
+        let p = unsafe { System.alloc(layout) };
+        if !p.is_null() {
+            Self::grew(layout.size());
+        }
+        p
+    }
+
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        // SAFETY: forwarded with the caller's guarantees.
+        let p = unsafe { System.alloc_zeroed(layout) };
+        if !p.is_null() {
+            Self::grew(layout.size());
+        }
+        p
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: forwarded with the caller's guarantees.
+        unsafe { System.dealloc(ptr, layout) };
+        Self::shrank(layout.size());
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        // SAFETY: forwarded with the caller's guarantees.
+        let p = unsafe { System.realloc(ptr, layout, new_size) };
+        if !p.is_null() {
+            Self::shrank(layout.size());
+            Self::grew(new_size);
+        }
+        p
+    }
+}

@@ -1,0 +1,301 @@
+//! The outputs of `compare`: `results.csv`, `summary.json`, `report.md`.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use crate::error::{Error, Result};
+use crate::measure::{COLUMNS, Row, Spread, fmt_num, fmt_opt, series_key};
+use crate::writers::atomic_write;
+
+/// Write the tidy rows, columns in [`COLUMNS`] order, rows in measurement order.
+pub fn write_results_csv(path: &Path, rows: &[Row]) -> Result<()> {
+    atomic_write(path, |w| {
+        writeln!(w, "{}", COLUMNS.join(","))?;
+        for r in rows {
+            writeln!(
+                w,
+                "{},{},{},{},{},{},{},{},{},{},{},{}",
+                r.experiment,
+                r.workload,
+                csv_field(&r.input),
+                csv_field(&r.structure),
+                r.points,
+                fmt_opt(r.extent),
+                fmt_opt(r.resolution),
+                fmt_opt(r.epsilon),
+                r.metric,
+                r.unit,
+                r.repeat,
+                fmt_num(r.value)
+            )?;
+        }
+        Ok(())
+    })
+}
+
+/// Quote a field when it holds a comma, quote or newline (file names may).
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_owned()
+    }
+}
+
+/// One measurement over its repeats.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Series {
+    /// Experiment.
+    pub experiment: &'static str,
+    /// Workload.
+    pub workload: &'static str,
+    /// Input.
+    pub input: String,
+    /// Structure.
+    pub structure: String,
+    /// Points.
+    pub points: u64,
+    /// Random cube half-size.
+    pub extent: Option<f64>,
+    /// Cell size.
+    pub resolution: Option<f64>,
+    /// ε.
+    pub epsilon: Option<f64>,
+    /// Metric.
+    pub metric: &'static str,
+    /// Unit.
+    pub unit: &'static str,
+    /// Median, min, max.
+    #[serde(flatten)]
+    pub spread: Spread,
+    /// Every repeat's value, in repeat order.
+    pub values: Vec<f64>,
+}
+
+/// Group rows into series (first-seen order).
+pub fn series(rows: &[Row]) -> Vec<Series> {
+    let mut order: Vec<String> = Vec::new();
+    let mut groups: BTreeMap<String, Vec<&Row>> = BTreeMap::new();
+    for r in rows {
+        let k = series_key(r);
+        if !groups.contains_key(&k) {
+            order.push(k.clone());
+        }
+        groups.entry(k).or_default().push(r);
+    }
+    order
+        .iter()
+        .filter_map(|k| {
+            let g = groups.get(k)?;
+            let first = g.first()?;
+            let values: Vec<f64> = g.iter().map(|r| r.value).collect();
+            Some(Series {
+                experiment: first.experiment,
+                workload: first.workload,
+                input: first.input.clone(),
+                structure: first.structure.clone(),
+                points: first.points,
+                extent: first.extent,
+                resolution: first.resolution,
+                epsilon: first.epsilon,
+                metric: first.metric,
+                unit: first.unit,
+                spread: Spread::of(&values)?,
+                values,
+            })
+        })
+        .collect()
+}
+
+/// The machine a run was made on.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Machine {
+    /// OS and architecture.
+    pub os: String,
+    /// CPU model (from /proc/cpuinfo where available).
+    pub cpu: String,
+    /// Logical CPUs available.
+    pub cpus: usize,
+    /// Worker threads used.
+    pub threads: usize,
+    /// Total memory (from /proc/meminfo where available).
+    pub memory: String,
+}
+
+impl Machine {
+    /// Describe this machine.
+    pub fn detect() -> Machine {
+        let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+        let cpu = cpuinfo
+            .lines()
+            .find_map(|l| {
+                l.strip_prefix("model name")
+                    .and_then(|r| r.split_once(':'))
+                    .map(|(_, v)| v.trim().to_owned())
+            })
+            .unwrap_or_else(|| "unknown".into());
+        let memory = std::fs::read_to_string("/proc/meminfo")
+            .ok()
+            .and_then(|m| {
+                m.lines().next().map(|l| l.trim_start_matches("MemTotal:").trim().to_owned())
+            })
+            .unwrap_or_else(|| "unknown".into());
+        Machine {
+            os: format!("{} {}", std::env::consts::OS, std::env::consts::ARCH),
+            cpu,
+            cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
+            threads: rayon::current_num_threads(),
+            memory,
+        }
+    }
+}
+
+/// Everything `summary.json` states.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Summary {
+    /// rmap-eval's version.
+    pub version: &'static str,
+    /// The machine.
+    pub machine: Machine,
+    /// The seed.
+    pub seed: u64,
+    /// Repeats per measurement.
+    pub repeat: u32,
+    /// Named parameters of the run (workloads, resolutions, ε, sensor…).
+    pub parameters: BTreeMap<String, String>,
+    /// Whether live heap bytes were counted (the counting allocator is registered).
+    pub heap_counted: bool,
+    /// Wall time of the whole run (s).
+    pub wall_s: f64,
+    /// Every measurement.
+    pub series: Vec<Series>,
+}
+
+/// Write `summary.json` (pretty, keys in a fixed order).
+pub fn write_summary(path: &Path, summary: &Summary) -> Result<()> {
+    let text = serde_json::to_string_pretty(summary).map_err(|e| Error::Invalid(e.to_string()))?;
+    atomic_write(path, |w| writeln!(w, "{text}"))
+}
+
+/// Human-readable value with its unit.
+pub fn human(v: f64, unit: &str) -> String {
+    match unit {
+        "s" if v < 1e-3 => format!("{:.1} µs", v * 1e6),
+        "s" if v < 1.0 => format!("{:.2} ms", v * 1e3),
+        "s" => format!("{v:.3} s"),
+        "bytes" if v >= 1024.0 * 1024.0 => format!("{:.2} MiB", v / (1024.0 * 1024.0)),
+        "bytes" if v >= 1024.0 => format!("{:.1} KiB", v / 1024.0),
+        "bytes" => format!("{v} B"),
+        _ => fmt_num(v),
+    }
+}
+
+/// Write `report.md`: machine, parameters, seed, the plots and tables of medians (min–max).
+pub fn write_report(path: &Path, summary: &Summary, plots: &[(String, String)]) -> Result<()> {
+    let mut md = String::new();
+    md.push_str("# rmap compare\n\n");
+    md.push_str(&format!(
+        "- machine: {} — {} ({} logical CPUs, {} worker threads), memory {}\n",
+        summary.machine.os,
+        summary.machine.cpu,
+        summary.machine.cpus,
+        summary.machine.threads,
+        summary.machine.memory
+    ));
+    md.push_str(&format!(
+        "- seed: {}\n- repeats: {} (tables give the median, min–max in brackets)\n",
+        summary.seed, summary.repeat
+    ));
+    md.push_str(&format!(
+        "- live heap bytes: {}\n",
+        if summary.heap_counted {
+            "counted by rmap_eval::CountingAlloc"
+        } else {
+            "not counted (the counting allocator is not registered in this binary)"
+        }
+    ));
+    md.push_str(&format!("- wall time: {:.1} s\n", summary.wall_s));
+    for (k, v) in &summary.parameters {
+        md.push_str(&format!("- {k}: {v}\n"));
+    }
+    md.push_str(
+        "\nTimings are noisy on a shared machine: compare structures within one run, as ratios.\n\
+         `formula_bytes` is the thesis's memory formula (§2.3, §3.1) for the same cells — an estimate \
+         of the thesis's C implementations, not of rmap's.\n",
+    );
+    if !plots.is_empty() {
+        md.push_str("\n## Plots\n\n");
+        for (title, file) in plots {
+            md.push_str(&format!("### {title}\n\n![{title}]({file})\n\n"));
+        }
+    }
+    md.push_str("\n## Tables\n");
+    // One table per (experiment, workload, input, extent): rows are structure × parameter.
+    let mut tables: Vec<(String, Vec<&Series>)> = Vec::new();
+    for s in &summary.series {
+        let title = format!(
+            "{} — {}{}{}",
+            s.experiment,
+            s.workload,
+            if s.input == "all" { String::new() } else { format!(" — {}", s.input) },
+            s.extent.map(|e| format!(" — cube ±{} m", fmt_num(e))).unwrap_or_default()
+        );
+        match tables.iter_mut().find(|(t, _)| *t == title) {
+            Some((_, v)) => v.push(s),
+            None => tables.push((title, vec![s])),
+        }
+    }
+    for (title, ss) in tables {
+        let mut metrics: Vec<&str> = Vec::new();
+        for s in &ss {
+            if !metrics.contains(&s.metric) {
+                metrics.push(s.metric);
+            }
+        }
+        md.push_str(&format!("\n### {title}\n\n| structure | points | resolution | ε |"));
+        for m in &metrics {
+            md.push_str(&format!(" {m} |"));
+        }
+        md.push_str("\n|---|---:|---:|---:|");
+        md.push_str(&"---:|".repeat(metrics.len()));
+        md.push('\n');
+        let mut keys: Vec<(String, u64, String, String)> = Vec::new();
+        for s in &ss {
+            let k = (s.structure.clone(), s.points, fmt_opt(s.resolution), fmt_opt(s.epsilon));
+            if !keys.contains(&k) {
+                keys.push(k);
+            }
+        }
+        for k in keys {
+            md.push_str(&format!("| {} | {} | {} | {} |", k.0, k.1, k.2, k.3));
+            for m in &metrics {
+                let cell = ss
+                    .iter()
+                    .find(|s| {
+                        s.structure == k.0
+                            && s.points == k.1
+                            && fmt_opt(s.resolution) == k.2
+                            && fmt_opt(s.epsilon) == k.3
+                            && s.metric == *m
+                    })
+                    .map(|s| {
+                        let sp = s.spread;
+                        if sp.min == sp.max {
+                            human(sp.median, s.unit)
+                        } else {
+                            format!(
+                                "{} ({}–{})",
+                                human(sp.median, s.unit),
+                                human(sp.min, s.unit),
+                                human(sp.max, s.unit)
+                            )
+                        }
+                    })
+                    .unwrap_or_default();
+                md.push_str(&format!(" {cell} |"));
+            }
+            md.push('\n');
+        }
+    }
+    atomic_write(path, |w| w.write_all(md.as_bytes()))
+}
