@@ -36,10 +36,12 @@ assert_eq!(map.state_at(&Point3::new(0.0, 3.0, 0.0)).unwrap().0, CellState::Unkn
 #![allow(clippy::needless_range_loop)]
 
 mod error;
+mod file;
 mod hash;
 mod hashing;
 mod map;
 mod model;
+mod octree;
 mod scan;
 mod store;
 mod structure;
@@ -49,6 +51,7 @@ pub use error::{Error, Result};
 pub use hash::{BlockHash, PlainHash};
 pub use map::{CellCounts, OccupancyMap, RayCast, ScanStats};
 pub use model::{CellState, SensorModel, Update, logodds, probability};
+pub use octree::Octree;
 pub use structure::RTreeAnchor;
 pub use scan::{
     BLOCK_CELLS, BLOCK_LEVEL, BlockMask, InsertOptions, ScanUpdate, UpdateBlock,

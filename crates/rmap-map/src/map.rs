@@ -63,6 +63,16 @@ impl OccupancyMap {
         Ok(OccupancyMap { params, store, scans: 0, points: 0 })
     }
 
+    /// A map from its parts (the file loader).
+    pub(crate) fn from_parts(
+        params: MapParams,
+        store: Box<dyn OccupancyStore>,
+        scans: u64,
+        points: u64,
+    ) -> Self {
+        OccupancyMap { params, store, scans, points }
+    }
+
     /// The parameters.
     pub fn params(&self) -> &MapParams {
         &self.params

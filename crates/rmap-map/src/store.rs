@@ -43,6 +43,14 @@ pub trait OccupancyStore: Send + Sync + std::fmt::Debug {
     /// Set a cell's log-odds, creating it when unknown (loading a map file).
     fn set(&mut self, key: CellKey, value: f32);
 
+    /// Set many cells at once (loading a map file); `cells` are sorted by key `(z, y, x)`,
+    /// each key once. The default calls [`OccupancyStore::set`] per cell.
+    fn set_cells(&mut self, cells: &[(CellKey, f32)]) {
+        for &(k, v) in cells {
+            self.set(k, v);
+        }
+    }
+
     /// Update one cell: its new value is `update.apply(old)`; returns it.
     fn update(&mut self, key: CellKey, update: &Update) -> f32;
 

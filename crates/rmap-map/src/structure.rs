@@ -57,7 +57,7 @@ impl Structure {
     /// An empty store of this structure for `params`.
     pub fn create(self, _params: &MapParams) -> Result<Box<dyn OccupancyStore>> {
         Ok(match self {
-            Structure::Octree => return Err(Error::StructureUnavailable("octree")),
+            Structure::Octree => Box::new(crate::octree::Octree::new()),
             Structure::Hash => Box::new(crate::hash::BlockHash::new()),
             // The k-d tree and R-tree backends (kdtree.rs, rtree.rs) plug in here.
             Structure::KdTree => return Err(Error::StructureUnavailable("kdtree")),

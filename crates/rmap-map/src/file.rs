@@ -1,0 +1,263 @@
+//! The map file (`.rmap`): a versioned little-endian binary with the structure, the
+//! parameters, the cells and a CRC-32 checksum, written atomically.
+//!
+//! ```text
+//! offset  size  field
+//!      0     8  magic "RMAPOCC\0"
+//!      8     4  version (u32) = 1
+//!     12     1  structure code (1 octree, 2 hash, 3 kdtree, 4 rtree)
+//!     13     1  R-tree anchor (0 grid, 1 point)
+//!     14     2  reserved (0)
+//!     16    24  cell size x, y, z (f64)
+//!     40    40  p_hit, p_miss, clamp_min, clamp_max, occupied_threshold (f64)
+//!     80     8  scans integrated (u64)
+//!     88     8  points integrated (u64)
+//!     96     8  cell count n (u64)
+//!    104  16·n  cells sorted by key (z, y, x): x, y, z (i32), log-odds (f32)
+//! 104+16n    4  CRC-32 (IEEE) of all preceding bytes
+//! ```
+
+use std::io::Write;
+use std::path::Path;
+
+use rmap_geom::{CellKey, Grid};
+
+use crate::map::OccupancyMap;
+use crate::model::SensorModel;
+use crate::structure::{MapParams, RTreeAnchor, Structure};
+use crate::{Error, Result};
+
+const MAGIC: &[u8; 8] = b"RMAPOCC\0";
+const VERSION: u32 = 1;
+const HEADER: usize = 104;
+const CELL: usize = 16;
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
+    move |source| Error::Io { path: path.to_path_buf(), source }
+}
+
+impl OccupancyMap {
+    /// The map file's bytes.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let cells = self.cells_sorted();
+        let p = self.params();
+        let mut b = Vec::with_capacity(HEADER + CELL * cells.len() + 4);
+        b.extend_from_slice(MAGIC);
+        b.extend_from_slice(&VERSION.to_le_bytes());
+        b.push(p.structure.code());
+        b.push(match p.rtree_anchor {
+            RTreeAnchor::Grid => 0,
+            RTreeAnchor::Point => 1,
+        });
+        b.extend_from_slice(&[0, 0]);
+        for s in p.grid.cell_size() {
+            b.extend_from_slice(&s.to_le_bytes());
+        }
+        let m = &p.model;
+        for v in [m.p_hit, m.p_miss, m.clamp_min, m.clamp_max, m.occupied_threshold] {
+            b.extend_from_slice(&v.to_le_bytes());
+        }
+        b.extend_from_slice(&self.scans().to_le_bytes());
+        b.extend_from_slice(&self.points().to_le_bytes());
+        b.extend_from_slice(&(cells.len() as u64).to_le_bytes());
+        for (k, v) in &cells {
+            for c in k.to_array() {
+                b.extend_from_slice(&c.to_le_bytes());
+            }
+            b.extend_from_slice(&v.to_le_bytes());
+        }
+        let crc = crc32fast::hash(&b);
+        b.extend_from_slice(&crc.to_le_bytes());
+        b
+    }
+
+    /// Write the map to `path` atomically: a temporary file beside it, renamed into place.
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let bytes = self.to_bytes();
+        let dir = match path.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d,
+            _ => Path::new("."),
+        };
+        let mut tmp =
+            tempfile::Builder::new().prefix(".rmap-tmp-").tempfile_in(dir).map_err(io_err(path))?;
+        tmp.write_all(&bytes).map_err(io_err(path))?;
+        tmp.as_file().sync_all().map_err(io_err(path))?;
+        tmp.persist(path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e.error })?;
+        Ok(())
+    }
+
+    /// Read a map file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let bytes = std::fs::read(path).map_err(io_err(path))?;
+        Self::from_bytes(&bytes, path)
+    }
+
+    /// Parse a map file's bytes (`path` names it in errors).
+    pub fn from_bytes(b: &[u8], path: &Path) -> Result<Self> {
+        let bad = |offset: usize, reason: String| Error::BadMapFile {
+            path: path.to_path_buf(),
+            offset: offset as u64,
+            reason,
+        };
+        if b.len() < MAGIC.len() || &b[..MAGIC.len()] != MAGIC {
+            return Err(bad(0, "not an rmap map file (bad magic)".into()));
+        }
+        if b.len() < HEADER + 4 {
+            return Err(bad(
+                b.len(),
+                format!("truncated: {} bytes, the header needs {}", b.len(), HEADER + 4),
+            ));
+        }
+        let u32_at = |o: usize| u32::from_le_bytes([b[o], b[o + 1], b[o + 2], b[o + 3]]);
+        let u64_at = |o: usize| {
+            let mut a = [0u8; 8];
+            a.copy_from_slice(&b[o..o + 8]);
+            u64::from_le_bytes(a)
+        };
+        let f64_at = |o: usize| f64::from_bits(u64_at(o));
+        let version = u32_at(8);
+        if version != VERSION {
+            return Err(bad(
+                8,
+                format!("unsupported version {version} (this build reads {VERSION})"),
+            ));
+        }
+        let n = u64_at(96);
+        let want = (n as u128) * CELL as u128 + HEADER as u128 + 4;
+        if want != b.len() as u128 {
+            return Err(bad(
+                96,
+                format!(
+                    "{n} cells need {want} bytes but the file has {} (truncated or corrupt)",
+                    b.len()
+                ),
+            ));
+        }
+        let body = b.len() - 4;
+        let stored = u32_at(body);
+        let crc = crc32fast::hash(&b[..body]);
+        if crc != stored {
+            return Err(bad(
+                body,
+                format!(
+                    "checksum mismatch (stored {stored:08x}, computed {crc:08x}): corrupt file"
+                ),
+            ));
+        }
+        let structure = Structure::from_code(b[12])
+            .ok_or_else(|| bad(12, format!("unknown structure code {}", b[12])))?;
+        let rtree_anchor = match b[13] {
+            0 => RTreeAnchor::Grid,
+            1 => RTreeAnchor::Point,
+            c => return Err(bad(13, format!("unknown R-tree anchor code {c}"))),
+        };
+        let grid = Grid::cuboid([f64_at(16), f64_at(24), f64_at(32)])
+            .map_err(|e| bad(16, e.to_string()))?;
+        let model = SensorModel {
+            p_hit: f64_at(40),
+            p_miss: f64_at(48),
+            clamp_min: f64_at(56),
+            clamp_max: f64_at(64),
+            occupied_threshold: f64_at(72),
+        };
+        model.validate().map_err(|e| bad(40, e.to_string()))?;
+        let (scans, points) = (u64_at(80), u64_at(88));
+        let params = MapParams { structure, grid, model, rtree_anchor };
+        let mut cells = Vec::with_capacity(n as usize);
+        let mut prev: Option<CellKey> = None;
+        for (i, c) in b[HEADER..body].chunks_exact(CELL).enumerate() {
+            let off = HEADER + i * CELL;
+            let k = CellKey::new(
+                i32::from_le_bytes([c[0], c[1], c[2], c[3]]),
+                i32::from_le_bytes([c[4], c[5], c[6], c[7]]),
+                i32::from_le_bytes([c[8], c[9], c[10], c[11]]),
+            );
+            let v = f32::from_le_bytes([c[12], c[13], c[14], c[15]]);
+            if !k.is_valid() {
+                return Err(bad(
+                    off,
+                    format!("cell {i}: key {:?} outside the key range", k.to_array()),
+                ));
+            }
+            if !v.is_finite() {
+                return Err(bad(off + 12, format!("cell {i}: log-odds {v} is not finite")));
+            }
+            if prev.is_some_and(|p| p >= k) {
+                return Err(bad(off, format!("cell {i}: keys not strictly increasing")));
+            }
+            prev = Some(k);
+            cells.push((k, v));
+        }
+        let mut store = structure.create(&params)?;
+        store.set_cells(&cells);
+        Ok(OccupancyMap::from_parts(params, store, scans, points))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scan::InsertOptions;
+    use rmap_geom::Point3;
+
+    fn sample(s: Structure) -> OccupancyMap {
+        let mut m =
+            OccupancyMap::new(MapParams::new(s, Grid::cuboid([0.1, 0.2, 0.3]).unwrap())).unwrap();
+        let pts: Vec<Point3> = (0..200)
+            .map(|i| Point3::new(3.0 + (i % 7) as f64 * 0.13, -2.0 + i as f64 * 0.021, 0.4))
+            .collect();
+        m.insert_scan(&Point3::new(0.0, 0.0, 1.0), &pts, &InsertOptions::default()).unwrap();
+        m.insert_scan(&Point3::new(-1.0, 0.5, 0.0), &pts, &InsertOptions::default()).unwrap();
+        m
+    }
+
+    #[test]
+    fn round_trip_every_structure() {
+        let dir = tempfile::tempdir().unwrap();
+        let all = [Structure::Octree, Structure::Hash];
+        for s in all {
+            let m = sample(s);
+            let p = dir.path().join(format!("{s}.rmap"));
+            m.save(&p).unwrap();
+            let back = OccupancyMap::load(&p).unwrap();
+            assert_eq!(back.params(), m.params());
+            assert_eq!(back.cells_sorted(), m.cells_sorted());
+            assert_eq!((back.scans(), back.points()), (2, 400));
+            assert_eq!(back.to_bytes(), std::fs::read(&p).unwrap());
+        }
+        // Only the map files: no temporaries left.
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), all.len());
+    }
+
+    #[test]
+    fn structures_write_identical_cells() {
+        let bytes: Vec<Vec<u8>> = [Structure::Octree, Structure::Hash]
+            .iter()
+            .map(|&s| {
+                let b = sample(s).to_bytes();
+                b[HEADER..b.len() - 4].to_vec()
+            })
+            .collect();
+        assert!(bytes.windows(2).all(|w| w[0] == w[1]));
+    }
+
+    #[test]
+    fn truncated_and_corrupt_files_are_errors_with_offsets() {
+        let p = Path::new("m.rmap");
+        let b = sample(Structure::Hash).to_bytes();
+        for cut in [0, 5, 50, HEADER + 3, b.len() - 1] {
+            let e = OccupancyMap::from_bytes(&b[..cut], p).unwrap_err();
+            assert!(matches!(e, Error::BadMapFile { .. }), "cut {cut}: {e}");
+        }
+        let mut flipped = b.clone();
+        flipped[HEADER + 20] ^= 0x10;
+        let e = OccupancyMap::from_bytes(&flipped, p).unwrap_err().to_string();
+        assert!(e.contains("checksum mismatch") && e.contains("m.rmap"), "{e}");
+        let mut v2 = b.clone();
+        v2[8] = 2;
+        let e = OccupancyMap::from_bytes(&v2, p).unwrap_err().to_string();
+        assert!(e.contains("byte 8") && e.contains("version 2"), "{e}");
+        let e = OccupancyMap::from_bytes(b"PLY\n not a map", p).unwrap_err().to_string();
+        assert!(e.contains("bad magic"), "{e}");
+    }
+}

@@ -1,0 +1,85 @@
+//! All structures against OctoMap itself (system liboctomap via rmap-octomap), cell for
+//! cell, on real scans: same cells, same log-odds, with OctoMap's f32 ray arithmetic.
+
+mod common;
+
+use std::collections::BTreeMap;
+
+use rmap_geom::{Grid, Point3, RayArith};
+use rmap_map::{InsertOptions, MapParams, OccupancyMap, Structure};
+
+fn octomap_cells(
+    scans: &[(Point3, Vec<Point3>)],
+    res: f64,
+    max_range: Option<f64>,
+) -> BTreeMap<[i32; 3], f32> {
+    let mut o = rmap_octomap::OctoMap::new(res, &rmap_octomap::SensorModel::default()).unwrap();
+    let opts = rmap_octomap::InsertOptions { max_range, ..Default::default() };
+    for (origin, pts) in scans {
+        o.insert_point_cloud(pts, *origin, &opts).unwrap();
+    }
+    o.cells().unwrap().into_iter().map(|c| (c.index, c.log_odds)).collect()
+}
+
+fn rmap_cells(
+    s: Structure,
+    scans: &[(Point3, Vec<Point3>)],
+    res: f64,
+    max_range: Option<f64>,
+) -> BTreeMap<[i32; 3], f32> {
+    let mut m = OccupancyMap::new(MapParams::new(s, Grid::cubic(res).unwrap())).unwrap();
+    let opts = InsertOptions { max_range, arith: RayArith::OctoMapF32, ..Default::default() };
+    for (origin, pts) in scans {
+        m.insert_scan(origin, pts, &opts).unwrap();
+    }
+    m.cells_sorted().into_iter().map(|(k, v)| (k.to_array(), v)).collect()
+}
+
+fn assert_same(name: &str, want: &BTreeMap<[i32; 3], f32>, got: &BTreeMap<[i32; 3], f32>) {
+    let missing = want.keys().filter(|k| !got.contains_key(*k)).count();
+    let extra = got.keys().filter(|k| !want.contains_key(*k)).count();
+    let differ = want.iter().filter(|(k, v)| got.get(*k).is_some_and(|g| g != *v)).count();
+    assert!(
+        missing == 0 && extra == 0 && differ == 0,
+        "{name}: {} OctoMap cells, {} rmap; {missing} missing, {extra} extra, {differ} differ",
+        want.len(),
+        got.len()
+    );
+}
+
+fn load(rel: &str) -> Option<Vec<(Point3, Vec<Point3>)>> {
+    let path = common::data(rel)?;
+    let scans = rmap_io::read_all(&path, &rmap_io::ReadOptions::default()).unwrap();
+    Some(scans.into_iter().map(|s| (s.info.origin, s.points)).collect())
+}
+
+#[test]
+fn octomap_scan_dat_all_structures_agree_with_octomap() {
+    let Some(scans) = load("octomap/scan.dat") else { return };
+    let want = octomap_cells(&scans, 0.2, None);
+    assert!(want.len() > 10_000);
+    for s in [Structure::Octree, Structure::Hash] {
+        assert_same(s.name(), &want, &rmap_cells(s, &scans, 0.2, None));
+    }
+}
+
+#[test]
+fn kitti_frame_octree_and_hash_agree_with_octomap_at_10_cm() {
+    let Some(scans) = load("lidar/kitti_velodyne_000000.bin") else { return };
+    let want = octomap_cells(&scans, 0.1, None);
+    for s in [Structure::Octree, Structure::Hash] {
+        assert_same(s.name(), &want, &rmap_cells(s, &scans, 0.1, None));
+    }
+}
+
+#[test]
+fn uos_scans_with_poses_and_max_range_agree_with_octomap() {
+    let Some(dir) = common::data("uos_3dtk") else { return };
+    let scans = rmap_io::read_all(&dir, &rmap_io::ReadOptions::default()).unwrap();
+    assert_eq!(scans.len(), 3);
+    let scans: Vec<_> = scans.into_iter().map(|s| (s.info.origin, s.points)).collect();
+    let want = octomap_cells(&scans, 0.2, Some(15.0));
+    for s in [Structure::Octree, Structure::Hash] {
+        assert_same(s.name(), &want, &rmap_cells(s, &scans, 0.2, Some(15.0)));
+    }
+}
