@@ -15,7 +15,8 @@ use nalgebra::{Quaternion, Translation3, UnitQuaternion};
 use rmap_geom::{Point3, Pose};
 
 use crate::reader::{Backend, Chunk, Ctx, Details, Input, ScanInfo, open};
-use crate::text::{Line, LineParser, Lines};
+use crate::text::{Line, Lines};
+use crate::uos::{parse_number, parse_xyz};
 use crate::{Location, ReadOptions, Result};
 
 /// Bytes of one point record: `i32 3` + 3 × f64.
@@ -280,7 +281,6 @@ pub(crate) fn pose_from_rpy(t: [f64; 3], roll: f64, pitch: f64, yaw: f64) -> Pos
 pub(crate) struct GraphLogBackend {
     ctx: Ctx,
     lines: Lines,
-    parser: LineParser,
     scans: Vec<ScanInfo>,
     /// Node position in the file (for `ReadOptions::scans`) and whether it is kept.
     node: Option<(usize, bool)>,
@@ -289,17 +289,12 @@ pub(crate) struct GraphLogBackend {
     points: u64,
 }
 
-fn parse_f64(f: &[u8]) -> Option<f64> {
-    std::str::from_utf8(f).ok()?.parse().ok()
-}
-
 impl GraphLogBackend {
     pub(crate) fn open(input: Input, ctx: Ctx, opts: &ReadOptions) -> Result<GraphLogBackend> {
         let read: Box<dyn BufRead + Send> = input.into_read(&ctx)?;
         Ok(GraphLogBackend {
             ctx,
             lines: Lines::new(read),
-            parser: LineParser::default(),
             scans: Vec::new(),
             node: None,
             range: opts.scans.clone(),
@@ -313,7 +308,7 @@ impl GraphLogBackend {
         let mut n = 0;
         for (i, f) in crate::text::fields(&line[4..]).enumerate() {
             if i < 6 {
-                v[i] = parse_f64(f).ok_or_else(|| {
+                v[i] = parse_number(f).ok_or_else(|| {
                     self.ctx.invalid(Location::Line(at), "NODE: a value is not a number")
                 })?;
             }
@@ -376,7 +371,7 @@ impl Backend for GraphLogBackend {
                     .ctx
                     .invalid(Location::Line(at), "a point before the first NODE line"));
             };
-            match self.parser.parse(line) {
+            match parse_xyz(line) {
                 Line::Point(p) => {
                     self.points += 1;
                     if keep {

@@ -19,7 +19,7 @@ use crate::folder::{ScanFile, list_scans};
 use crate::reader::{Ctx, Details, Input};
 use crate::text::fields;
 use crate::uos::{
-    ScanFolder, ScanText, euler_to_matrix3, is_blank, missing_pose, point_from_3dtk,
+    ScanFolder, ScanText, euler_to_matrix3, is_blank, missing_pose, parse_number, point_from_3dtk,
     pose_from_3dtk, read_numbers,
 };
 use crate::{Error, Location, ReadOptions, Result};
@@ -90,11 +90,6 @@ fn point_from_riegl(x: f64, y: f64, z: f64) -> Point3 {
     point_from_3dtk(-100.0 * y, 100.0 * z, 100.0 * x)
 }
 
-#[inline]
-fn parse(field: &[u8]) -> Option<f64> {
-    std::str::from_utf8(field).ok()?.parse().ok()
-}
-
 /// The `.txt` line format: a count line, then seven columns per point.
 #[derive(Default)]
 pub(crate) struct RieglText {
@@ -132,7 +127,7 @@ impl ScanText for RieglText {
         let mut n = 0;
         for (i, f) in fields(line).enumerate() {
             if i < 3 {
-                v[i] = parse(f).ok_or_else(|| {
+                v[i] = parse_number(f).ok_or_else(|| {
                     ctx.invalid(Location::Line(at), "a coordinate is not a number")
                 })?;
             }

@@ -18,8 +18,35 @@ use rmap_geom::{Matrix3, Matrix4, Point3, Pose, Vector3, pose_from_matrix};
 
 use crate::folder::{ScanFile, list_scans};
 use crate::reader::{Backend, Chunk, Ctx, Details, Input, ScanInfo};
-use crate::text::{Line, LineParser, Lines, fields};
+use crate::text::{Line, Lines, fields};
 use crate::{Error, Location, ReadOptions, Result};
+
+/// A number field, parsed with fast-float2 (correctly rounded like std's parser, which
+/// measured about 1.8× slower on the 3DTK scans).
+#[inline]
+pub(crate) fn parse_number(field: &[u8]) -> Option<f64> {
+    fast_float2::parse(field).ok()
+}
+
+/// The first three numbers of a text line (`#` comment stripped; whitespace, comma or
+/// semicolon separated; extra fields ignored).
+#[inline]
+pub(crate) fn parse_xyz(line: &[u8]) -> Line {
+    let mut v = [0.0f64; 3];
+    let mut n = 0;
+    for f in fields(line).take(3) {
+        match parse_number(f) {
+            Some(x) => v[n] = x,
+            None => return Line::Bad("a coordinate is not a number"),
+        }
+        n += 1;
+    }
+    match n {
+        0 => Line::Blank,
+        3 => Line::Point(Point3::new(v[0], v[1], v[2])),
+        _ => Line::Bad("fewer than three coordinates"),
+    }
+}
 
 /// 3DTK's axis change: 3DTK (x right, y up, z forward) → ours (x forward, y left, z up).
 pub(crate) fn axis_map() -> Matrix3 {
@@ -297,7 +324,6 @@ const MAX_HEADER_LINES: u32 = 10;
 /// the optional `W x H` line) are skipped as a header.
 #[derive(Default)]
 pub(crate) struct UosText {
-    parser: LineParser,
     header_left: u32,
     seen_point: bool,
     header_lines: u64,
@@ -312,7 +338,7 @@ impl ScanText for UosText {
 
     #[inline]
     fn line(&mut self, line: &[u8], at: u64, ctx: &Ctx) -> Result<Option<Point3>> {
-        match self.parser.parse(line) {
+        match parse_xyz(line) {
             Line::Blank => Ok(None),
             Line::Point(p) => {
                 self.seen_point = true;

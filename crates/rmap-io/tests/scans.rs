@@ -407,8 +407,11 @@ fn graph_spherical_scan() {
     assert!((lo - 4.01).abs() < 1e-4 && (hi - 4.01).abs() < 1e-4, "radius range {lo}..{hi}");
 }
 
+/// One graph node: its points, translation and quaternion (w, x, y, z).
+type GraphNode = (Vec<[f64; 3]>, [f64; 3], [f64; 4]);
+
 /// A small valid `.graph`, written here to OctoMap's layout.
-fn graph_bytes(nodes: &[(Vec<[f64; 3]>, [f64; 3], [f64; 4])]) -> Vec<u8> {
+fn graph_bytes(nodes: &[GraphNode]) -> Vec<u8> {
     let mut b = Vec::new();
     b.extend((nodes.len() as u32).to_le_bytes());
     for (id, (pts, t, q)) in nodes.iter().enumerate() {
