@@ -72,6 +72,16 @@ pub(crate) fn read_header(
     }
 }
 
+/// The most bytes a backend reads into its record buffer at once: with wide records
+/// (a header may declare thousands of properties) a chunk holds fewer points instead
+/// of a buffer of gigabytes.
+pub(crate) const MAX_BUFFER_BYTES: usize = 1 << 23;
+
+/// How many records of `size` bytes to read at once, at most `want`, at least one.
+pub(crate) fn records_per_read(want: u64, size: usize) -> u64 {
+    want.min((MAX_BUFFER_BYTES / size.max(1)) as u64).max(1)
+}
+
 /// Fill `buf` as far as the stream allows; returns the bytes read (short only at the end).
 pub(crate) fn read_full(read: &mut dyn Read, buf: &mut [u8]) -> std::io::Result<usize> {
     let mut n = 0;

@@ -139,6 +139,7 @@ fn decode(
     if header_tx.send(Ok((total, format.is_compressed, details))).is_err() {
         return;
     }
+    let chunk = crate::binio::records_per_read(chunk, record as usize);
     let mut index = 0u64;
     while index < total {
         let n = chunk.min(total - index);

@@ -23,6 +23,9 @@ use crate::reader::{Backend, Chunk, Ctx, Details, Input, ScanInfo};
 use crate::text::{Line, LineParser, Lines};
 use crate::{Location, Result};
 
+/// A PCD record (one point) larger than this is a corrupt header.
+const MAX_RECORD_BYTES: usize = 1 << 20;
+
 fn scalar(k: ValueKind) -> Scalar {
     match k {
         ValueKind::U8 => Scalar::U8,
@@ -98,11 +101,21 @@ impl PcdBackend {
         let mut column = 0usize;
         let mut found: [Option<(usize, usize, Scalar)>; 3] = [None; 3];
         for f in fields {
-            let size = f.kind.byte_size() * f.count as usize;
             if let Some(k) = ["x", "y", "z"].iter().position(|a| *a == f.name) {
                 found[k] = Some((record, column, scalar(f.kind)));
             }
-            record += size;
+            // Bound the record so no size arithmetic below can overflow.
+            let size =
+                usize::try_from(f.count).ok().and_then(|c| c.checked_mul(f.kind.byte_size()));
+            match size.and_then(|s| record.checked_add(s)) {
+                Some(r) if r <= MAX_RECORD_BYTES => record = r,
+                _ => {
+                    return Err(ctx.invalid(
+                        Location::None,
+                        format!("PCD records larger than {MAX_RECORD_BYTES} bytes (field {:?} COUNT {})", f.name, f.count),
+                    ));
+                }
+            }
             column += f.count as usize;
         }
         let mut xyz = [(0, Scalar::F32); 3];
@@ -351,6 +364,7 @@ impl Backend for PcdBackend {
                     }
                 }
                 Body::Binary { read, buf, offset } => {
+                    let n = binio::records_per_read(n as u64, record) as usize;
                     buf.resize(n * record, 0);
                     let got = binio::read_full(read, buf).map_err(|e| self.ctx.io(e))?;
                     let whole = got / record;

@@ -324,6 +324,7 @@ impl PlyBackend {
             return Ok(());
         };
         let size = vertex.fixed.unwrap_or(0).max(1);
+        let n = binio::records_per_read(n, size);
         self.buf.resize(n as usize * size, 0);
         let got = binio::read_full(&mut self.read, &mut self.buf).map_err(|e| self.ctx.io(e))?;
         let whole = got / size;

@@ -242,13 +242,13 @@ impl Reader {
         chunk.points.clear();
         chunk.skipped = 0;
         loop {
+            let before = chunk.skipped;
             if !self.backend.read_chunk(chunk, self.chunk_size)? {
                 return Ok(false);
             }
-            self.skipped += chunk.skipped;
-            // A chunk of only non-finite points still counts them; skip it unless empty input.
+            self.skipped += chunk.skipped - before;
+            // A batch of only non-finite points: read on, its count carried in `chunk.skipped`.
             if chunk.points.is_empty() && chunk.skipped > 0 {
-                chunk.skipped = 0;
                 continue;
             }
             break;
@@ -299,6 +299,10 @@ impl Iterator for ScanIter {
                 }
                 Ok(false) => {
                     self.done = true;
+                    // Non-finite points after the last finite one.
+                    if let Some(s) = &mut scan {
+                        s.skipped += chunk.skipped;
+                    }
                     return scan.map(Ok);
                 }
                 Ok(true) => match &mut scan {

@@ -735,3 +735,15 @@ fn failed_writes_leave_no_file() {
     let mut f = std::fs::File::create(d.path().join("keep")).unwrap();
     f.write_all(b"k").unwrap();
 }
+
+#[test]
+fn whole_scans_count_every_skipped_point_whatever_the_chunk_size() {
+    let Some(dir) = data_dir() else { return };
+    // office1 has runs of NaN (invalid depth) longer than these chunks.
+    for chunk_size in [100, 1 << 16] {
+        let opts = ReadOptions { chunk_size, ..ReadOptions::default() };
+        let scans = read_all(dir.join("pcl/office1.pcd"), &opts).unwrap();
+        assert_eq!(scans[0].points.len(), 254456, "chunk {chunk_size}");
+        assert_eq!(scans[0].skipped, 52744, "chunk {chunk_size}");
+    }
+}
