@@ -243,24 +243,48 @@ fn rss_kib() -> (u64, u64) {
     (field("VmHWM:"), field("VmRSS:"))
 }
 
-/// Stream `path` once and print how far the resident set grew above where it started
-/// (`/proc/self/clear_refs` 5 resets the high-water mark first).
+/// CPU seconds (user + system, all threads) this process has used, from /proc/self/stat
+/// (clock ticks of 1/100 s).
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = stat.rsplit_once(')').map_or("", |(_, r)| r);
+    let f: Vec<u64> = rest.split_whitespace().filter_map(|v| v.parse().ok()).collect();
+    (f.get(11).copied().unwrap_or(0) + f.get(12).copied().unwrap_or(0)) as f64 / 100.0
+}
+
+/// Print, for one input: points per CPU-second over three streaming passes (wall time
+/// on a shared 2-core machine measures the neighbours as much as the reader), and the
+/// resident-set growth of one streaming pass beside that of `read_all` holding every
+/// point (the control that shows the measurement can see memory at all).
+/// `/proc/self/clear_refs` 5 resets the high-water mark before each.
 fn report_memory(label: &str, path: &Path, opts: &ReadOptions) {
-    let _ = std::fs::write("/proc/self/clear_refs", "5");
-    let (_, before) = rss_kib();
-    let mut r = Reader::from_path(path, opts).expect("open");
-    let mut chunk = Chunk::default();
+    let cpu = cpu_seconds();
     let mut n = 0u64;
-    while r.read_chunk(&mut chunk).expect("read") {
-        n += chunk.points.len() as u64;
+    for _ in 0..3 {
+        n += read_points(path);
     }
-    drop(r);
-    let (peak, _) = rss_kib();
+    let cpu = cpu_seconds() - cpu;
+    let growth = |f: &dyn Fn()| {
+        let _ = std::fs::write("/proc/self/clear_refs", "5");
+        let (_, before) = rss_kib();
+        f();
+        let (peak, _) = rss_kib();
+        peak.saturating_sub(before) as f64 / 1024.0
+    };
+    let streaming = growth(&|| {
+        let mut r = Reader::from_path(path, opts).expect("open");
+        let mut chunk = Chunk::default();
+        while r.read_chunk(&mut chunk).expect("read") {}
+    });
+    let whole = growth(&|| drop(rmap_io::read_all(path, opts).expect("read_all")));
     let file_mib = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0) as f64 / 1048576.0;
     eprintln!(
-        "memory {label}: {n} points, file {file_mib:.0} MiB, chunk {} points, peak RSS growth {:.1} MiB",
+        "pass {label}: {:.1} M points per CPU-second ({} points x3 in {cpu:.2} CPU-s); file {file_mib:.0} MiB; \
+         peak RSS growth streaming ({} -point chunks) {streaming:.1} MiB, read_all {whole:.1} MiB",
+        n as f64 / cpu.max(0.01) / 1e6,
+        n / 3,
         opts.chunk_size,
-        peak.saturating_sub(before) as f64 / 1024.0
     );
 }
 
