@@ -747,3 +747,37 @@ fn whole_scans_count_every_skipped_point_whatever_the_chunk_size() {
         assert_eq!(scans[0].skipped, 52744, "chunk {chunk_size}");
     }
 }
+
+#[test]
+fn laz_written_by_the_las_crate_reads_back() {
+    // No LAZ file ships in the data folder: make one from the real simple.las points.
+    let Some(dir) = data_dir() else { return };
+    let src = read_all(dir.join("las/simple.las"), &ReadOptions::default()).unwrap();
+    let points = &src[0].points;
+    let d = tmp();
+    let path = d.path().join("simple.laz");
+    let mut builder = las::Builder::from((1, 2));
+    builder.point_format = las::point::Format::new(0).unwrap();
+    builder.point_format.is_compressed = true;
+    let t = las::Transform { scale: 0.01, offset: 0.0 };
+    builder.transforms = las::Vector { x: t, y: t, z: t };
+    let mut w = las::Writer::from_path(&path, builder.into_header().unwrap()).unwrap();
+    for p in points {
+        w.write_point(las::Point { x: p.x, y: p.y, z: p.z, ..Default::default() }).unwrap();
+    }
+    w.close().unwrap();
+    drop(w);
+    let s = summarise(&path, 100);
+    let d: std::collections::HashMap<_, _> = s.reader.details().into_iter().collect();
+    assert_eq!(d["point_format"], "0 (laz)");
+    let back = read_all(&path, &ReadOptions::default()).unwrap();
+    assert_eq!(back[0].points.len(), 1065);
+    for (a, b) in back[0].points.iter().zip(points) {
+        assert!((a - b).norm() < 1e-6, "{a} vs {b}");
+    }
+    // A LAZ cut short is an error, not a short read.
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+    let e = read_err(&path);
+    assert!(e.to_string().contains("simple.laz") && !e.to_string().contains('\n'), "{e}");
+}
