@@ -123,6 +123,60 @@ impl RectSet {
         Self::read_csv(std::io::BufReader::new(file), path)
     }
 
+    /// Read a rectangle file by extension: `.csv` ([`RectSet::read_csv`]) or
+    /// `.json` ([`RectSet::read_json`]).
+    pub fn load(path: &Path) -> Result<RectSet> {
+        let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+        match ext.as_deref() {
+            Some("csv") => Self::load_csv(path),
+            Some("json") => {
+                let file = std::fs::File::open(path)
+                    .map_err(|source| Error::Io { path: path.into(), source })?;
+                Self::read_json(std::io::BufReader::new(file), path)
+            }
+            _ => Err(Error::Parse {
+                path: path.into(),
+                line: 0,
+                reason: "rectangle files are .csv or .json".into(),
+            }),
+        }
+    }
+
+    /// Read the JSON written by `write_cuboids` or `write_planar_rects`:
+    /// `{"rectangles": [{"bounds": {"min": [x,y,z], "max": [x,y,z]}, ...}, ...]}`.
+    pub fn read_json(reader: impl std::io::Read, path: &Path) -> Result<RectSet> {
+        let parse = |line: u64, reason: String| Error::Parse { path: path.into(), line, reason };
+        let v: serde_json::Value =
+            serde_json::from_reader(reader).map_err(|e| parse(e.line() as u64, e.to_string()))?;
+        let list = v
+            .get("rectangles")
+            .and_then(|l| l.as_array())
+            .ok_or_else(|| parse(0, "expected {\"rectangles\": [...]}".into()))?;
+        let mut rects = Vec::with_capacity(list.len());
+        for (i, r) in list.iter().enumerate() {
+            let corner = |name: &str| -> Option<Point3> {
+                let a = r.get("bounds")?.get(name)?.as_array()?;
+                let c: Vec<f64> =
+                    a.iter().filter_map(|x| x.as_f64()).filter(|x| x.is_finite()).collect();
+                (a.len() == 3 && c.len() == 3).then(|| Point3::new(c[0], c[1], c[2]))
+            };
+            match (corner("min"), corner("max")) {
+                (Some(lo), Some(hi)) if lo.x <= hi.x && lo.y <= hi.y && lo.z <= hi.z => {
+                    rects.push(Aabb3::new(lo, hi))
+                }
+                _ => {
+                    return Err(parse(
+                        0,
+                        format!(
+                            "rectangle {i}: expected bounds.min and bounds.max, three finite numbers each, min ≤ max"
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(RectSet::new(rects))
+    }
+
     /// [`RectSet::load_csv`] from a reader; `path` names it in errors.
     pub fn read_csv(reader: impl std::io::Read, path: &Path) -> Result<RectSet> {
         const COLS: [&str; 6] = ["min_x", "min_y", "min_z", "max_x", "max_y", "max_z"];

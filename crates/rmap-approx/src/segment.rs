@@ -51,6 +51,9 @@ pub struct Segment {
     pub area: f64,
 }
 
+/// Points on which RANSAC hypotheses are scored.
+const SCORE_SAMPLE: usize = 4096;
+
 /// Least-squares plane (the eigenvector of the smallest eigenvalue of the covariance).
 fn fit_plane(points: &[Point3], idx: &[usize]) -> Option<Plane> {
     let n = idx.len() as f64;
@@ -65,7 +68,9 @@ fn fit_plane(points: &[Point3], idx: &[usize]) -> Option<Plane> {
     Plane::from_point_normal(&Point3::from(mean), &eig.eigenvectors.column(k).into_owned())
 }
 
-/// Extract planes one after the other: RANSAC on the points left, the best
+/// Extract planes one after the other: RANSAC on the points left (each
+/// hypothesis through 3 random points, scored on a random sample of 4096
+/// of them), the best
 /// hypothesis refitted by least squares to its inliers, its inliers (within
 /// `distance` of the refitted plane) taken out as a segment. Stops after
 /// `max_segments`, or when the best plane has fewer than `min_points`.
@@ -91,6 +96,13 @@ pub fn segment_planes(points: &[Point3], params: &SegmentParams) -> Result<Vec<S
     let mut segments = Vec::new();
     let mut taken = vec![false; points.len()];
     while segments.len() < params.max_segments && left.len() >= min_points {
+        // Hypotheses are scored on a fixed random sample of the points left
+        // (at most SCORE_SAMPLE), so a hypothesis costs O(sample), not O(n).
+        let sample: Vec<usize> = if left.len() <= SCORE_SAMPLE {
+            left.clone()
+        } else {
+            (0..SCORE_SAMPLE).map(|_| left[rng.random_range(0..left.len())]).collect()
+        };
         let mut best: Option<(Plane, usize)> = None;
         let mut needed = params.iterations;
         let mut it = 0;
@@ -102,14 +114,14 @@ pub fn segment_planes(points: &[Point3], params: &SegmentParams) -> Result<Vec<S
             let Some(plane) = Plane::from_point_normal(&a, &(b - a).cross(&(c - a))) else {
                 continue;
             };
-            let count = left
+            let count = sample
                 .iter()
                 .filter(|&&i| plane.distance(&points[i]).abs() <= params.distance)
                 .count();
             if best.is_none_or(|(_, n)| count > n) {
                 best = Some((plane, count));
                 // Hypotheses for 99 % confidence of one all-inlier sample.
-                let w = count as f64 / left.len() as f64;
+                let w = count as f64 / sample.len() as f64;
                 let miss = 1.0 - w * w * w;
                 if miss <= 0.0 {
                     needed = it;
@@ -118,7 +130,9 @@ pub fn segment_planes(points: &[Point3], params: &SegmentParams) -> Result<Vec<S
                 }
             }
         }
-        let Some((plane, count)) = best else { break };
+        let Some((plane, _)) = best else { break };
+        let count =
+            left.iter().filter(|&&i| plane.distance(&points[i]).abs() <= params.distance).count();
         if count < min_points {
             break;
         }

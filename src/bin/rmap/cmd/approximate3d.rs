@@ -1,12 +1,221 @@
-//! `rmap approximate3d` (not built yet).
+//! `rmap approximate3d`: a registered cloud as axis-aligned cuboids (thesis §3.2, Fig. 3.5).
 
+use std::io::Write;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::Context;
+use rmap_approx::{Approx3dParams, FileFormat, RectSet, approximate3d, check_epsilon_omega};
+use rmap_geom::{Aabb3, Point3};
+use rmap_io::{AtomicFile, Chunk, Reader};
+use serde::Serialize;
+
+use super::common::{InputArgs, warn_skipped};
+use crate::usage;
 
 /// Arguments of `rmap approximate3d`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Point-cloud files or scan folders, merged in the world frame through their poses.
+    #[arg(required = true, value_name = "INPUT")]
+    pub inputs: Vec<PathBuf>,
+    #[command(flatten)]
+    pub input: InputArgs,
+    /// Approximation threshold ε in [0, 1): β = initial density / (1 − ε); higher is finer.
+    #[arg(long, default_value_t = 0.98)]
+    pub epsilon: f64,
+    /// Minimum volume ω in m³: smaller boxes are stored whatever their density.
+    #[arg(long, default_value_t = 1e-9)]
+    pub omega: f64,
+    /// Write the cuboids here: `.csv` (min_x,min_y,min_z,max_x,max_y,max_z,points),
+    /// `.json`, or `.ply` (a box mesh); `-` writes CSV to stdout.
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+    /// Write the undefined points here: `.csv` (x,y,z) or `.ply`.
+    #[arg(long, value_name = "FILE")]
+    pub undefined: Option<PathBuf>,
+    /// The summary on stdout: aligned text or one JSON object.
+    #[arg(long, value_enum, default_value_t = SummaryFormat::Text)]
+    pub format: SummaryFormat,
+    /// Run on one thread (the output is the same either way).
+    #[arg(long)]
+    pub sequential: bool,
+}
 
-/// Not built yet: fails with a clear message.
-pub fn run(_args: Args) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`rmap approximate3d` is not built yet")
+/// How a summary is printed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SummaryFormat {
+    /// `key value` lines.
+    Text,
+    /// One JSON object.
+    Json,
+}
+
+/// The file format of an output path, or a usage error.
+pub(crate) fn output_format(
+    path: &Path,
+    flag: &str,
+    allow_json: bool,
+) -> anyhow::Result<FileFormat> {
+    if path == Path::new("-") {
+        return Ok(FileFormat::Csv);
+    }
+    match FileFormat::from_path(path) {
+        Some(FileFormat::Json) if !allow_json => {
+            usage!("{flag} {}: points are written as .csv or .ply", path.display())
+        }
+        Some(f) => Ok(f),
+        None => usage!("{flag} {}: unknown extension (use .csv, .json or .ply)", path.display()),
+    }
+}
+
+/// Read and merge every input's points (world frame).
+pub(crate) fn read_points(inputs: &[PathBuf], input: &InputArgs) -> anyhow::Result<Vec<Point3>> {
+    let opts = input.read_options();
+    let mut points = Vec::new();
+    let mut chunk = Chunk::default();
+    for path in inputs {
+        let mut reader = Reader::from_path(path, &opts)?;
+        while reader.read_chunk(&mut chunk)? {
+            points.extend_from_slice(&chunk.points);
+        }
+        warn_skipped(reader.name(), reader.skipped());
+    }
+    Ok(points)
+}
+
+/// Write one output atomically with `write`; the file appears only on `commit`.
+pub(crate) fn start_output(
+    path: &Path,
+    write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+) -> anyhow::Result<AtomicFile> {
+    let mut file = AtomicFile::create(path)?;
+    write(&mut file).with_context(|| format!("writing {}", path.display()))?;
+    Ok(file)
+}
+
+#[derive(Debug, Serialize)]
+struct Summary {
+    inputs: Vec<String>,
+    points: usize,
+    epsilon: f64,
+    omega: f64,
+    initial_density: Option<f64>,
+    beta: Option<f64>,
+    rectangles: usize,
+    undefined: usize,
+    undefined_percent: f64,
+    covered_volume_m3: f64,
+    bbox_volume_m3: f64,
+    time_s: f64,
+    rtree_bytes: usize,
+}
+
+/// Print `key value` lines, keys padded to one width.
+pub(crate) fn print_text(out: &mut dyn Write, value: &serde_json::Value) -> std::io::Result<()> {
+    if let serde_json::Value::Object(map) = value {
+        let width = map.keys().map(String::len).max().unwrap_or(0);
+        for (k, v) in map {
+            let shown = match v {
+                serde_json::Value::String(s) => s.clone(),
+                serde_json::Value::Array(a) => a
+                    .iter()
+                    .map(|x| x.as_str().map_or_else(|| x.to_string(), str::to_owned))
+                    .collect::<Vec<_>>()
+                    .join(" "),
+                serde_json::Value::Null => "-".to_owned(),
+                other => other.to_string(),
+            };
+            writeln!(out, "{k:width$} {shown}")?;
+        }
+    }
+    Ok(())
+}
+
+/// Print a summary on stdout (or stderr when stdout carries the rectangles).
+pub(crate) fn print_summary(
+    summary: &impl Serialize,
+    format: SummaryFormat,
+    to_stderr: bool,
+) -> anyhow::Result<()> {
+    let value = serde_json::to_value(summary)?;
+    let mut buf = Vec::new();
+    match format {
+        SummaryFormat::Json => writeln!(buf, "{value}")?,
+        SummaryFormat::Text => print_text(&mut buf, &value)?,
+    }
+    if to_stderr {
+        std::io::stderr().write_all(&buf)?;
+    } else {
+        let mut out = std::io::stdout().lock();
+        out.write_all(&buf)?;
+        out.flush()?;
+    }
+    Ok(())
+}
+
+/// Run `rmap approximate3d`.
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    if let Err(e) = check_epsilon_omega(args.epsilon, args.omega) {
+        usage!("{e}");
+    }
+    let out_format = args.out.as_deref().map(|p| output_format(p, "--out", true)).transpose()?;
+    let undef_format =
+        args.undefined.as_deref().map(|p| output_format(p, "--undefined", false)).transpose()?;
+    if args.out.as_deref() == Some(Path::new("-"))
+        && args.undefined.as_deref() == Some(Path::new("-"))
+    {
+        usage!("--out and --undefined cannot both be stdout");
+    }
+
+    let points = read_points(&args.inputs, &args.input)?;
+    let names: Vec<String> = args.inputs.iter().map(|p| p.display().to_string()).collect();
+    if points.is_empty() {
+        anyhow::bail!("{}: the point cloud is empty (no finite point)", names.join(", "));
+    }
+    let params =
+        Approx3dParams { epsilon: args.epsilon, omega: args.omega, parallel: !args.sequential };
+    let start = Instant::now();
+    let approx = approximate3d(&points, &params)?;
+    let time_s = start.elapsed().as_secs_f64();
+    let set = RectSet::new(approx.cuboids.iter().map(|c| c.bounds).collect());
+
+    // Both files are written before either appears.
+    let rect_file = match (&args.out, out_format) {
+        (Some(p), Some(f)) => {
+            Some(start_output(p, |w| rmap_approx::write_cuboids(w, &approx.cuboids, f))?)
+        }
+        _ => None,
+    };
+    let undef_file = match (&args.undefined, undef_format) {
+        (Some(p), Some(f)) => {
+            Some(start_output(p, |w| rmap_approx::write_points(w, &approx.undefined, f))?)
+        }
+        _ => None,
+    };
+    for f in [rect_file, undef_file].into_iter().flatten() {
+        f.commit()?;
+    }
+
+    let finite = |x: f64| x.is_finite().then_some(x);
+    let summary = Summary {
+        inputs: names,
+        points: points.len(),
+        epsilon: args.epsilon,
+        omega: args.omega,
+        initial_density: finite(approx.initial_density),
+        beta: finite(approx.beta),
+        rectangles: approx.cuboids.len(),
+        undefined: approx.undefined.len(),
+        undefined_percent: 100.0 * approx.undefined_fraction(),
+        covered_volume_m3: approx.covered_volume(),
+        bbox_volume_m3: Aabb3::from_points(points.iter()).volume(),
+        time_s,
+        rtree_bytes: set.memory_bytes(),
+    };
+    let to_stderr =
+        [&args.out, &args.undefined].iter().any(|p| p.as_deref() == Some(Path::new("-")));
+    print_summary(&summary, args.format, to_stderr)?;
+    Ok(ExitCode::SUCCESS)
 }

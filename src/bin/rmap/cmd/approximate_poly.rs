@@ -1,12 +1,258 @@
-//! `rmap approximate-poly` (not built yet).
+//! `rmap approximate-poly`: planar polygons or planar segments as rectangles (thesis ch. 4).
 
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::Context;
+use rmap_approx::{
+    PlanarApproximation, PlanarPolygon, RectSet, SegmentParams, approximate_planar_points,
+    approximate_polygon, check_epsilon_omega, check_zeta_gamma, load_polygons, segment_planes,
+};
+use serde::Serialize;
+
+use super::approximate3d::{
+    SummaryFormat, output_format, print_summary, read_points, start_output,
+};
+use super::common::InputArgs;
+use crate::usage;
 
 /// Arguments of `rmap approximate-poly`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Point-cloud files or scan folders to segment into planes (merged in the world frame).
+    #[arg(value_name = "INPUT", required_unless_present = "polygons", conflicts_with = "polygons")]
+    pub inputs: Vec<PathBuf>,
+    #[command(flatten)]
+    pub input: InputArgs,
+    /// Polygons instead of a cloud: JSON (`[{"vertices": [[x,y,z], ...]}, ...]`) or CSV
+    /// (`polygon,x,y,z`, one vertex a row). Polygon mode only.
+    #[arg(long, value_name = "FILE")]
+    pub polygons: Option<PathBuf>,
+    /// `polygon`: split each polygon (or each segment's convex hull) by area ratio (Fig. 4.1);
+    /// `density`: split each segment's points by density (section 4.2).
+    #[arg(long, value_enum, default_value_t = Mode::Polygon)]
+    pub mode: Mode,
+    /// Polygon mode: area ratio ζ in [0, 1] at which a bounding rectangle is stored.
+    #[arg(long, default_value_t = 0.95)]
+    pub zeta: f64,
+    /// Polygon mode: minimum piece area γ in m² (> 0); smaller pieces are dropped.
+    #[arg(long, default_value_t = 1e-5)]
+    pub gamma: f64,
+    /// Density mode: threshold ε in [0, 1), β = initial density / (1 − ε). A segment filling
+    /// a fraction f of its bounding rectangle needs ε < 1 − f to store its full rectangles.
+    #[arg(long, default_value_t = 0.1)]
+    pub epsilon: f64,
+    /// Density mode: minimum rectangle area ω in m².
+    #[arg(long, default_value_t = 1e-6)]
+    pub omega: f64,
+    /// Largest distance of a polygon vertex from the polygon's plane, m.
+    #[arg(long, default_value_t = 1e-6)]
+    pub planarity_tol: f64,
+    /// Segmentation: RANSAC inlier distance to a plane, m.
+    #[arg(long, default_value_t = 0.02)]
+    pub distance: f64,
+    /// Segmentation: smallest segment, points.
+    #[arg(long, default_value_t = 100)]
+    pub min_points: usize,
+    /// Segmentation: most segments extracted.
+    #[arg(long, default_value_t = 16)]
+    pub max_segments: usize,
+    /// Segmentation: RANSAC hypotheses per plane at most.
+    #[arg(long, default_value_t = 1000)]
+    pub iterations: usize,
+    /// Segmentation: seed of the random generator.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Write the rectangles here: `.csv` (min_x..max_z first, then points, area, source,
+    /// axis and the plane nx,ny,nz,offset), `.json`, or `.ply` (one quad each); `-` = CSV
+    /// to stdout.
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+    /// Density mode: write the undefined points (projected onto their plane), `.csv` or `.ply`.
+    #[arg(long, value_name = "FILE")]
+    pub undefined: Option<PathBuf>,
+    /// Write the segments' convex hulls as a polygon JSON file (readable by `--polygons`).
+    #[arg(long, value_name = "FILE")]
+    pub hulls: Option<PathBuf>,
+    /// The summary on stdout: aligned text or one JSON object.
+    #[arg(long, value_enum, default_value_t = SummaryFormat::Text)]
+    pub format: SummaryFormat,
+}
 
-/// Not built yet: fails with a clear message.
-pub fn run(_args: Args) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`rmap approximate-poly` is not built yet")
+/// The approximation mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Mode {
+    /// Area-ratio splitting of convex polygons (Fig. 4.1).
+    Polygon,
+    /// Density splitting of a segment's points (section 4.2).
+    Density,
+}
+
+#[derive(Debug, Serialize)]
+struct Summary {
+    mode: &'static str,
+    source: String,
+    shapes: usize,
+    points: usize,
+    rectangles: usize,
+    shape_area_m2: f64,
+    hull_area_m2: f64,
+    rect_area_m2: f64,
+    dropped_area_m2: f64,
+    undefined: usize,
+    time_s: f64,
+    rtree_bytes: usize,
+}
+
+#[derive(Serialize)]
+struct HullJson {
+    vertices: Vec<[f64; 3]>,
+    plane: [f64; 4],
+    area: f64,
+    points: usize,
+}
+
+/// Run `rmap approximate-poly`.
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    match args.mode {
+        Mode::Polygon => {
+            if let Err(e) = check_zeta_gamma(args.zeta, args.gamma) {
+                usage!("{e}");
+            }
+        }
+        Mode::Density => {
+            if let Err(e) = check_epsilon_omega(args.epsilon, args.omega) {
+                usage!("{e}");
+            }
+            if args.polygons.is_some() {
+                usage!(
+                    "--mode density approximates a segmented cloud's points: give INPUT, not --polygons"
+                );
+            }
+        }
+    }
+    if args.mode == Mode::Polygon && args.undefined.is_some() {
+        usage!("--undefined is for --mode density");
+    }
+    if !(args.planarity_tol.is_finite() && args.planarity_tol >= 0.0) {
+        usage!("--planarity-tol {} must be finite and ≥ 0", args.planarity_tol);
+    }
+    let out_format = args.out.as_deref().map(|p| output_format(p, "--out", true)).transpose()?;
+    let undef_format =
+        args.undefined.as_deref().map(|p| output_format(p, "--undefined", false)).transpose()?;
+    if let Some(h) = &args.hulls {
+        if args.polygons.is_some() {
+            usage!("--hulls writes the segments of a cloud: give INPUT, not --polygons");
+        }
+        if h.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref()
+            != Some("json")
+        {
+            usage!("--hulls {}: hulls are written as .json", h.display());
+        }
+    }
+
+    let start = Instant::now();
+    let mut result = PlanarApproximation::default();
+    let (source, shapes, points, hulls) = if let Some(path) = &args.polygons {
+        let polys = load_polygons(path)?;
+        if polys.is_empty() {
+            anyhow::bail!("{}: no polygon in the file", path.display());
+        }
+        for (i, v) in polys.iter().enumerate() {
+            let poly = PlanarPolygon::new(i, v, args.planarity_tol)
+                .with_context(|| path.display().to_string())?;
+            result.append(approximate_polygon(&poly, args.zeta, args.gamma)?);
+        }
+        (path.display().to_string(), polys.len(), 0, Vec::new())
+    } else {
+        let cloud = read_points(&args.inputs, &args.input)?;
+        let names: Vec<String> = args.inputs.iter().map(|p| p.display().to_string()).collect();
+        if cloud.is_empty() {
+            anyhow::bail!("{}: the point cloud is empty (no finite point)", names.join(", "));
+        }
+        let seg = SegmentParams {
+            distance: args.distance,
+            min_points: args.min_points,
+            max_segments: args.max_segments,
+            iterations: args.iterations,
+            seed: args.seed,
+        };
+        let segments = segment_planes(&cloud, &seg)?;
+        if segments.is_empty() {
+            anyhow::bail!(
+                "{}: no plane with at least {} points within {} m",
+                names.join(", "),
+                args.min_points,
+                args.distance
+            );
+        }
+        for (i, s) in segments.iter().enumerate() {
+            match args.mode {
+                Mode::Polygon => {
+                    let poly = PlanarPolygon::new(i, &s.hull, args.planarity_tol.max(1e-9))
+                        .with_context(|| format!("segment {i}"))?;
+                    result.append(approximate_polygon(&poly, args.zeta, args.gamma)?);
+                }
+                Mode::Density => result.append(approximate_planar_points(
+                    &s.points,
+                    &s.plane,
+                    args.epsilon,
+                    args.omega,
+                    i,
+                )?),
+            }
+        }
+        let hulls: Vec<HullJson> = segments
+            .iter()
+            .map(|s| HullJson {
+                vertices: s.hull.iter().map(|p| [p.x, p.y, p.z]).collect(),
+                plane: [s.plane.normal.x, s.plane.normal.y, s.plane.normal.z, s.plane.offset],
+                area: s.area,
+                points: s.points.len(),
+            })
+            .collect();
+        (names.join(", "), segments.len(), cloud.len(), hulls)
+    };
+    let time_s = start.elapsed().as_secs_f64();
+    let set = RectSet::new(result.rects.iter().map(|r| r.bounds).collect());
+
+    let mut files = Vec::new();
+    if let (Some(p), Some(f)) = (&args.out, out_format) {
+        files.push(start_output(p, |w| rmap_approx::write_planar_rects(w, &result.rects, f))?);
+    }
+    if let (Some(p), Some(f)) = (&args.undefined, undef_format) {
+        files.push(start_output(p, |w| rmap_approx::write_points(w, &result.undefined, f))?);
+    }
+    if let Some(p) = &args.hulls {
+        files.push(start_output(p, |w| {
+            serde_json::to_writer(&mut *w, &serde_json::json!({ "polygons": hulls }))?;
+            writeln!(w)
+        })?);
+    }
+    for f in files {
+        f.commit()?;
+    }
+
+    let summary = Summary {
+        mode: match args.mode {
+            Mode::Polygon => "polygon",
+            Mode::Density => "density",
+        },
+        source,
+        shapes,
+        points,
+        rectangles: result.rects.len(),
+        shape_area_m2: result.shape_area,
+        hull_area_m2: result.hull_area,
+        rect_area_m2: result.rect_area,
+        dropped_area_m2: result.dropped_area,
+        undefined: result.undefined.len(),
+        time_s,
+        rtree_bytes: set.memory_bytes(),
+    };
+    let to_stderr =
+        [&args.out, &args.undefined].iter().any(|p| p.as_deref() == Some(Path::new("-")));
+    print_summary(&summary, args.format, to_stderr)?;
+    Ok(ExitCode::SUCCESS)
 }
