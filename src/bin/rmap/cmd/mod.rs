@@ -6,6 +6,7 @@ pub mod common;
 pub mod compare;
 pub mod insert;
 pub mod query;
+pub mod rect_query;
 pub mod simulate;
 pub mod stats;
 
