@@ -19,8 +19,8 @@ use crate::folder::{ScanFile, list_scans};
 use crate::reader::{Ctx, Details, Input};
 use crate::text::fields;
 use crate::uos::{
-    ScanFolder, ScanText, euler_to_matrix3, is_blank, missing_pose, parse_number, point_from_3dtk,
-    pose_from_3dtk, read_numbers,
+    ScanFolder, ScanText, count_fields, euler_to_matrix3, is_blank, leading_numbers, missing_pose,
+    point_from_3dtk, pose_from_3dtk, read_numbers,
 };
 use crate::{Error, Location, ReadOptions, Result};
 
@@ -123,16 +123,9 @@ impl ScanText for RieglText {
                 )),
             };
         }
-        let mut v = [0.0; 3];
-        let mut n = 0;
-        for (i, f) in fields(line).enumerate() {
-            if i < 3 {
-                v[i] = parse_number(f).ok_or_else(|| {
-                    ctx.invalid(Location::Line(at), "a coordinate is not a number")
-                })?;
-            }
-            n = i + 1;
-        }
+        let (v, k, rest) =
+            leading_numbers::<3>(line).map_err(|why| ctx.invalid(Location::Line(at), why))?;
+        let n = k + count_fields(&line[rest..]);
         if n != COLUMNS {
             return Err(ctx.invalid(
                 Location::Line(at),

@@ -28,23 +28,66 @@ pub(crate) fn parse_number(field: &[u8]) -> Option<f64> {
     fast_float2::parse(field).ok()
 }
 
-/// The first three numbers of a text line (`#` comment stripped; whitespace, comma or
-/// semicolon separated; extra fields ignored).
+#[inline]
+fn is_sep(b: u8) -> bool {
+    matches!(b, b' ' | b'\t' | b',' | b';' | b'\r')
+}
+
+/// The first `N` numbers of a text line in one pass (`#` starts a comment; whitespace,
+/// comma or semicolon separate): the values, how many were found (fewer at the line's
+/// end), and the index where the rest of the line starts.
+///
+/// One pass instead of splitting then parsing: the split was a third of the reading time.
+#[inline]
+pub(crate) fn leading_numbers<const N: usize>(
+    line: &[u8],
+) -> Result<([f64; N], usize, usize), &'static str> {
+    let mut v = [0.0f64; N];
+    let mut i = 0;
+    for (k, slot) in v.iter_mut().enumerate() {
+        while i < line.len() && is_sep(line[i]) {
+            i += 1;
+        }
+        if i == line.len() || line[i] == b'#' {
+            return Ok((v, k, i));
+        }
+        let (x, n) = fast_float2::parse_partial::<f64, _>(&line[i..])
+            .map_err(|_| "a coordinate is not a number")?;
+        i += n;
+        if i < line.len() && !is_sep(line[i]) && line[i] != b'#' {
+            return Err("a coordinate is not a number");
+        }
+        *slot = x;
+    }
+    Ok((v, N, i))
+}
+
+/// The number of fields left in `rest` (up to a `#` comment).
+#[inline]
+pub(crate) fn count_fields(rest: &[u8]) -> usize {
+    let mut n = 0;
+    let mut in_field = false;
+    for &b in rest {
+        if b == b'#' {
+            break;
+        }
+        let sep = is_sep(b);
+        if !sep && !in_field {
+            n += 1;
+        }
+        in_field = !sep;
+    }
+    n
+}
+
+/// The first three numbers of a text line (extra fields ignored).
 #[inline]
 pub(crate) fn parse_xyz(line: &[u8]) -> Line {
-    let mut v = [0.0f64; 3];
-    let mut n = 0;
-    for f in fields(line).take(3) {
-        match parse_number(f) {
-            Some(x) => v[n] = x,
-            None => return Line::Bad("a coordinate is not a number"),
-        }
-        n += 1;
-    }
-    match n {
-        0 => Line::Blank,
-        3 => Line::Point(Point3::new(v[0], v[1], v[2])),
-        _ => Line::Bad("fewer than three coordinates"),
+    match leading_numbers::<3>(line) {
+        Ok((_, 0, _)) => Line::Blank,
+        Ok((v, 3, _)) => Line::Point(Point3::new(v[0], v[1], v[2])),
+        Ok(_) => Line::Bad("fewer than three coordinates"),
+        Err(why) => Line::Bad(why),
     }
 }
 
@@ -460,6 +503,34 @@ mod tests {
         let want = point_from_3dtk(w.x, w.y, w.z);
         let got = pose * point_from_3dtk(p.x, p.y, p.z);
         assert!((want - got).norm() < 1e-12, "{want} vs {got}");
+    }
+
+    #[test]
+    fn one_pass_number_parsing() {
+        let p = |l: &[u8]| parse_xyz(l);
+        assert_eq!(p(b"1 2 3"), Line::Point(Point3::new(1.0, 2.0, 3.0)));
+        assert_eq!(p(b"\t-1.5e2,+2;3.25\r"), Line::Point(Point3::new(-150.0, 2.0, 3.25)));
+        assert_eq!(p(b"  1 2 3 # c"), Line::Point(Point3::new(1.0, 2.0, 3.0)));
+        assert_eq!(p(b"1 2 3#c"), Line::Point(Point3::new(1.0, 2.0, 3.0)));
+        assert_eq!(p(b"1 2 3 x y"), Line::Point(Point3::new(1.0, 2.0, 3.0)));
+        assert_eq!(p(b"   # only"), Line::Blank);
+        assert_eq!(p(b""), Line::Blank);
+        assert!(matches!(p(b"1 2"), Line::Bad(_)));
+        assert!(matches!(p(b"1 2 # 3"), Line::Bad(_)));
+        assert!(matches!(p(b"1 2x 3"), Line::Bad(_)));
+        assert!(matches!(p(b"1 . 3"), Line::Bad(_)));
+        assert!(matches!(p(b"1 - 3"), Line::Bad(_)));
+        assert!(matches!(p(b"81360 x 1"), Line::Bad(_)));
+        match p(b"nan inf -infinity") {
+            Line::Point(q) => {
+                assert!(q.x.is_nan() && q.y == f64::INFINITY && q.z == f64::NEG_INFINITY)
+            }
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(count_fields(b" a  b,c # d e"), 3);
+        assert_eq!(count_fields(b""), 0);
+        let (_, k, rest) = leading_numbers::<3>(b"1 2 3 4 5 6 7").unwrap();
+        assert_eq!((k, count_fields(&b"1 2 3 4 5 6 7"[rest..])), (3, 4));
     }
 
     #[test]

@@ -355,6 +355,23 @@ fn riegl_folder_fixture() {
     assert_eq!(read_all(dir.path(), &opts).unwrap()[0].info.name, "scan001");
 }
 
+/// Only folder detection picks riegl_txt: a lone `.dat` (OctoMap's plain scans) or
+/// `.txt` file stays plain XYZ text.
+#[test]
+fn riegl_only_by_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    write(dir.path(), "scan000.txt", "1\n1 2 3 4 5 6 7\n");
+    let dat = write(dir.path(), "scan000.dat", "1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n");
+    assert_eq!(Format::from_path(dir.path()).unwrap(), Format::RieglTxt);
+    assert_eq!(Format::from_path(&dat).unwrap(), Format::Xyz);
+    assert_eq!(Format::from_path(&dir.path().join("scan000.txt")).unwrap(), Format::Xyz);
+    // Named explicitly, a lone riegl file uses its sibling pose.
+    let opts = ReadOptions { format: Some(Format::RieglTxt), ..ReadOptions::default() };
+    let s = read_all(dir.path().join("scan000.txt"), &opts).unwrap();
+    assert_eq!(s[0].points, [Point3::new(1.0, 2.0, 3.0)]);
+    assert!(s[0].info.pose.is_some());
+}
+
 #[test]
 fn riegl_bad_input() {
     let dir = tempfile::tempdir().unwrap();
@@ -522,4 +539,8 @@ fn graph_log_fixture() {
     assert!(e.contains("c.log") && e.contains("no NODE"), "{e}");
     let e = err_of(&write(dir.path(), "d.log", "NODE 0 0 0 0 0 0\n1 2\n"), None);
     assert!(e.contains("d.log: line 2"), "{e}");
+    let bin = dir.path().join("e.log");
+    std::fs::write(&bin, b"NODE 0 0 0 0 0 0\n\x00\x01\x02\x03\n").unwrap();
+    let e = err_of(&bin, None);
+    assert!(e.contains("e.log: line 2") && e.contains("binary"), "{e}");
 }
