@@ -60,7 +60,7 @@ fn type_code(k: ValueKind) -> String {
 /// Where the body's points come from.
 enum Body {
     /// One line per point: x, y, z in these token columns.
-    Ascii { lines: Lines, parser: LineParser },
+    Ascii { lines: Lines, parser: LineParser, leading: bool },
     /// Fixed-size records streamed from the input.
     Binary { read: Box<dyn BufRead + Send>, buf: Vec<u8>, offset: u64 },
     /// The whole decompressed body, one column per field.
@@ -133,7 +133,7 @@ impl PcdBackend {
             DataKind::Ascii => {
                 let mut lines = Lines::new(read);
                 lines.line = text.lines;
-                Body::Ascii { lines, parser: LineParser::with_columns(cols) }
+                Body::Ascii { lines, parser: LineParser::with_columns(cols), leading: cols == [0, 1, 2] }
             }
             DataKind::Binary => Body::Binary { read, buf: Vec::new(), offset: body_start },
             DataKind::BinaryCompressed => {
@@ -337,7 +337,8 @@ impl Backend for PcdBackend {
         let mut body = std::mem::replace(&mut self.body, Body::Columns { data: Vec::new() });
         let result = (|| -> Result<()> {
             match &mut body {
-                Body::Ascii { lines, parser } => {
+                Body::Ascii { lines, parser, leading } => {
+                    let parser_is_leading = *leading;
                     let mut read = 0;
                     while read < n {
                         let at = Location::Line(lines.line + 1);
@@ -350,7 +351,12 @@ impl Backend for PcdBackend {
                                 ),
                             ));
                         };
-                        match parser.parse(line) {
+                        let parsed = if parser_is_leading {
+                            crate::ply::parse_leading_xyz(line)
+                        } else {
+                            parser.parse(line)
+                        };
+                        match parsed {
                             Line::Blank => continue,
                             Line::Point(p) => self.push(chunk, p, at)?,
                             Line::Bad(why) => {

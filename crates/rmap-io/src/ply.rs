@@ -353,6 +353,7 @@ impl PlyBackend {
         let vertex = &self.vertex;
         // Without lists, x, y, z sit in fixed columns; with lists, walk the fields.
         let parser = vertex.fixed.map(|_| LineParser::with_columns(vertex.xyz));
+        let leading = parser.is_some() && vertex.xyz == [0, 1, 2];
         let mut read = 0;
         while read < n {
             let at = lines.line + 1;
@@ -366,6 +367,7 @@ impl PlyBackend {
                 ));
             };
             let parsed = match &parser {
+                _ if leading => parse_leading_xyz(line),
                 Some(p) => p.parse(line),
                 None => parse_ascii_with_lists(line, vertex),
             };
@@ -382,6 +384,18 @@ impl PlyBackend {
             self.index += 1;
         }
         Ok(())
+    }
+}
+
+/// Parse a line whose first three numbers are x, y, z: one pass with fast-float2,
+/// about twice as fast as splitting then std-parsing (the common PLY/PCD layout).
+#[inline]
+pub(crate) fn parse_leading_xyz(line: &[u8]) -> Line {
+    match crate::uos::leading_numbers::<3>(line) {
+        Ok((v, 3, _)) => Line::Point(Point3::new(v[0], v[1], v[2])),
+        Ok((_, 0, _)) => Line::Blank,
+        Ok(_) => Line::Bad("fewer than three coordinates"),
+        Err(why) => Line::Bad(why),
     }
 }
 
