@@ -252,6 +252,20 @@ impl KdTreeStore {
         root
     }
 
+    /// Adds cells known to be absent (distinct keys): one by one, or, when they are many
+    /// against the tree, by rebuilding the whole tree balanced with them.
+    fn add_fresh(&mut self, fresh: Vec<Node>) {
+        if fresh.len() * REBUILD_SHARE >= self.nodes.len() {
+            self.nodes.reserve_exact(fresh.len());
+            self.nodes.extend(fresh);
+            self.rebuild_all();
+        } else {
+            for n in fresh {
+                self.insert_absent(n.key, n.value);
+            }
+        }
+    }
+
     /// Rebuilds the whole tree balanced, in place: each range's median node is its root,
     /// so the array itself is the tree (no index indirection while building).
     fn rebuild_all(&mut self) {
@@ -331,15 +345,18 @@ impl OccupancyStore for KdTreeStore {
                 None => fresh.push(Node::leaf(key, u.apply(None))),
             }
         });
-        if fresh.len() * REBUILD_SHARE >= self.nodes.len() {
-            self.nodes.reserve_exact(fresh.len());
-            self.nodes.extend(fresh);
-            self.rebuild_all();
-        } else {
-            for n in fresh {
-                self.insert_absent(n.key, n.value);
+        self.add_fresh(fresh);
+    }
+
+    fn set_cells(&mut self, cells: &[(CellKey, f32)]) {
+        let mut fresh: Vec<Node> = Vec::new();
+        for &(key, value) in cells {
+            match self.find(key) {
+                Some(i) => self.nodes[i].value = value,
+                None => fresh.push(Node::leaf(key, value)),
             }
         }
+        self.add_fresh(fresh);
     }
 
     fn for_each_cell(&self, visit: &mut dyn FnMut(CellKey, f32)) {
@@ -490,5 +507,24 @@ mod tests {
     #[test]
     fn passes_the_conformance_suite() {
         crate::testkit::conformance(KdTreeStore::new);
+    }
+
+    #[test]
+    fn set_cells_loads_in_bulk_and_overwrites() {
+        let mut t = KdTreeStore::new();
+        t.set(CellKey::new(1, 2, 3), 9.0);
+        let cells: Vec<(CellKey, f32)> = (0..3000)
+            .map(|i| (CellKey::new(i % 10, (i / 10) % 10, i / 100), i as f32 * 0.001))
+            .collect();
+        t.set_cells(&cells);
+        assert_eq!(t.len(), 3000);
+        for (k, v) in &cells {
+            assert_eq!(t.get(*k), Some(*v));
+        }
+        // A small batch into a big tree goes in one by one.
+        t.set_cells(&[(CellKey::new(-7, 0, 0), 0.5), (CellKey::new(0, 0, 0), 0.25)]);
+        assert_eq!(t.len(), 3001);
+        assert_eq!(t.get(CellKey::new(-7, 0, 0)), Some(0.5));
+        assert_eq!(t.get(CellKey::new(0, 0, 0)), Some(0.25));
     }
 }

@@ -249,6 +249,23 @@ impl RTreeStore {
         Cuboid::new(&self.grid.cell_box(key), key, value)
     }
 
+    /// Adds grid cuboids known to be absent: one by one with the R* heuristics, or, when
+    /// they are many against the tree, by bulk-loading the tree anew with them.
+    fn add_fresh(&mut self, mut fresh: Vec<Cuboid>) {
+        if fresh.len() * REBUILD_SHARE >= self.tree.size() {
+            let old = std::mem::take(&mut self.tree);
+            let mut all: Vec<Cuboid> = Vec::with_capacity(old.size() + fresh.len());
+            all.extend(old.iter().copied());
+            drop(old);
+            all.append(&mut fresh);
+            self.tree = RTree::bulk_load_with_params(all);
+        } else {
+            for c in fresh {
+                self.tree.insert(c);
+            }
+        }
+    }
+
     fn node_bytes(node: &ParentNode<Cuboid>) -> usize {
         // rstar does not expose its node vectors' capacity, so each node is counted at its
         // length: bulk-loaded nodes are allocated to fit, nodes made by insertion may hold up
@@ -315,18 +332,24 @@ impl OccupancyStore for RTreeStore {
                 None => fresh.push(self.grid_cuboid(key, u.apply(None))),
             }
         });
-        if fresh.len() * REBUILD_SHARE >= self.tree.size() {
-            let old = std::mem::take(&mut self.tree);
-            let mut all: Vec<Cuboid> = Vec::with_capacity(old.size() + fresh.len());
-            all.extend(old.iter().copied());
-            drop(old);
-            all.append(&mut fresh);
-            self.tree = RTree::bulk_load_with_params(all);
-        } else {
-            for c in fresh {
-                self.tree.insert(c);
+        self.add_fresh(fresh);
+    }
+
+    fn set_cells(&mut self, cells: &[(CellKey, f32)]) {
+        if self.anchor == RTreeAnchor::Point {
+            for &(key, value) in cells {
+                self.set(key, value);
+            }
+            return;
+        }
+        let mut fresh: Vec<Cuboid> = Vec::new();
+        for &(key, value) in cells {
+            match self.cell_mut(key) {
+                Some(c) => c.value = value,
+                None => fresh.push(self.grid_cuboid(key, value)),
             }
         }
+        self.add_fresh(fresh);
     }
 
     /// With [`RTreeAnchor::Point`]: every endpoint in `hits` (the scan's points that add a
@@ -479,5 +502,24 @@ mod tests {
         crate::testkit::conformance(|| RTreeStore::new(grid, RTreeAnchor::Grid));
         // Through the key-based trait calls every cuboid is a grid cell, whatever the anchor.
         crate::testkit::conformance(|| RTreeStore::new(grid, RTreeAnchor::Point));
+    }
+
+    #[test]
+    fn set_cells_loads_in_bulk_and_overwrites() {
+        let mut t = RTreeStore::new(Grid::cubic(0.1).unwrap(), RTreeAnchor::Grid);
+        t.set(CellKey::new(1, 2, 3), 9.0);
+        let cells: Vec<(CellKey, f32)> = (0..3000)
+            .map(|i| (CellKey::new(i % 10, (i / 10) % 10, i / 100), i as f32 * 0.001))
+            .collect();
+        t.set_cells(&cells);
+        assert_eq!(t.len(), 3000);
+        for (k, v) in &cells {
+            assert_eq!(t.get(*k), Some(*v));
+        }
+        // A small batch into a big tree goes in one by one.
+        t.set_cells(&[(CellKey::new(-7, 0, 0), 0.5), (CellKey::new(0, 0, 0), 0.25)]);
+        assert_eq!(t.len(), 3001);
+        assert_eq!(t.get(CellKey::new(-7, 0, 0)), Some(0.5));
+        assert_eq!(t.get(CellKey::new(0, 0, 0)), Some(0.25));
     }
 }
