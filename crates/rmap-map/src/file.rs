@@ -214,7 +214,7 @@ mod tests {
     #[test]
     fn round_trip_every_structure() {
         let dir = tempfile::tempdir().unwrap();
-        let all = [Structure::Octree, Structure::Hash];
+        let all = Structure::ALL;
         for s in all {
             let m = sample(s);
             let p = dir.path().join(format!("{s}.rmap"));
@@ -231,7 +231,7 @@ mod tests {
 
     #[test]
     fn structures_write_identical_cells() {
-        let bytes: Vec<Vec<u8>> = [Structure::Octree, Structure::Hash]
+        let bytes: Vec<Vec<u8>> = Structure::ALL
             .iter()
             .map(|&s| {
                 let b = sample(s).to_bytes();

@@ -39,9 +39,11 @@ mod error;
 mod file;
 mod hash;
 mod hashing;
+mod kdtree;
 mod map;
 mod model;
 mod octree;
+mod rtree;
 mod scan;
 mod store;
 mod structure;
@@ -49,13 +51,14 @@ pub mod testkit;
 
 pub use error::{Error, Result};
 pub use hash::{BlockHash, PlainHash};
+pub use kdtree::KdTreeStore;
 pub use map::{CellCounts, OccupancyMap, RayCast, ScanStats};
 pub use model::{CellState, SensorModel, Update, logodds, probability};
 pub use octree::Octree;
-pub use structure::RTreeAnchor;
+pub use rtree::{RTreeAnchor, RTreeStore};
 pub use scan::{
     BLOCK_CELLS, BLOCK_LEVEL, BlockMask, InsertOptions, ScanUpdate, UpdateBlock,
-    compute_scan_update,
+    compute_scan_update, thread_pool,
 };
 pub use store::{CoarseKey, OccupancyStore};
 pub use structure::{MapParams, Structure};

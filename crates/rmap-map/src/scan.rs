@@ -277,6 +277,15 @@ fn ray_end(origin: &Point3, p: &Point3, opts: &InsertOptions) -> (Point3, bool) 
     }
 }
 
+/// A worker pool of `threads` threads (`None` = one per core) for
+/// [`compute_scan_update`]: run it inside `pool.install(|| ...)`.
+pub fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.unwrap_or(0))
+        .build()
+        .map_err(|e| Error::InvalidParameter { name: "threads", reason: e.to_string() })
+}
+
 /// The cells one scan updates: rays from `origin` through `points` (already in the
 /// map's frame). Errors when the origin or a point lies outside the grid extent
 /// (reporting the lowest such point index). Runs on the current rayon pool.

@@ -3,6 +3,7 @@
 use rmap_geom::Grid;
 
 use crate::model::SensorModel;
+pub use crate::rtree::RTreeAnchor;
 use crate::store::OccupancyStore;
 use crate::{Error, Result};
 
@@ -55,13 +56,14 @@ impl Structure {
     }
 
     /// An empty store of this structure for `params`.
-    pub fn create(self, _params: &MapParams) -> Result<Box<dyn OccupancyStore>> {
+    pub fn create(self, params: &MapParams) -> Result<Box<dyn OccupancyStore>> {
         Ok(match self {
             Structure::Octree => Box::new(crate::octree::Octree::new()),
             Structure::Hash => Box::new(crate::hash::BlockHash::new()),
-            // The k-d tree and R-tree backends (kdtree.rs, rtree.rs) plug in here.
-            Structure::KdTree => return Err(Error::StructureUnavailable("kdtree")),
-            Structure::RTree => return Err(Error::StructureUnavailable("rtree")),
+            Structure::KdTree => Box::new(crate::kdtree::KdTreeStore::new()),
+            Structure::RTree => {
+                Box::new(crate::rtree::RTreeStore::new(params.grid, params.rtree_anchor))
+            }
         })
     }
 }
@@ -80,16 +82,6 @@ impl std::str::FromStr for Structure {
             reason: format!("unknown structure `{s}` (octree, hash, kdtree, rtree)"),
         })
     }
-}
-
-/// Where the R-tree puts a cell's cuboid (until the R-tree backend defines it).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
-pub enum RTreeAnchor {
-    /// On the grid cell holding the point.
-    #[default]
-    Grid,
-    /// Centred on the point itself.
-    Point,
 }
 
 /// Everything a map is built with: structure, grid and sensor model.

@@ -58,7 +58,7 @@ fn octomap_scan_dat_all_structures_agree_with_octomap() {
     let Some(scans) = load("octomap/scan.dat") else { return };
     let want = octomap_cells(&scans, 0.2, None);
     assert!(want.len() > 10_000);
-    for s in [Structure::Octree, Structure::Hash] {
+    for s in Structure::ALL {
         assert_same(s.name(), &want, &rmap_cells(s, &scans, 0.2, None));
     }
 }
