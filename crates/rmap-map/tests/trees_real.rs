@@ -1,0 +1,128 @@
+//! The k-d tree and R-tree backends hold exactly the cells and log-odds of a plain map
+//! given the same scans, on real KITTI frames (the four-way agreement for these two).
+
+use std::collections::HashMap;
+use std::path::PathBuf;
+
+use rmap_geom::{CellKey, Grid, Point3};
+use rmap_map::{
+    InsertOptions, KdTreeStore, OccupancyStore, RTreeAnchor, RTreeStore, ScanUpdate, SensorModel,
+    compute_scan_update,
+};
+
+fn data_dir() -> Option<PathBuf> {
+    let dir = std::env::var_os("RMAP_DATA").map(PathBuf::from).unwrap_or_else(|| {
+        PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data"))
+    });
+    if dir.is_dir() {
+        return Some(dir);
+    }
+    assert!(std::env::var_os("CI").is_none(), "real data folder {} is missing", dir.display());
+    eprintln!("note: skipping, real data folder {} is missing (set RMAP_DATA)", dir.display());
+    None
+}
+
+/// A KITTI Velodyne frame: little-endian f32 x, y, z, reflectance per point.
+fn read_kitti(path: &std::path::Path) -> Vec<Point3> {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert_eq!(bytes.len() % 16, 0, "{}: not whole records", path.display());
+    bytes
+        .chunks_exact(16)
+        .map(|r| {
+            let f = |i: usize| f64::from(f32::from_le_bytes([r[i], r[i + 1], r[i + 2], r[i + 3]]));
+            Point3::new(f(0), f(4), f(8))
+        })
+        .collect()
+}
+
+/// Three consecutive KITTI frames (no poses shipped: all from the origin, so the later ones
+/// mostly revisit known cells), rays cut at 10 m to keep the test quick.
+fn scans(data: &std::path::Path, grid: &Grid) -> Vec<ScanUpdate> {
+    let options = InsertOptions { max_range: Some(10.0), ..InsertOptions::default() };
+    (0..3)
+        .map(|i| {
+            let points = read_kitti(&data.join(format!("lidar/kitti_velodyne_00000{i}.bin")));
+            compute_scan_update(grid, &Point3::origin(), &points, &options).unwrap()
+        })
+        .collect()
+}
+
+fn sorted_cells(store: &dyn OccupancyStore) -> Vec<(CellKey, f32)> {
+    let mut cells = Vec::with_capacity(store.len());
+    store.for_each_cell(&mut |k, v| cells.push((k, v)));
+    cells.sort_unstable_by_key(|c| c.0);
+    cells
+}
+
+/// The plain reference: a hash map, one update per cell per scan.
+fn reference(scans: &[ScanUpdate], model: &SensorModel) -> Vec<(CellKey, f32)> {
+    let (hit, miss) = (model.hit(), model.miss());
+    let mut map: HashMap<CellKey, f32> = HashMap::new();
+    for s in scans {
+        s.for_each(|k, occupied| {
+            let u = if occupied { &hit } else { &miss };
+            let old = map.get(&k).copied();
+            map.insert(k, u.apply(old));
+        });
+    }
+    let mut cells: Vec<_> = map.into_iter().collect();
+    cells.sort_unstable_by_key(|c| c.0);
+    cells
+}
+
+fn assert_same(name: &str, got: &[(CellKey, f32)], want: &[(CellKey, f32)]) {
+    assert_eq!(got.len(), want.len(), "{name}: cell count");
+    for (g, w) in got.iter().zip(want) {
+        assert_eq!(g.0, w.0, "{name}: cell");
+        assert_eq!(g.1.to_bits(), w.1.to_bits(), "{name}: log-odds of {:?}", g.0);
+    }
+}
+
+#[test]
+fn kdtree_and_rtree_agree_with_a_plain_map_on_three_kitti_frames() {
+    let Some(data) = data_dir() else { return };
+    let grid = Grid::cubic(0.1).unwrap();
+    let model = SensorModel::default();
+    let scans = scans(&data, &grid);
+    let want = reference(&scans, &model);
+    let (hit, miss) = (model.hit(), model.miss());
+
+    let mut kd = KdTreeStore::new();
+    let mut rt = RTreeStore::new(grid, RTreeAnchor::Grid);
+    for s in &scans {
+        kd.apply_scan(s, &hit, &miss);
+        rt.apply_scan(s, &hit, &miss);
+    }
+    assert_same("kdtree", &sorted_cells(&kd), &want);
+    assert_same("rtree", &sorted_cells(&rt), &want);
+    // Point lookups agree with the listing, including unknown cells.
+    for (k, v) in want.iter().step_by(9973) {
+        assert_eq!(kd.get(*k), Some(*v));
+        assert_eq!(rt.get(*k), Some(*v));
+        let unknown = CellKey::new(k.x, k.y, k.z + 100_000);
+        assert_eq!(kd.get(unknown), None);
+        assert_eq!(rt.get(unknown), None);
+    }
+    // Capacity-based memory covers at least the cells themselves.
+    assert!(kd.memory_bytes() >= want.len() * 24);
+    assert!(rt.memory_bytes() >= want.len() * 64);
+}
+
+#[test]
+fn kdtree_cell_by_cell_insertion_agrees_and_stays_balanced() {
+    // The per-cell path (no batch rebuild): scapegoat rebalancing on real ray order.
+    let Some(data) = data_dir() else { return };
+    let grid = Grid::cubic(0.1).unwrap();
+    let model = SensorModel::default();
+    let scans = scans(&data, &grid);
+    let want = reference(&scans[..1], &model);
+    let (hit, miss) = (model.hit(), model.miss());
+    let mut kd = KdTreeStore::new();
+    scans[0].for_each(|k, occupied| {
+        kd.update(k, if occupied { &hit } else { &miss });
+    });
+    assert_same("kdtree per cell", &sorted_cells(&kd), &want);
+    // log_{4/3}(n) + 1 bounds the height of a scapegoat tree with α = 3/4.
+    let bound = ((want.len() as f64).ln() / (4.0f64 / 3.0).ln()).floor() as usize + 1;
+    assert!(kd.height() <= bound, "height {} > {bound}", kd.height());
+}
