@@ -1,4 +1,139 @@
 //! CLI tests of `rmap query`.
 
-#[allow(unused_imports)]
 use crate::util::*;
+
+/// A map of one wall of hits at x = 2.05 seen from (0.05, 0.05, 0.05), 0.1 m cells.
+fn wall_map(dir: &TestDir) -> String {
+    let mut text = String::new();
+    for y in 0..10 {
+        for z in 0..5 {
+            text.push_str(&format!("2.05 {} {}\n", 0.05 + 0.1 * y as f64, 0.05 + 0.1 * z as f64));
+        }
+    }
+    let scan = dir.create("wall.xyz", text);
+    let map = dir.join("wall.rmap");
+    ok(&rmap(&[
+        "insert",
+        scan.to_str().unwrap(),
+        "--origin",
+        "0.05,0.05,0.05",
+        "--out",
+        map.to_str().unwrap(),
+    ]));
+    map.to_str().unwrap().to_owned()
+}
+
+#[test]
+fn points_report_state_and_probability() {
+    let dir = TestDir::new();
+    let m = wall_map(&dir);
+    let out = ok(&rmap(&[
+        "query",
+        &m,
+        "--at",
+        "2.05,0.35,0.15",
+        "--at",
+        "1.0,0.05,0.05",
+        "--at",
+        "-5,0,0",
+    ]));
+    eqnice(
+        "x,y,z,state,probability,log_odds\n\
+         2.05,0.35,0.15,occupied,0.69999999724559,0.84729785\n\
+         1,0.05,0.05,free,0.40000000284949333,-0.4054651\n\
+         -5,0,0,unknown,,\n",
+        &out,
+    );
+    // The same from a point file, as JSON.
+    let pts = dir.create("q.xyz", "2.05 0.35 0.15\n");
+    let j = ok(&rmap(&["query", &m, "--points", pts.to_str().unwrap(), "--format", "json"]));
+    let v: serde_json::Value = serde_json::from_str(&j).unwrap();
+    assert_eq!(v["rows"][0]["state"], "occupied");
+}
+
+#[test]
+fn ray_finds_the_first_occupied_cell() {
+    let dir = TestDir::new();
+    let m = wall_map(&dir);
+    let out = ok(&rmap(&["query", &m, "--ray", "0.05,0.05,0.05,1,0,0"]));
+    let row = out.lines().nth(1).unwrap();
+    let f: Vec<&str> = row.split(',').collect();
+    assert_eq!((f[0], f[5]), ("occupied", "occupied"), "{row}");
+    let num = |i: usize| f[i].parse::<f64>().unwrap();
+    assert!(
+        (num(1) - 2.05).abs() < 1e-9 && (num(2) - 0.05).abs() < 1e-9 && (num(4) - 2.0).abs() < 1e-9,
+        "{row}"
+    );
+    // Along y the ray meets unknown space first, or nothing when unknown is ignored.
+    let out = ok(&rmap(&["query", &m, "--ray", "0.05,0.05,0.05,0,-1,0"]));
+    assert!(out.lines().nth(1).unwrap().starts_with("unknown,"), "{out}");
+    let out = ok(&rmap(&[
+        "query",
+        &m,
+        "--ray",
+        "0.05,0.05,0.05,0,-1,0",
+        "--ignore-unknown",
+        "--max-range",
+        "50",
+    ]));
+    assert!(out.lines().nth(1).unwrap().starts_with("none,"), "{out}");
+}
+
+#[test]
+fn box_lists_cells_and_counts_by_state() {
+    let dir = TestDir::new();
+    let m = wall_map(&dir);
+    let o = rmap(&["query", &m, "--box", "1.95,0,0,2.1,0.25,0.05", "--format", "json"]);
+    let v: serde_json::Value = serde_json::from_str(&ok(&o)).unwrap();
+    // Cells x 19..=21, y 0..=2, z 0: x = 20 is the wall, x = 19 free, x = 21 unknown.
+    assert_eq!(v["counts"]["occupied"], 3);
+    assert_eq!(v["counts"]["free"], 3);
+    assert_eq!(v["counts"]["unknown"], 3);
+    assert_eq!(v["rows"].as_array().unwrap().len(), 6);
+}
+
+#[test]
+fn coarse_depths_aggregate_occupied_cells() {
+    let dir = TestDir::new();
+    let m = wall_map(&dir);
+    let finest = ok(&rmap(&["query", &m, "--depth", "21"]));
+    assert_eq!(finest.lines().count() - 1, 50);
+    let coarse = ok(&rmap(&["query", &m, "--depth", "19"]));
+    let n = coarse.lines().count() - 1;
+    assert!(n > 0 && n < 50, "{coarse}");
+    assert!(coarse.lines().nth(1).unwrap().contains(",0.4,0.4,0.4,"), "{coarse}");
+    let root = ok(&rmap(&["query", &m, "--depth", "0"]));
+    assert_eq!(root.lines().count(), 2);
+}
+
+#[test]
+fn bad_maps_and_flags() {
+    let dir = TestDir::new();
+    let m = wall_map(&dir);
+    fails(&rmap(&["query", &m, "--depth", "22"]), 2, &["--depth"]);
+    fails(&rmap(&["query", &m]), 2, &[]);
+    fails(&rmap(&["query", &m, "--at", "1,2"]), 2, &["3"]);
+    fails(
+        &rmap(&["query", dir.join("missing.rmap").to_str().unwrap(), "--at", "0,0,0"]),
+        1,
+        &["missing.rmap"],
+    );
+    let not_map = dir.create("x.rmap", "hello");
+    fails(
+        &rmap(&["query", not_map.to_str().unwrap(), "--at", "0,0,0"]),
+        1,
+        &["x.rmap", "bad magic"],
+    );
+    let bytes = std::fs::read(&m).unwrap();
+    let cut = dir.create("cut.rmap", &bytes[..bytes.len() - 3]);
+    fails(&rmap(&["query", cut.to_str().unwrap(), "--at", "0,0,0"]), 1, &["cut.rmap", "truncated"]);
+    fails(&rmap(&["query", &m, "--at", "0,0,1e9"]), 1, &["outside the grid extent"]);
+    // --out is written whole or not at all.
+    let out = dir.join("q.csv");
+    fails(
+        &rmap(&["query", cut.to_str().unwrap(), "--at", "0,0,0", "--out", out.to_str().unwrap()]),
+        1,
+        &[],
+    );
+    assert!(!out.exists());
+}

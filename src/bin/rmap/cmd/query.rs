@@ -1,12 +1,255 @@
-//! `rmap query` (not built yet).
+//! `rmap query MAP`: ask an occupancy map about points, a box, a ray or a coarse level.
 
+use std::io::Write;
+use std::path::PathBuf;
 use std::process::ExitCode;
+
+use anyhow::Context;
+use rmap_geom::{Aabb3, CellKey, KEY_BITS, Point3, Vector3};
+use rmap_io::{AtomicFile, Reader};
+use rmap_map::{CellState, OccupancyMap, RayCast, probability};
+use serde_json::{Value as Json, json};
+
+use super::common::{InputArgs, parse_floats, parse_vec3};
+use crate::usage;
+
+/// Output format of `rmap query`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum OutFormat {
+    /// Comma-separated values with a header line.
+    Csv,
+    /// One JSON document.
+    Json,
+}
 
 /// Arguments of `rmap query`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+#[command(group(clap::ArgGroup::new("what").required(true).multiple(false)
+    .args(["at", "points", "box_", "ray", "depth"])))]
+pub struct Args {
+    /// The map file (`rmap insert --out`).
+    #[arg(value_name = "MAP")]
+    pub map: PathBuf,
+    /// Points `x,y,z` to look up (repeatable): state and probability of each one's cell.
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub at: Vec<[f64; 3]>,
+    /// A point-cloud file whose points to look up.
+    #[arg(long, value_name = "FILE")]
+    pub points: Option<PathBuf>,
+    #[command(flatten)]
+    pub input: InputArgs,
+    /// A box `x0,y0,z0,x1,y1,z1`: the known cells inside it and the counts by state.
+    #[arg(long = "box", value_name = "X0,Y0,Z0,X1,Y1,Z1", value_parser = parse_box, allow_hyphen_values = true)]
+    pub box_: Option<Aabb3>,
+    /// A ray `ox,oy,oz,dx,dy,dz`: the first occupied cell it hits (OctoMap's castRay).
+    #[arg(long, value_name = "OX,OY,OZ,DX,DY,DZ", value_parser = parse_ray, allow_hyphen_values = true)]
+    pub ray: Option<(Point3, Vector3)>,
+    /// Ray only: stop after this many metres.
+    #[arg(long, value_name = "METRES", requires = "ray")]
+    pub max_range: Option<f64>,
+    /// Ray only: pass through unknown cells (by default an unknown cell stops the ray).
+    #[arg(long, requires = "ray")]
+    pub ignore_unknown: bool,
+    /// All occupied cells at octree depth D (0 = root … 21 = finest); blocks of
+    /// 2^(21−D) cells per axis holding the maximum of their cells.
+    #[arg(long, value_name = "D")]
+    pub depth: Option<u32>,
+    /// Output format.
+    #[arg(long, value_enum, default_value = "csv")]
+    pub format: OutFormat,
+    /// Write here instead of stdout (atomically).
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+}
 
-/// Not built yet: fails with a clear message.
-pub fn run(_args: Args) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`rmap query` is not built yet")
+fn parse_box(s: &str) -> Result<Aabb3, String> {
+    let v = parse_floats(s, 6)?;
+    let b = Aabb3::new(Point3::new(v[0], v[1], v[2]), Point3::new(v[3], v[4], v[5]));
+    if b.is_empty() {
+        return Err("the box's first corner must not exceed its second".into());
+    }
+    Ok(b)
+}
+
+fn parse_ray(s: &str) -> Result<(Point3, Vector3), String> {
+    let v = parse_floats(s, 6)?;
+    let d = Vector3::new(v[3], v[4], v[5]);
+    if d.norm() == 0.0 {
+        return Err("the ray's direction must not be zero".into());
+    }
+    Ok((Point3::new(v[0], v[1], v[2]), d))
+}
+
+/// A table to print: header, rows of already formatted fields, and a JSON form.
+struct Table {
+    header: Vec<&'static str>,
+    rows: Vec<Vec<String>>,
+    extra: Option<(&'static str, Json)>,
+}
+
+impl Table {
+    fn csv(&self) -> String {
+        let mut s = self.header.join(",");
+        s.push('\n');
+        for r in &self.rows {
+            s.push_str(&r.join(","));
+            s.push('\n');
+        }
+        s
+    }
+
+    fn json(&self) -> String {
+        let rows: Vec<Json> = self
+            .rows
+            .iter()
+            .map(|r| {
+                let obj: serde_json::Map<String, Json> = self
+                    .header
+                    .iter()
+                    .zip(r)
+                    .map(|(h, v)| {
+                        let j = match v.parse::<f64>() {
+                            _ if v.is_empty() => Json::Null,
+                            Ok(x) if x.is_finite() => json!(x),
+                            _ => Json::String(v.clone()),
+                        };
+                        (h.to_string(), j)
+                    })
+                    .collect();
+                Json::Object(obj)
+            })
+            .collect();
+        let mut doc = serde_json::Map::new();
+        doc.insert("rows".into(), Json::Array(rows));
+        if let Some((k, v)) = &self.extra {
+            doc.insert(k.to_string(), v.clone());
+        }
+        let mut s = Json::Object(doc).to_string();
+        s.push('\n');
+        s
+    }
+}
+
+fn state_fields(map: &OccupancyMap, l: Option<f32>) -> [String; 3] {
+    let state = map.state(l);
+    match l {
+        Some(l) => [state.to_string(), probability(l).to_string(), l.to_string()],
+        None => [state.to_string(), String::new(), String::new()],
+    }
+}
+
+fn cell_row(map: &OccupancyMap, k: CellKey, l: Option<f32>) -> Vec<String> {
+    let c = map.params().grid.center(k);
+    let mut r = vec![c.x.to_string(), c.y.to_string(), c.z.to_string()];
+    r.extend(state_fields(map, l));
+    r
+}
+
+/// Run `rmap query`.
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    if let Some(d) = args.depth
+        && d > KEY_BITS
+    {
+        usage!("--depth {d}: must be 0..={KEY_BITS}");
+    }
+    if let Some(r) = args.max_range
+        && !(r.is_finite() && r > 0.0)
+    {
+        usage!("--max-range {r}: must be a positive finite number of metres");
+    }
+    let map = OccupancyMap::load(&args.map)?;
+    let table = if !args.at.is_empty() || args.points.is_some() {
+        let mut pts: Vec<Point3> = args.at.iter().map(|&p| Point3::from(p)).collect();
+        if let Some(path) = &args.points {
+            let mut reader = Reader::from_path(path, &args.input.read_options())?;
+            let mut chunk = rmap_io::Chunk::default();
+            while reader.read_chunk(&mut chunk)? {
+                pts.append(&mut chunk.points);
+            }
+        }
+        let mut rows = Vec::with_capacity(pts.len());
+        for p in pts {
+            let l = map
+                .log_odds_at(&p)
+                .with_context(|| format!("point ({}, {}, {})", p.x, p.y, p.z))?;
+            let mut r = vec![p.x.to_string(), p.y.to_string(), p.z.to_string()];
+            r.extend(state_fields(&map, l));
+            rows.push(r);
+        }
+        Table { header: vec!["x", "y", "z", "state", "probability", "log_odds"], rows, extra: None }
+    } else if let Some(b) = &args.box_ {
+        let cells = map.cells_in_box(b).context("--box")?;
+        let (lo, hi) = (map.key(&b.min)?, map.key(&b.max)?);
+        let total: u128 = (0..3).map(|a| (hi.axis(a) - lo.axis(a) + 1) as u128).product();
+        let occupied = cells.iter().filter(|c| map.state(Some(c.1)) == CellState::Occupied).count();
+        let free = cells.len() - occupied;
+        let unknown = total - cells.len() as u128;
+        let rows = cells.iter().map(|&(k, l)| cell_row(&map, k, Some(l))).collect();
+        eprintln!("rmap: box: {occupied} occupied, {free} free, {unknown} unknown cells");
+        Table {
+            header: vec!["x", "y", "z", "state", "probability", "log_odds"],
+            rows,
+            extra: Some((
+                "counts",
+                json!({"occupied": occupied, "free": free, "unknown": u64::try_from(unknown).unwrap_or(u64::MAX)}),
+            )),
+        }
+    } else if let Some((o, d)) = &args.ray {
+        let hit = map.cast_ray(o, d, args.max_range, args.ignore_unknown).context("--ray")?;
+        let header = vec!["hit", "x", "y", "z", "distance", "state", "probability", "log_odds"];
+        let row = match hit {
+            RayCast::Occupied(k, dist) | RayCast::Unknown(k, dist) => {
+                let l = map.store().get(k);
+                let c = map.params().grid.center(k);
+                let what =
+                    if matches!(hit, RayCast::Occupied(..)) { "occupied" } else { "unknown" };
+                let mut r =
+                    vec![what.to_string(), c.x.to_string(), c.y.to_string(), c.z.to_string()];
+                r.push(dist.to_string());
+                r.extend(state_fields(&map, l));
+                r
+            }
+            RayCast::Nothing => {
+                let mut r = vec!["none".to_string()];
+                r.extend(std::iter::repeat_n(String::new(), 7));
+                r
+            }
+        };
+        Table { header, rows: vec![row], extra: None }
+    } else {
+        let depth = args.depth.unwrap_or(KEY_BITS);
+        let level = KEY_BITS - depth;
+        let grid = map.params().grid;
+        let threshold = map.params().model.threshold_log();
+        let rows = map
+            .coarse_cells(level)
+            .into_iter()
+            .filter(|(_, l)| *l >= threshold)
+            .map(|(k, l)| {
+                // Centre (k + n/2)·size and edge n·size: the finest level's formulas.
+                let n = (1u64 << level) as f64;
+                let size = grid.cell_size();
+                let mut r: Vec<String> = (0..3)
+                    .map(|a| ((k.min.axis(a) as f64 + n / 2.0) * size[a]).to_string())
+                    .collect();
+                r.extend((0..3).map(|a| (n * size[a]).to_string()));
+                r.extend([probability(l).to_string(), l.to_string()]);
+                r
+            })
+            .collect();
+        Table {
+            header: vec!["x", "y", "z", "size_x", "size_y", "size_z", "probability", "log_odds"],
+            rows,
+            extra: Some(("depth", json!(depth))),
+        }
+    };
+    let text = match args.format {
+        OutFormat::Csv => table.csv(),
+        OutFormat::Json => table.json(),
+    };
+    let target = args.out.unwrap_or_else(|| PathBuf::from("-"));
+    let mut f = AtomicFile::create(&target)?;
+    f.write_all(text.as_bytes()).with_context(|| target.display().to_string())?;
+    f.commit()?;
+    Ok(ExitCode::SUCCESS)
 }
