@@ -6,8 +6,8 @@ use std::path::PathBuf;
 
 use rmap_geom::{CellKey, Grid, Point3};
 use rmap_map::{
-    InsertOptions, KdTreeStore, OccupancyStore, RTreeAnchor, RTreeStore, ScanUpdate, SensorModel,
-    compute_scan_update,
+    BlockHash, InsertOptions, KdTreeStore, MapParams, OccupancyMap, OccupancyStore, Octree,
+    RTreeAnchor, RTreeStore, ScanUpdate, SensorModel, Structure, compute_scan_update,
 };
 
 fn data_dir() -> Option<PathBuf> {
@@ -95,6 +95,15 @@ fn kdtree_and_rtree_agree_with_a_plain_map_on_three_kitti_frames() {
     }
     assert_same("kdtree", &sorted_cells(&kd), &want);
     assert_same("rtree", &sorted_cells(&rt), &want);
+    // ...and so the same as the octree and the hash table.
+    let mut octree = Octree::new();
+    let mut hash = BlockHash::new();
+    for s in &scans {
+        octree.apply_scan(s, &hit, &miss);
+        hash.apply_scan(s, &hit, &miss);
+    }
+    assert_same("octree", &sorted_cells(&octree), &want);
+    assert_same("hash", &sorted_cells(&hash), &want);
     // Point lookups agree with the listing, including unknown cells.
     for (k, v) in want.iter().step_by(9973) {
         assert_eq!(kd.get(*k), Some(*v));
@@ -125,4 +134,70 @@ fn kdtree_cell_by_cell_insertion_agrees_and_stays_balanced() {
     // log_{4/3}(n) + 1 bounds the height of a scapegoat tree with α = 3/4.
     let bound = ((want.len() as f64).ln() / (4.0f64 / 3.0).ln()).floor() as usize + 1;
     assert!(kd.height() <= bound, "height {} > {bound}", kd.height());
+}
+
+#[test]
+fn point_anchored_rtree_covers_every_hit_with_disjoint_cuboids() {
+    // The thesis's RMAP grid on a real frame: cuboids centred on points, an overlapping
+    // cuboid updating the stored one instead of being added.
+    // Point-anchored cuboids go in one by one (R* insertion): keep the range short.
+    const RANGE: f64 = 4.0;
+    let Some(data) = data_dir() else { return };
+    let points = read_kitti(&data.join("lidar/kitti_velodyne_000000.bin"));
+    let grid = Grid::cubic(0.1).unwrap();
+    let params =
+        MapParams { rtree_anchor: RTreeAnchor::Point, ..MapParams::new(Structure::RTree, grid) };
+    let mut map = OccupancyMap::new(params).unwrap();
+    let options = InsertOptions { max_range: Some(RANGE), ..InsertOptions::default() };
+    map.insert_scan(&Point3::origin(), &points, &options).unwrap();
+
+    // The map's cells carry no cuboid positions: feed a second store the same way and index
+    // its cuboids by the cell of their centre (unique, since stored cuboids never overlap).
+    let scan = compute_scan_update(&grid, &Point3::origin(), &points, &options).unwrap();
+    let hits: Vec<Point3> = points.iter().filter(|p| p.coords.norm() <= RANGE).copied().collect();
+    let model = SensorModel::default();
+    let mut rt = RTreeStore::new(grid, RTreeAnchor::Point);
+    rt.apply_scan_hits(&scan, &hits, &model.hit(), &model.miss());
+    assert_eq!(rt.len(), map.cells_sorted().len(), "the map went through the same path");
+
+    let cuboids = rt.cuboids();
+    let mut by_cell: HashMap<CellKey, (Point3, Point3)> = HashMap::new();
+    for (lo, hi, _) in &cuboids {
+        let centre = Point3::from((lo.coords + hi.coords) / 2.0);
+        let previous = by_cell.insert(grid.key(&centre).unwrap(), (*lo, *hi));
+        assert!(previous.is_none(), "two cuboid centres in one cell");
+    }
+    let overlaps = |a: &(Point3, Point3), b: &(Point3, Point3)| {
+        (0..3).all(|i| a.1[i].min(b.1[i]) - a.0[i].max(b.0[i]) > 1e-9)
+    };
+    let neighbours = |k: CellKey| {
+        let mut v = Vec::with_capacity(27);
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    v.push(CellKey::new(k.x + dx, k.y + dy, k.z + dz));
+                }
+            }
+        }
+        v
+    };
+    // No two stored cuboids overlap.
+    for (k, c) in &by_cell {
+        for n in neighbours(*k) {
+            if n != *k {
+                if let Some(d) = by_cell.get(&n) {
+                    assert!(!overlaps(c, d), "cuboids at {k:?} and {n:?} overlap");
+                }
+            }
+        }
+    }
+    // Every hit's cuboid overlaps a stored one (it was absorbed or added).
+    for p in hits.iter().step_by(7) {
+        let own = (p - rmap_geom::Vector3::repeat(0.05), p + rmap_geom::Vector3::repeat(0.05));
+        let k = grid.key(p).unwrap();
+        assert!(
+            neighbours(k).iter().any(|n| by_cell.get(n).is_some_and(|c| overlaps(&own, c))),
+            "hit {p:?} has no cuboid"
+        );
+    }
 }
