@@ -67,4 +67,30 @@ proptest! {
             prop_assert!(rect.bounds.min.x == 2.0 && rect.bounds.max.x == 2.0);
         }
     }
+
+    #[test]
+    fn planar_density_rects_hold_their_points(pts in cloud(), eps in 0.0f64..0.999, tilt in -1.0f64..1.0) {
+        // The cloud flattened onto the plane z = tilt·x + 1.
+        let flat: Vec<Point3> = pts.iter().map(|p| Point3::new(p.x, p.y, tilt * p.x + 1.0)).collect();
+        let plane = Plane::from_point_normal(&Point3::new(0.0, 0.0, 1.0), &rmap_geom::Vector3::new(-tilt, 0.0, 1.0)).unwrap();
+        let a = approximate_planar_points(&flat, &plane, eps, 0.0, 3).unwrap();
+        let in_rects: usize = a.rects.iter().map(|r| r.points).sum();
+        prop_assert_eq!(in_rects + a.undefined.len(), flat.len());
+        for r in &a.rects {
+            prop_assert_eq!(r.source, 3);
+            prop_assert_eq!(r.axis, 2);
+            for c in &r.corners {
+                prop_assert!((c.z - (tilt * c.x + 1.0)).abs() < 1e-9);
+            }
+        }
+        // In the projection (x, y) every point is in a rectangle or undefined
+        // (3D bounds come from lifted corners, which may differ by an ulp).
+        for p in &flat {
+            let inside = a.rects.iter().any(|r| {
+                let (lo, hi) = (r.corners[0], r.corners[2]);
+                p.x >= lo.x && p.x <= hi.x && p.y >= lo.y && p.y <= hi.y
+            });
+            prop_assert!(inside || a.undefined.iter().any(|u| u.x == p.x && u.y == p.y));
+        }
+    }
 }
