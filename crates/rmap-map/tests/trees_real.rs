@@ -184,10 +184,8 @@ fn point_anchored_rtree_covers_every_hit_with_disjoint_cuboids() {
     // No two stored cuboids overlap.
     for (k, c) in &by_cell {
         for n in neighbours(*k) {
-            if n != *k {
-                if let Some(d) = by_cell.get(&n) {
-                    assert!(!overlaps(c, d), "cuboids at {k:?} and {n:?} overlap");
-                }
+            if let Some(d) = by_cell.get(&n).filter(|_| n != *k) {
+                assert!(!overlaps(c, d), "cuboids at {k:?} and {n:?} overlap");
             }
         }
     }
