@@ -1,4 +1,370 @@
-//! CLI tests of `rmap compare`.
+//! CLI tests of `rmap compare` and `rmap simulate` (kept small: seconds).
+
+use std::collections::BTreeSet;
 
 #[allow(unused_imports)]
 use crate::util::*;
+
+const COLUMNS: &str =
+    "experiment,workload,input,structure,points,extent,resolution,epsilon,metric,unit,repeat,value";
+const STRUCTURES: [&str; 4] = ["octree", "hash", "kdtree", "rtree"];
+const TIMINGS: [&str; 6] =
+    ["insert_s", "insert_per_scan_s", "lookup_s", "visit_s", "approx_s", "rtree_s"];
+
+/// A tiny run: two urban scans of a coarse sensor, a 2000-point random cube, one ε.
+fn tiny(out: &str, repeat: &str) -> Vec<String> {
+    [
+        "compare",
+        "--workload",
+        "urban,random",
+        "--scans",
+        "2",
+        "--beams",
+        "8",
+        "--step",
+        "6",
+        "--range",
+        "30",
+        "--res",
+        "0.5,1",
+        "--points",
+        "1500,3000",
+        "--cube",
+        "40",
+        "--random-res",
+        "0.5",
+        "--epsilon",
+        "0.5,0.9",
+        "--repeat",
+        repeat,
+        "--seed",
+        "7",
+        "--out",
+        out,
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect()
+}
+
+fn run(args: &[String]) -> String {
+    let a: Vec<&str> = args.iter().map(String::as_str).collect();
+    ok(&rmap(&a))
+}
+
+fn table(text: &str) -> Vec<Vec<String>> {
+    text.lines().map(|l| l.split(',').map(str::to_owned).collect()).collect()
+}
+
+#[test]
+fn csv_schema_every_structure_and_repeat() {
+    let d = TestDir::new();
+    let out = d.join("o").to_string_lossy().into_owned();
+    let mut args = tiny(&out, "2");
+    args.push("--no-plots".into());
+    run(&args);
+    let csv = std::fs::read_to_string(d.join("o/results.csv")).unwrap();
+    let rows = table(&csv);
+    assert_eq!(csv.lines().next().unwrap(), COLUMNS, "column names and order");
+    assert!(rows.iter().all(|r| r.len() == 12), "every row has 12 fields");
+    for wl in ["urban", "random"] {
+        let got: BTreeSet<&str> = rows
+            .iter()
+            .filter(|r| r[0] == "occupancy" && r[1] == wl)
+            .map(|r| r[3].as_str())
+            .collect();
+        for s in STRUCTURES {
+            assert!(got.contains(s), "{s} missing from the {wl} rows: {got:?}");
+        }
+    }
+    // Both random sizes, both urban resolutions, both ε, the grid beside approx3d.
+    let col = |i: usize, f: &dyn Fn(&Vec<String>) -> bool| -> BTreeSet<String> {
+        rows.iter().skip(1).filter(|r| f(r)).map(|r| r[i].clone()).collect()
+    };
+    assert_eq!(col(4, &|r| r[1] == "random"), ["1500", "3000"].map(String::from).into());
+    assert_eq!(
+        col(6, &|r| r[1] == "urban" && r[0] == "occupancy"),
+        ["0.5", "1"].map(String::from).into()
+    );
+    assert_eq!(
+        col(7, &|r| r[0] == "approx3d" && r[3] == "approx3d"),
+        ["0.5", "0.9"].map(String::from).into()
+    );
+    assert!(
+        rows.iter().any(|r| r[0] == "approx3d" && r[3] == "grid-rtree" && r[8] == "rectangles")
+    );
+    assert_eq!(col(10, &|_| true), ["1", "2"].map(String::from).into(), "repeats numbered 1..=2");
+    // Every structure visits as many occupied cells as it reports, and all hold the same cells.
+    for wl in ["urban", "random"] {
+        let cells: BTreeSet<String> = rows
+            .iter()
+            .filter(|r| {
+                r[0] == "occupancy"
+                    && r[1] == wl
+                    && r[8] == "cells"
+                    && r[6] == "0.5"
+                    && r[4] != "1500"
+            })
+            .map(|r| r[11].clone())
+            .collect();
+        assert_eq!(
+            cells.len(),
+            1,
+            "{wl}: the four structures disagree on the cell count: {cells:?}"
+        );
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("o/summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["seed"], 7);
+    assert_eq!(summary["repeat"], 2);
+    let series = summary["series"].as_array().unwrap();
+    assert!(
+        series
+            .iter()
+            .all(|s| s["values"].as_array().unwrap().len() == 2 && s["median"].is_number())
+    );
+    let report = std::fs::read_to_string(d.join("o/report.md")).unwrap();
+    assert!(report.contains("seed: 7") && report.contains("machine:"));
+}
+
+#[test]
+fn same_seed_same_rows_except_timings() {
+    let d = TestDir::new();
+    let strip = |dir: &str| -> Vec<String> {
+        let csv = std::fs::read_to_string(d.join(dir).join("results.csv")).unwrap();
+        csv.lines()
+            .map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                let timing = TIMINGS.contains(&f[8]) || f[8] == "heap_bytes";
+                if timing { f[..11].join(",") } else { l.to_owned() }
+            })
+            .collect()
+    };
+    for dir in ["a", "b"] {
+        let mut args = tiny(&d.join(dir).to_string_lossy(), "1");
+        args.extend(["--no-plots".into(), "--no-approx".into()]);
+        run(&args);
+    }
+    let (a, b) = (strip("a"), strip("b"));
+    assert!(a.len() > 50);
+    eqnice(&a.join("\n"), &b.join("\n"));
+    // Another seed moves the random points and the city: the cell counts change.
+    let mut args: Vec<String> = tiny(&d.join("c").to_string_lossy(), "1");
+    let seed = args.iter().position(|a| a == "--seed").unwrap();
+    args[seed + 1] = "8".into();
+    args.extend(["--no-plots".into(), "--no-approx".into()]);
+    run(&args);
+    assert_ne!(a, strip("c"));
+}
+
+#[test]
+fn plots_are_written_as_svg_and_png() {
+    let d = TestDir::new();
+    let out = d.join("o").to_string_lossy().into_owned();
+    let args = tiny(&out, "1");
+    let o = rmap(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let err = stderr(&o);
+    ok(&o);
+    if err.contains("plots skipped") {
+        eprintln!("note: no font on this machine: plot files not checked");
+        return;
+    }
+    let plots: Vec<String> = std::fs::read_dir(d.join("o/plots"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    for stem in ["random_points_cube40_res0.5", "urban_resolution", "urban_approx3d"] {
+        for ext in ["svg", "png"] {
+            let f = format!("{stem}.{ext}");
+            assert!(plots.contains(&f), "{f} missing: {plots:?}");
+            assert!(std::fs::metadata(d.join("o/plots").join(&f)).unwrap().len() > 1000);
+        }
+        let report = std::fs::read_to_string(d.join("o/report.md")).unwrap();
+        assert!(report.contains(&format!("plots/{stem}.svg")), "report embeds {stem}");
+    }
+    assert!(!plots.iter().any(|p| p.contains(".tmp")), "no temporary files left: {plots:?}");
+}
+
+#[test]
+fn real_inputs_appear_per_file_and_in_total() {
+    let d = TestDir::new();
+    // Two small generated clouds (a wall and a floor), as XYZ text.
+    let mut wall = String::new();
+    let mut floor = String::new();
+    for i in 0..40 {
+        for j in 0..30 {
+            wall.push_str(&format!("{} 5.0 {}\n", i as f64 * 0.1, j as f64 * 0.1));
+            floor.push_str(&format!("{} {} 0.0\n", i as f64 * 0.1, j as f64 * 0.1));
+        }
+    }
+    let a = d.create("wall.xyz", wall);
+    let b = d.create("floor.xyz", floor);
+    let out = d.join("o");
+    ok(&rmap(&[
+        "compare",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--res",
+        "0.2,0.4",
+        "--repeat",
+        "1",
+        "--epsilon",
+        "0.9",
+        "--no-plots",
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    let rows = table(&csv);
+    for s in STRUCTURES {
+        for input in ["wall.xyz", "floor.xyz", "all"] {
+            assert!(
+                rows.iter()
+                    .any(|r| r[1] == "real" && r[2] == input && r[3] == s && r[8] == "insert_s"),
+                "no insert_s row for {s} on {input}"
+            );
+        }
+        let pts: Vec<&str> = rows
+            .iter()
+            .filter(|r| r[3] == s && r[2] == "wall.xyz")
+            .map(|r| r[4].as_str())
+            .collect();
+        assert!(pts.iter().all(|p| *p == "1200"), "wall has 1200 points: {pts:?}");
+        // Every point of the clouds is an endpoint: lookups find them all occupied.
+        let found: Vec<&str> = rows
+            .iter()
+            .filter(|r| r[3] == s && r[2] == "all" && r[8] == "lookups_occupied")
+            .map(|r| r[11].as_str())
+            .collect();
+        assert!(found.iter().all(|f| *f == "2400"), "{s}: {found:?}");
+    }
+}
+
+#[test]
+fn real_data_3dtk_scans_compare() {
+    let dir = crate::need_data!("uos_3dtk");
+    let d = TestDir::new();
+    let out = d.join("o");
+    let o = rmap(&[
+        "compare",
+        &dir,
+        "--res",
+        "0.5",
+        "--repeat",
+        "1",
+        "--no-approx",
+        "--no-plots",
+        "--max-range",
+        "20",
+        "--structures",
+        "hash,octree",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    ok(&o);
+    let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    assert!(csv.lines().any(|l| l.starts_with("occupancy,real,all,hash,")));
+    assert!(csv.lines().any(|l| l.starts_with("occupancy,real,all,octree,")));
+}
+
+#[test]
+fn bad_compare_flags_are_usage_errors() {
+    let d = TestDir::new();
+    let out = d.join("o");
+    let o = out.to_str().unwrap();
+    fails(&rmap(&["compare", "--workload", "moon", "--out", o]), 2, &["--workload"]);
+    fails(&rmap(&["compare", "--epsilon", "1.0", "--out", o]), 2, &["ε"]);
+    fails(&rmap(&["compare", "--structures", "btree", "--out", o]), 2, &["btree"]);
+    fails(&rmap(&["compare", "--workload", "real", "--out", o]), 2, &["inputs"]);
+    fails(&rmap(&["compare", "--repeat", "0", "--out", o]), 2, &["--repeat"]);
+    fails(&rmap(&["compare", "/nonexistent/cloud.xyz", "--out", o]), 1, &["cloud.xyz"]);
+}
+
+// ---- rmap simulate ----
+
+fn simulate(dir: &std::path::Path, format: &str, seed: &str) -> String {
+    ok(&rmap(&[
+        "simulate",
+        "--out",
+        dir.to_str().unwrap(),
+        "--format",
+        format,
+        "--scans",
+        "3",
+        "--beams",
+        "8",
+        "--step",
+        "4",
+        "--seed",
+        seed,
+    ]))
+}
+
+#[test]
+fn simulate_3dtk_reads_back_with_poses() {
+    let d = TestDir::new();
+    let dir = d.join("scans");
+    let table = simulate(&dir, "3dtk", "3");
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(
+        names,
+        ["scan000.3d", "scan000.pose", "scan001.3d", "scan001.pose", "scan002.3d", "scan002.pose"]
+    );
+    let rows: Vec<Vec<String>> = self::table(&table).into_iter().skip(1).collect();
+    assert_eq!(rows.len(), 3);
+    let scans = rmap_io::read_all(&dir, &rmap_io::ReadOptions::default())
+        .expect("rmap_io reads the folder");
+    assert_eq!(scans.len(), 3);
+    for (s, r) in scans.iter().zip(&rows) {
+        // rays − misses = points, and the reader sees exactly those points.
+        let (rays, misses, points): (usize, usize, usize) =
+            (r[5].parse().unwrap(), r[6].parse().unwrap(), r[7].parse().unwrap());
+        assert_eq!(rays, 8 * 90);
+        assert_eq!(points, rays - misses);
+        assert_eq!(s.points.len(), points);
+        // The pose written in 3DTK's frame comes back as the simulated origin.
+        let o = s.info.origin;
+        let want: Vec<f64> = r[1..4].iter().map(|v| v.parse().unwrap()).collect();
+        assert!(
+            (o.x - want[0]).abs() < 1e-3
+                && (o.y - want[1]).abs() < 1e-3
+                && (o.z - want[2]).abs() < 1e-3
+        );
+        // World points lie within range of the origin and above the ground (noise: 2 cm).
+        for p in &s.points {
+            assert!((p - o).norm() <= 60.0 + 1e-3);
+            assert!(p.z > -0.2, "point below the ground: {p:?}");
+        }
+    }
+}
+
+#[test]
+fn simulate_is_deterministic_for_a_seed() {
+    let d = TestDir::new();
+    for (dir, seed) in [("a", "5"), ("b", "5"), ("c", "6")] {
+        simulate(&d.join(dir), "ply", seed);
+    }
+    let read = |dir: &str| std::fs::read(d.join(dir).join("scan001.ply")).unwrap();
+    assert_eq!(read("a"), read("b"));
+    assert_ne!(read("a"), read("c"));
+    simulate(&d.join("p"), "pcd", "5");
+    let pcd = std::fs::read(d.join("p/scan000.pcd")).unwrap();
+    assert!(pcd.starts_with(b"# .PCD v0.7"));
+    assert!(!d.listing().iter().any(|f| f.contains(".tmp")));
+}
+
+#[test]
+fn bad_simulate_flags_are_usage_errors() {
+    let d = TestDir::new();
+    let o = d.join("s");
+    let o = o.to_str().unwrap();
+    fails(&rmap(&["simulate", "--out", o, "--format", "las"]), 2, &["--format"]);
+    fails(&rmap(&["simulate", "--out", o, "--beams", "0"]), 2, &["beams"]);
+    fails(&rmap(&["simulate", "--out", o, "--size", "galaxy"]), 2, &["galaxy"]);
+    fails(&rmap(&["simulate", "--out", o, "--fov", "10,-10"]), 2, &["field of view"]);
+    assert!(!d.join("s").exists() || std::fs::read_dir(d.join("s")).unwrap().next().is_none());
+}

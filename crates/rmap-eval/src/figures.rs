@@ -122,7 +122,7 @@ pub fn draw_figures(dir: &Path, series: &[Series]) -> Result<Vec<(String, String
                 ),
             ];
             let stem = format!("random_resolution_cube{e}_n{n}");
-            out.push((title.clone(), draw_figure(dir, &stem, &title, &panels, true)?));
+            out.push((title.clone(), draw_figure(dir, &stem, &title, &panels, false)?));
         }
     }
 
@@ -164,7 +164,7 @@ pub fn draw_figures(dir: &Path, series: &[Series]) -> Result<Vec<(String, String
             ];
             out.push((
                 title.clone(),
-                draw_figure(dir, &format!("{wl}_resolution"), &title, &panels, true)?,
+                draw_figure(dir, &format!("{wl}_resolution"), &title, &panels, false)?,
             ));
         }
         let inputs = distinct(
@@ -226,27 +226,37 @@ pub fn draw_figures(dir: &Path, series: &[Series]) -> Result<Vec<(String, String
             }
             l
         };
-        let title = format!("approximate3d on the {wl} cloud against ε, beside an occupancy grid");
+        let only = |metric: &str| {
+            lines(&approx, metric, &|s| keep(s) && s.epsilon.is_some(), &|s| s.epsilon)
+        };
+        let title = format!("approximate3d on the {wl} cloud against ε");
         let panels = [
-            panel("(a) Time", "ε", "s", with_grid("approx_s", "insert_s")),
-            panel(
-                "(b) Rectangles (grid: occupied cells)",
-                "ε",
-                "count",
-                with_grid("rectangles", "rectangles"),
-            ),
-            panel(
-                "(c) Undefined points",
-                "ε",
-                "count",
-                lines(&approx, "undefined", &|s| keep(s) && s.epsilon.is_some(), &|s| s.epsilon),
-            ),
-            panel("(d) Memory", "ε", "bytes", with_grid("memory_bytes", "memory_bytes")),
+            panel("(a) Approximation time", "ε", "s", only("approx_s")),
+            panel("(b) Rectangles", "ε", "count", only("rectangles")),
+            panel("(c) Undefined points", "ε", "count", only("undefined")),
+            panel("(d) Memory", "ε", "bytes", only("memory_bytes")),
         ];
         out.push((
             title.clone(),
             draw_figure(dir, &format!("{wl}_approx3d"), &title, &panels, false)?,
         ));
+        if approx.iter().any(|s| keep(s) && s.epsilon.is_none()) {
+            let title = format!("approximate3d against an occupancy grid of the same {wl} points");
+            let panels = [
+                panel("(a) Time (grid: insertion)", "ε", "s", with_grid("approx_s", "insert_s")),
+                panel(
+                    "(b) Rectangles (grid: occupied cells)",
+                    "ε",
+                    "count",
+                    with_grid("rectangles", "rectangles"),
+                ),
+                panel("(c) Memory", "ε", "bytes", with_grid("memory_bytes", "memory_bytes")),
+            ];
+            out.push((
+                title.clone(),
+                draw_figure(dir, &format!("{wl}_approx3d_vs_grid"), &title, &panels, true)?,
+            ));
+        }
     }
     Ok(out)
 }

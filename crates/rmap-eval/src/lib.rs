@@ -25,6 +25,7 @@ assert_eq!(scans[0].points.len() + scans[0].misses, lidar.rays());
 #![deny(missing_docs)]
 
 mod alloc;
+mod backends;
 mod error;
 mod figures;
 mod formula;
@@ -39,6 +40,7 @@ mod workload;
 mod writers;
 
 pub use alloc::CountingAlloc;
+pub use backends::{Integration, MapFactory, RmapApproximator, STRUCTURES};
 pub use error::{Error, Result};
 pub use figures::draw_figures;
 pub use formula::{

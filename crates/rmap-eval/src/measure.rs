@@ -287,7 +287,8 @@ pub fn measure_approx(
             let mut subject = factory.create(structure, *res)?;
             let t = Instant::now();
             for s in &w.scans {
-                subject.insert(s)?;
+                // The grid of the same cloud the approximation sees: endpoints, no rays.
+                subject.insert(&crate::workload::WorkScan { origin: None, ..s.clone() })?;
             }
             subject.finish()?;
             let secs = t.elapsed().as_secs_f64();

@@ -94,12 +94,13 @@ fn color_of(name: &str) -> RGBColor {
 }
 
 /// Draw `panels` side by side into `<stem>.svg` and `<stem>.png`; returns the SVG's file name.
+/// `log_y` draws every panel's y axis logarithmically (for lines orders of magnitude apart).
 pub fn draw_figure(
     dir: &Path,
     stem: &str,
     title: &str,
     panels: &[Panel],
-    log_x: bool,
+    log_y: bool,
 ) -> Result<String> {
     if !font_ready() {
         return Err(Error::Plot {
@@ -120,12 +121,12 @@ pub fn draw_figure(
     let tmp_png = dir.join(format!(".{stem}.png.tmp.png"));
     {
         let root = SVGBackend::new(&tmp_svg, (w, h)).into_drawing_area();
-        draw(&root, title, panels, log_x).map_err(err(&svg))?;
+        draw(&root, title, panels, log_y).map_err(err(&svg))?;
         root.present().map_err(|e| e.to_string()).map_err(err(&svg))?;
     }
     {
         let root = BitMapBackend::new(&tmp_png, (w, h)).into_drawing_area();
-        draw(&root, title, panels, log_x).map_err(err(&png))?;
+        draw(&root, title, panels, log_y).map_err(err(&png))?;
         root.present().map_err(|e| e.to_string()).map_err(err(&png))?;
     }
     std::fs::rename(&tmp_svg, &svg).map_err(|e| Error::io(&svg, e))?;
@@ -137,7 +138,7 @@ fn draw<DB: DrawingBackend>(
     root: &DrawingArea<DB, plotters::coord::Shift>,
     title: &str,
     panels: &[Panel],
-    log_x: bool,
+    log_y: bool,
 ) -> std::result::Result<(), String>
 where
     DB::ErrorType: 'static,
@@ -154,43 +155,45 @@ where
         }
         let (mut x0, mut x1) =
             all.iter().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.0), b.max(p.0)));
-        let y1 = all.iter().fold(0.0f64, |a, p| a.max(p.3)).max(1e-12) * 1.08;
-        let logx = log_x && x0 > 0.0;
         if x0 == x1 {
             x0 -= x0.abs().max(1.0) * 0.1;
             x1 += x1.abs().max(1.0) * 0.1;
         }
+        let pad = (x1 - x0) * 0.04;
+        let (x0, x1) = (x0 - pad, x1 + pad);
+        let y_hi = all.iter().fold(0.0f64, |a, p| a.max(p.3)).max(1e-12);
+        let y_lo = all.iter().map(|p| p.2).filter(|v| *v > 0.0).fold(f64::MAX, f64::min);
+        let logy = log_y && y_lo < f64::MAX;
+        let (y0, y1) =
+            if logy { ((y_lo * 0.7).ln(), (y_hi * 1.4).ln()) } else { (0.0, y_hi * 1.08) };
         let mut chart = ChartBuilder::on(area)
             .caption(&panel.caption, ("sans-serif", 14))
             .margin(8)
             .x_label_area_size(36)
             .y_label_area_size(64)
-            .build_cartesian_2d(
-                if logx { (x0 * 0.9).ln()..(x1 * 1.1).ln() } else { x0..x1 },
-                0.0..y1,
-            )
+            .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(s)?;
-        let fmt_x = move |v: &f64| {
-            let x = if logx { v.exp() } else { *v };
-            short(x)
-        };
+        let fmt_y = move |v: &f64| short(if logy { v.exp() } else { *v });
+        let y_desc = if logy { format!("{} (log)", panel.y_label) } else { panel.y_label.clone() };
         chart
             .configure_mesh()
             .x_desc(panel.x_label.as_str())
-            .y_desc(panel.y_label.as_str())
-            .x_label_formatter(&fmt_x)
-            .y_label_formatter(&|v| short(*v))
+            .y_desc(y_desc)
+            .x_label_formatter(&|v| short(*v))
+            .y_label_formatter(&fmt_y)
             .x_labels(6)
             .y_labels(6)
+            .light_line_style(WHITE)
             .label_style(("sans-serif", 11))
             .draw()
             .map_err(s)?;
-        let tx = move |x: f64| if logx { x.ln() } else { x };
+        // Non-positive values cannot sit on a log axis: clamp them to its floor.
+        let ty = move |y: f64| if logy { y.max(y_lo * 0.7).ln() } else { y };
         for line in &panel.lines {
             let c = color_of(&line.name);
             chart
                 .draw_series(LineSeries::new(
-                    line.points.iter().map(|p| (tx(p.0), p.1)),
+                    line.points.iter().map(|p| (p.0, ty(p.1))),
                     c.stroke_width(2),
                 ))
                 .map_err(s)?
@@ -199,14 +202,12 @@ where
                     PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2))
                 });
             chart
-                .draw_series(line.points.iter().map(|p| Circle::new((tx(p.0), p.1), 3, c.filled())))
+                .draw_series(line.points.iter().map(|p| Circle::new((p.0, ty(p.1)), 3, c.filled())))
                 .map_err(s)?;
             chart
-                .draw_series(
-                    line.points.iter().filter(|p| p.3 > p.2).map(|p| {
-                        ErrorBar::new_vertical(tx(p.0), p.2, p.1, p.3, c.stroke_width(1), 6)
-                    }),
-                )
+                .draw_series(line.points.iter().filter(|p| p.3 > p.2).map(|p| {
+                    ErrorBar::new_vertical(p.0, ty(p.2), ty(p.1), ty(p.3), c.stroke_width(1), 6)
+                }))
                 .map_err(s)?;
         }
         chart

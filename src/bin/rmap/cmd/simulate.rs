@@ -1,12 +1,155 @@
-//! `rmap simulate` (not built yet).
+//! `rmap simulate`: scan the built-in urban scene and write the scans as files.
 
+use std::io::Write;
+use std::path::PathBuf;
 use std::process::ExitCode;
+
+use rmap_eval::{ScanFormat, UrbanSpec, write_scans};
+
+use crate::usage;
 
 /// Arguments of `rmap simulate`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Output folder (created if missing): one file per scan (and a pose file per scan for 3dtk).
+    #[arg(long, short)]
+    pub out: PathBuf,
+    /// Output format: ply (world frame, origin in a comment), pcd (sensor frame + VIEWPOINT),
+    /// or 3dtk (scanNNN.3d + scanNNN.pose, cm, 3DTK's frame).
+    #[arg(long, default_value = "3dtk")]
+    pub format: String,
+    #[command(flatten)]
+    pub urban: UrbanArgs,
+}
 
-/// Not built yet: fails with a clear message.
-pub fn run(_args: Args) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`rmap simulate` is not built yet")
+/// The flags describing the simulated city, sensor and drive (shared with `rmap compare`,
+/// which starts from smaller defaults; an unset flag keeps the caller's default).
+#[derive(Debug, Clone, clap::Args)]
+pub struct UrbanArgs {
+    /// City size: street (3×1 blocks), block (3×2) or quarter (6×6) [default: street].
+    #[arg(long)]
+    pub size: Option<String>,
+    /// Blocks along x and y, overriding --size (e.g. 4,2).
+    #[arg(long, value_name = "NX,NY")]
+    pub blocks: Option<String>,
+    /// LiDAR beams [simulate: 32].
+    #[arg(long)]
+    pub beams: Option<u32>,
+    /// Vertical field of view in degrees [default: -25,15].
+    #[arg(long, allow_hyphen_values = true, value_name = "DOWN,UP")]
+    pub fov: Option<String>,
+    /// Horizontal angular step in degrees [simulate: 0.4].
+    #[arg(long)]
+    pub step: Option<f64>,
+    /// Maximum range in metres [simulate: 60].
+    #[arg(long)]
+    pub range: Option<f64>,
+    /// Gaussian range noise, standard deviation in metres [default: 0.02].
+    #[arg(long)]
+    pub noise: Option<f64>,
+    /// Distance between scans along the trajectory in metres [default: 8].
+    #[arg(long)]
+    pub spacing: Option<f64>,
+    /// At most this many scans [simulate: the whole trajectory].
+    #[arg(long)]
+    pub scans: Option<usize>,
+    /// Random seed (scene layout, noise, random points) [default: 1].
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
+impl UrbanArgs {
+    /// The simulation these flags describe on top of `base`; a bad value is a usage error.
+    pub fn spec(&self, base: UrbanSpec) -> anyhow::Result<UrbanSpec> {
+        let mut spec = base;
+        if let Some(size) = &self.size {
+            match rmap_eval::UrbanParams::preset(size) {
+                Ok(c) => spec.city = c,
+                Err(e) => usage!("--size: {e}"),
+            }
+        }
+        if let Some(b) = &self.blocks {
+            let Some((nx, ny)) = parse_pair::<u32>(b) else {
+                usage!("--blocks {b:?}: expected NX,NY")
+            };
+            spec.city.blocks_x = nx;
+            spec.city.blocks_y = ny;
+        }
+        if let Some(fov) = &self.fov {
+            let Some((down, up)) = parse_pair::<f64>(fov) else {
+                usage!("--fov {fov:?}: expected DOWN,UP in degrees")
+            };
+            spec.lidar.fov_down = down;
+            spec.lidar.fov_up = up;
+        }
+        if let Some(v) = self.beams {
+            spec.lidar.beams = v;
+        }
+        if let Some(v) = self.step {
+            spec.lidar.step = v;
+        }
+        if let Some(v) = self.range {
+            spec.lidar.max_range = v;
+        }
+        if let Some(v) = self.noise {
+            spec.lidar.noise = v;
+        }
+        if let Some(v) = self.spacing {
+            spec.drive.spacing = v;
+        }
+        if self.scans.is_some() {
+            spec.drive.max_scans = self.scans;
+        }
+        if let Some(v) = self.seed {
+            spec.seed = v;
+        }
+        if let Err(e) = spec.validate() {
+            usage!("{e}");
+        }
+        Ok(spec)
+    }
+}
+
+fn parse_pair<T: std::str::FromStr>(s: &str) -> Option<(T, T)> {
+    let (a, b) = s.split_once(',')?;
+    Some((a.trim().parse().ok()?, b.trim().parse().ok()?))
+}
+
+/// Simulate and write; prints one summary line per scan and a total.
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let format = match ScanFormat::parse(&args.format) {
+        Ok(f) => f,
+        Err(e) => usage!("--format: {e}"),
+    };
+    let base = UrbanSpec::preset("street")?;
+    let spec = args.urban.spec(base)?;
+    let scans = spec.simulate()?;
+    let files = write_scans(&args.out, &scans, format)?;
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "scan,x,y,z,heading_deg,rays,misses,points")?;
+    let mut total = 0;
+    for s in &scans {
+        let o = s.origin();
+        let heading = s.pose.rotation.euler_angles().2.to_degrees();
+        writeln!(
+            out,
+            "{},{:.3},{:.3},{:.3},{:.3},{},{},{}",
+            s.index,
+            o.x,
+            o.y,
+            o.z,
+            heading,
+            s.rays,
+            s.misses,
+            s.points.len()
+        )?;
+        total += s.points.len();
+    }
+    eprintln!(
+        "rmap simulate: {} scans, {total} points, {} files in {}",
+        scans.len(),
+        files.len(),
+        args.out.display()
+    );
+    Ok(ExitCode::SUCCESS)
 }
