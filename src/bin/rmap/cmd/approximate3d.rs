@@ -23,10 +23,10 @@ pub struct Args {
     #[command(flatten)]
     pub input: InputArgs,
     /// Approximation threshold ε in [0, 1): β = initial density / (1 − ε); higher is finer.
-    #[arg(long, default_value_t = 0.98)]
+    #[arg(long, default_value_t = 0.98, allow_negative_numbers = true)]
     pub epsilon: f64,
     /// Minimum volume ω in m³: smaller boxes are stored whatever their density.
-    #[arg(long, default_value_t = 1e-9)]
+    #[arg(long, default_value_t = 1e-9, allow_negative_numbers = true)]
     pub omega: f64,
     /// Write the cuboids here: `.csv` (min_x,min_y,min_z,max_x,max_y,max_z,points),
     /// `.json`, or `.ply` (a box mesh); `-` writes CSV to stdout.

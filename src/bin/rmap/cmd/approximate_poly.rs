@@ -34,20 +34,20 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = Mode::Polygon)]
     pub mode: Mode,
     /// Polygon mode: area ratio ζ in [0, 1] at which a bounding rectangle is stored.
-    #[arg(long, default_value_t = 0.95)]
+    #[arg(long, default_value_t = 0.95, allow_negative_numbers = true)]
     pub zeta: f64,
     /// Polygon mode: minimum piece area γ in m² (> 0); smaller pieces are dropped.
-    #[arg(long, default_value_t = 1e-5)]
+    #[arg(long, default_value_t = 1e-5, allow_negative_numbers = true)]
     pub gamma: f64,
     /// Density mode: threshold ε in [0, 1), β = initial density / (1 − ε). A segment filling
     /// a fraction f of its bounding rectangle needs ε < 1 − f to store its full rectangles.
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, default_value_t = 0.1, allow_negative_numbers = true)]
     pub epsilon: f64,
     /// Density mode: minimum rectangle area ω in m².
-    #[arg(long, default_value_t = 1e-6)]
+    #[arg(long, default_value_t = 1e-6, allow_negative_numbers = true)]
     pub omega: f64,
     /// Largest distance of a polygon vertex from the polygon's plane, m.
-    #[arg(long, default_value_t = 1e-6)]
+    #[arg(long, default_value_t = 1e-6, allow_negative_numbers = true)]
     pub planarity_tol: f64,
     /// Segmentation: RANSAC inlier distance to a plane, m.
     #[arg(long, default_value_t = 0.02)]
