@@ -1,7 +1,8 @@
 //! Ray-insertion throughput and memory per structure, against OctoMap in the same run.
 //!
 //! `cargo bench -p rmap-map --bench insert` (env `RMAP_DATA` = the data folder; optional
-//! `RMAP_BENCH_RES=0.1,0.05`, `RMAP_BENCH_STRUCTURES=octree,hash,...`). Inserts the KITTI frame
+//! `RMAP_BENCH_RES=0.1,0.05`, `RMAP_BENCH_STRUCTURES=octree,hash,...`; `RMAP_BENCH_TABLE_ONLY=1`
+//! prints the one-shot tables and skips the criterion timings). Inserts the KITTI frame
 //! `lidar/kitti_velodyne_000000.bin` (origin 0,0,0) into a fresh map per iteration. Before
 //! the timings it prints one table per resolution: cells, `memory_bytes()`, the live heap
 //! bytes a counting global allocator saw the map hold, and OctoMap's `memoryUsage()` and
@@ -156,6 +157,9 @@ fn bench(c: &mut Criterion) {
     let pts = kitti();
     for res in resolutions() {
         memory_table(&pts, res);
+        if std::env::var_os("RMAP_BENCH_TABLE_ONLY").is_some() {
+            continue;
+        }
         let mut g = c.benchmark_group(format!("kitti_insert_{res}m"));
         g.sample_size(10);
         g.throughput(Throughput::Elements(pts.len() as u64));

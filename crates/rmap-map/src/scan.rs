@@ -173,27 +173,38 @@ impl ScanUpdate {
 struct BlockSet {
     index: U64Map<u32>,
     blocks: Vec<(u64, BlockMask)>,
-    last: Option<(u64, u32)>,
+    /// The last block's coordinates (key >> 3 per axis) and its index in `blocks`.
+    last: Option<([i32; 3], u32)>,
 }
+
+/// Bits 0..3 spread to bits 0, 3, 6: the local Morton index within a block, per axis.
+const SPREAD8: [usize; 8] = [0, 1, 8, 9, 64, 65, 72, 73];
 
 impl BlockSet {
     #[inline]
     fn insert(&mut self, key: CellKey) {
-        let m = key.morton();
-        let code = m >> (3 * BLOCK_LEVEL);
-        let bit = (m as usize) & (BLOCK_CELLS - 1);
+        // Consecutive ray steps mostly stay in one block: compare its coordinates and
+        // compute the Morton code (a hash lookup) only when the block changes.
+        let b = [key.x >> BLOCK_LEVEL, key.y >> BLOCK_LEVEL, key.z >> BLOCK_LEVEL];
         let idx = match self.last {
-            Some((c, i)) if c == code => i,
+            Some((c, i)) if c == b => i,
             _ => {
+                let code =
+                    CellKey::new(key.x & !7, key.y & !7, key.z & !7).morton() >> (3 * BLOCK_LEVEL);
                 let next = self.blocks.len() as u32;
                 let i = *self.index.entry(code).or_insert(next);
                 if i == next {
                     self.blocks.push((code, [0; BLOCK_WORDS]));
                 }
-                self.last = Some((code, i));
+                self.last = Some((b, i));
                 i
             }
         };
+        // KEY_MIN is a multiple of 8, so the low 3 bits of a key are those of its
+        // unsigned form: the cell's index within the block.
+        let bit = SPREAD8[(key.x & 7) as usize]
+            | SPREAD8[(key.y & 7) as usize] << 1
+            | SPREAD8[(key.z & 7) as usize] << 2;
         // `idx` always indexes `blocks`: it was pushed when first handed out.
         if let Some((_, mask)) = self.blocks.get_mut(idx as usize) {
             mask[bit >> 6] |= 1 << (bit & 63);
