@@ -133,7 +133,11 @@ impl PcdBackend {
             DataKind::Ascii => {
                 let mut lines = Lines::new(read);
                 lines.line = text.lines;
-                Body::Ascii { lines, parser: LineParser::with_columns(cols), leading: cols == [0, 1, 2] }
+                Body::Ascii {
+                    lines,
+                    parser: LineParser::with_columns(cols),
+                    leading: cols == [0, 1, 2],
+                }
             }
             DataKind::Binary => Body::Binary { read, buf: Vec::new(), offset: body_start },
             DataKind::BinaryCompressed => {
