@@ -10,6 +10,11 @@ use clap::{Parser, Subcommand};
 
 mod cmd;
 
+// Counts live heap bytes so `rmap compare` can report them beside each structure's own
+// figure (two relaxed atomic adds per allocation; nothing else changes).
+#[global_allocator]
+static ALLOC: rmap_eval::CountingAlloc = rmap_eval::CountingAlloc;
+
 /// 3D environment representation for robot mapping: occupancy grids on four
 /// structures (octree, hash, k-d tree, R-tree) and RMAP rectangle approximation.
 #[derive(Debug, Parser)]
