@@ -104,6 +104,8 @@ fn csv_schema_every_structure_and_repeat() {
                     && r[8] == "cells"
                     && r[6] == "0.5"
                     && r[4] != "1500"
+                    // rmap's four; the OctoMap peer casts rays in f32 and may differ by a few cells.
+                    && STRUCTURES.contains(&r[3].as_str())
             })
             .map(|r| r[11].clone())
             .collect();
