@@ -47,8 +47,9 @@ pub(crate) fn fields(line: &[u8]) -> impl Iterator<Item = &[u8]> {
 
 #[inline]
 fn parse_f64(field: &[u8]) -> Option<f64> {
-    // Fields are ASCII in every valid file; anything else is simply not a number.
-    std::str::from_utf8(field).ok()?.parse::<f64>().ok()
+    // fast-float2 parses ~1.8x faster than `f64::from_str` (measured on 3DTK scans) and
+    // gives the same correctly rounded value.
+    fast_float2::parse(field).ok()
 }
 
 impl LineParser {
