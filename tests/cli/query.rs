@@ -137,3 +137,57 @@ fn bad_maps_and_flags() {
     );
     assert!(!out.exists());
 }
+
+/// Two unit cubes of points approximated by `approximate3d`, then queried as a rectangle set.
+fn two_boxes(dir: &TestDir) -> String {
+    let mut text = String::new();
+    for (ox, n) in [(0.0, 5), (3.0, 5)] {
+        for i in 0..n {
+            for j in 0..n {
+                for k in 0..n {
+                    let (x, y, z) = (ox + i as f64 / 4.0, j as f64 / 4.0, k as f64 / 4.0);
+                    text.push_str(&format!("{x} {y} {z}\n"));
+                }
+            }
+        }
+    }
+    let cloud = dir.create("cubes.xyz", text);
+    let rects = dir.join("rects.csv");
+    ok(&rmap(&[
+        "approximate3d",
+        cloud.to_str().unwrap(),
+        "--epsilon",
+        "0.5",
+        "--out",
+        rects.to_str().unwrap(),
+    ]));
+    rects.to_str().unwrap().to_owned()
+}
+
+#[test]
+fn rectangle_sets_answer_inside_outside_and_inflate() {
+    let dir = TestDir::new();
+    let rects = two_boxes(&dir);
+    let out = ok(&rmap(&["query", &rects, "--at", "0.5,0.5,0.5", "--at", "2.0,0.5,0.5"]));
+    let rows: Vec<&str> = out.lines().collect();
+    assert!(rows[0].starts_with("x,y,z,inside"), "{out}");
+    assert!(rows[1].contains(",true,"), "the first cube holds (0.5,0.5,0.5): {out}");
+    assert!(rows[2].contains(",false,"), "the gap at x = 2 is free: {out}");
+    // Inflated by 1 m, both cubes reach into the gap.
+    let out = ok(&rmap(&["query", &rects, "--at", "2.0,0.5,0.5", "--inflate", "1.0"]));
+    assert!(out.lines().nth(1).unwrap().contains(",true,"), "{out}");
+    // A box over the gap touches nothing; one over everything touches every rectangle.
+    let none = ok(&rmap(&["query", &rects, "--box", "1.5,0,0,2.5,1,1"]));
+    assert_eq!(none.lines().count(), 1, "{none}");
+    let all = ok(&rmap(&["query", &rects, "--box", "-1,-1,-1,5,2,2"]));
+    let csv_rects = std::fs::read_to_string(&rects).unwrap();
+    assert_eq!(all.lines().count(), csv_rects.lines().count(), "{all}");
+}
+
+#[test]
+fn rectangle_sets_reject_map_only_flags() {
+    let dir = TestDir::new();
+    let rects = two_boxes(&dir);
+    fails(&rmap(&["query", &rects, "--ray", "0,0,0,1,0,0"]), 2, &["rectangle"]);
+    fails(&rmap(&["query", &rects, "--at", "0,0,0", "--inflate=-1"]), 2, &["inflate"]);
+}

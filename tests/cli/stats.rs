@@ -117,3 +117,13 @@ fn bad_flags_are_usage_errors() {
     fails(&rmap(&["stats", "--input-format", "docx", "x"]), 2, &["docx"]);
     fails(&rmap(&["stats", "--scans", "3..1", "x"]), 2, &["3..1"]);
 }
+
+#[test]
+fn usage_errors_are_one_line() {
+    for args in
+        [&["stats"][..], &["stats", "--format", "yaml", "x"], &["insert", "--res"], &["frobnicate"]]
+    {
+        let err = fails(&rmap(args), 2, &["rmap: error:"]);
+        assert_eq!(err.lines().count(), 1, "{args:?}: {err}");
+    }
+}

@@ -46,10 +46,18 @@ enum Command {
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
+        Err(e) if e.use_stderr() => {
+            // A usage error: one line (clap's message without its usage block), exit 2.
+            let text = e.render().to_string();
+            let message = text.split("Usage:").next().unwrap_or(&text);
+            let message = one_line(message.trim_start_matches("error:"));
+            eprintln!("rmap: error: {message} (see --help)");
+            return ExitCode::from(2);
+        }
         Err(e) => {
-            // clap prints help/version to stdout (exit 0) and usage errors to stderr (exit 2).
+            // --help and --version go to stdout.
             let _ = e.print();
-            return if e.use_stderr() { ExitCode::from(2) } else { ExitCode::SUCCESS };
+            return ExitCode::SUCCESS;
         }
     };
     let result = match cli.command {

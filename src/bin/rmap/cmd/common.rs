@@ -92,7 +92,6 @@ pub fn warn_skipped(name: &str, skipped: u64) {
     }
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -60,6 +60,10 @@ pub struct Args {
     /// Write here instead of stdout (atomically).
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
+    /// For rectangle sets: grow every rectangle by this many metres first (the thesis's
+    /// inflated obstacles, for collision checks with a robot's radius).
+    #[arg(long, value_name = "METRES", default_value_t = 0.0)]
+    pub inflate: f64,
 }
 
 fn parse_box(s: &str) -> Result<Aabb3, String> {
@@ -147,6 +151,26 @@ fn cell_row(map: &OccupancyMap, k: CellKey, l: Option<f32>) -> Vec<String> {
 
 /// Run `rmap query`.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    // A rectangle set (the CSV/JSON output of approximate3d / approximate-poly) is
+    // answered through its own R-tree.
+    if super::rect_query::is_rect_file(&args.map) {
+        if args.ray.is_some() || args.depth.is_some() {
+            usage!("--ray and --depth apply to occupancy maps, not to rectangle sets");
+        }
+        return super::rect_query::run_rect_query(super::rect_query::RectQuery {
+            rects: &args.map,
+            at: &args.at,
+            points: args.points.as_deref(),
+            input: &args.input,
+            bbox: args.box_,
+            inflate: args.inflate,
+            json: args.format == OutFormat::Json,
+            out: args.out.as_deref(),
+        });
+    }
+    if args.inflate != 0.0 {
+        usage!("--inflate applies to rectangle sets (.csv/.json), not to occupancy maps");
+    }
     if let Some(d) = args.depth
         && d > KEY_BITS
     {

@@ -2,8 +2,6 @@
 //! (the output of `approximate3d` / `approximate-poly`) through its R-tree.
 //!
 //! `rmap query` dispatches here when its input is a rectangle file (`.csv`/`.json`).
-// Until `rmap query` calls it, only the tests below do.
-#![allow(dead_code)]
 
 use std::io::Write;
 use std::path::Path;
