@@ -155,7 +155,7 @@ extent_x,extent_y,extent_z,density,centroid_x,centroid_y,centroid_z";
 fn fmt3(v: Option<[f64; 3]>, sep: &str) -> String {
     match v {
         Some(v) => v.iter().map(|x| format!("{x:.6}")).collect::<Vec<_>>().join(sep),
-        None => vec![""; 3].join(sep),
+        None => [""; 3].join(sep),
     }
 }
 
