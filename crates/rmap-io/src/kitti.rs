@@ -1,9 +1,10 @@
 //! KITTI Velodyne `.bin`: little-endian float32 records `x y z reflectance`, no header.
 
-use std::io::{BufRead, Read};
+use std::io::BufRead;
 
 use rmap_geom::Point3;
 
+use crate::binio::read_full;
 use crate::reader::{Backend, Chunk, Ctx, Details, Input, ScanInfo};
 use crate::{Location, Result};
 
@@ -29,20 +30,6 @@ impl KittiBackend {
         }];
         Ok(KittiBackend { ctx, read, offset: 0, scans, buf: Vec::new(), done: false })
     }
-}
-
-/// Fill `buf` as far as the stream allows; returns the bytes read.
-fn read_full(read: &mut dyn Read, buf: &mut [u8]) -> std::io::Result<usize> {
-    let mut n = 0;
-    while n < buf.len() {
-        match read.read(&mut buf[n..]) {
-            Ok(0) => break,
-            Ok(k) => n += k,
-            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-            Err(e) => return Err(e),
-        }
-    }
-    Ok(n)
 }
 
 impl Backend for KittiBackend {
