@@ -56,7 +56,8 @@ impl Approximation3d {
     /// Sum of the cuboids' volumes in m³ (cuboids are disjoint in the
     /// interior: each lies inside its own octant).
     pub fn covered_volume(&self) -> f64 {
-        self.cuboids.iter().map(|c| c.bounds.volume()).sum()
+        // Start from +0.0: an empty f64 sum is -0.0, which would print as "-0.0".
+        self.cuboids.iter().map(|c| c.bounds.volume()).fold(0.0, |a, v| a + v)
     }
 
     /// Fraction of the input points left undefined.

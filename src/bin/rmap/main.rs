@@ -50,6 +50,7 @@ fn main() -> ExitCode {
             // A usage error: one line (clap's message without its usage block), exit 2.
             let text = e.render().to_string();
             let message = text.split("Usage:").next().unwrap_or(&text);
+            let message = message.split("For more information").next().unwrap_or(message);
             let message = one_line(message.trim_start_matches("error:"));
             eprintln!("rmap: error: {message} (see --help)");
             return ExitCode::from(2);
@@ -81,10 +82,27 @@ fn main() -> ExitCode {
             }
             let code = if err.downcast_ref::<cmd::UsageError>().is_some() { 2 } else { 1 };
             let mut stderr = std::io::stderr().lock();
-            let _ = writeln!(stderr, "rmap: error: {}", one_line(&format!("{err:#}")));
+            let _ = writeln!(stderr, "rmap: error: {}", one_line(&render(&err)));
             ExitCode::from(code)
         }
     }
+}
+
+/// The error and its causes, outermost first, joined by `: `. A cause whose message an
+/// outer one already contains is left out (library errors often show their source too).
+fn render(err: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in err.chain() {
+        let msg = cause.to_string();
+        if out.contains(&msg) {
+            continue;
+        }
+        if !out.is_empty() {
+            out.push_str(": ");
+        }
+        out.push_str(&msg);
+    }
+    out
 }
 
 /// Errors are one line: join whatever a source put on several.

@@ -193,9 +193,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
         let mut rows = Vec::with_capacity(pts.len());
         for p in pts {
-            let l = map
-                .log_odds_at(&p)
-                .with_context(|| format!("point ({}, {}, {})", p.x, p.y, p.z))?;
+            let l = map.log_odds_at(&p).context("query point")?;
             let mut r = vec![p.x.to_string(), p.y.to_string(), p.z.to_string()];
             r.extend(state_fields(&map, l));
             rows.push(r);
