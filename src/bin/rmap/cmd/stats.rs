@@ -46,8 +46,10 @@ struct Stats {
     bbox_min: Option<[f64; 3]>,
     bbox_max: Option<[f64; 3]>,
     extent: Option<[f64; 3]>,
-    /// Points per m³ of the bounding box (`None` for a flat or empty box).
+    /// Points per cubic unit of the bounding box (`None` for a flat or empty box).
     density: Option<f64>,
+    /// `m`, or `file` when the format keeps its own units (LAS: see the `units` detail).
+    units: &'static str,
     centroid: Option<[f64; 3]>,
     details: serde_json::Map<String, serde_json::Value>,
     scan_poses: Vec<ScanPose>,
@@ -91,8 +93,10 @@ fn collect(path: &Path, input: &InputArgs) -> anyhow::Result<Stats> {
     warn_skipped(reader.name(), reader.skipped());
     let has = !bbox.is_empty();
     let volume = bbox.volume();
-    let details =
+    let details: serde_json::Map<String, serde_json::Value> =
         reader.details().into_iter().map(|(k, v)| (k, serde_json::Value::String(v))).collect();
+    // Only formats that keep their file's units report a `units` detail.
+    let units = if details.contains_key("units") { "file" } else { "m" };
     let scan_poses = reader
         .scans()
         .iter()
@@ -119,6 +123,7 @@ fn collect(path: &Path, input: &InputArgs) -> anyhow::Result<Stats> {
         bbox_max: has.then(|| arr(&bbox.max)),
         extent: has.then(|| vec_arr(&bbox.extent())),
         density: (volume > 0.0).then(|| points as f64 / volume),
+        units,
         centroid: (points > 0).then(|| vec_arr(&(sum / points as f64))),
         details,
         scan_poses,
@@ -193,7 +198,8 @@ fn write_table(out: &mut impl Write, s: &Stats) -> std::io::Result<()> {
     writeln!(out, "{:<10} {}", "bbox_min", dash(fmt3(s.bbox_min, " ")))?;
     writeln!(out, "{:<10} {}", "bbox_max", dash(fmt3(s.bbox_max, " ")))?;
     writeln!(out, "{:<10} {}", "extent", dash(fmt3(s.extent, " ")))?;
-    let density = s.density.map(|d| format!("{d:.3} points/m³")).unwrap_or_else(|| "-".into());
+    let per = if s.units == "m" { "points/m³" } else { "points per cubic file unit (see units)" };
+    let density = s.density.map(|d| format!("{d:.3} {per}")).unwrap_or_else(|| "-".into());
     writeln!(out, "{:<10} {}", "density", density)?;
     writeln!(out, "{:<10} {}", "centroid", dash(fmt3(s.centroid, " ")))?;
     for (k, v) in &s.details {
