@@ -134,7 +134,7 @@ pub fn measure_occupancy(
     rows: &mut Vec<Row>,
 ) -> Result<()> {
     let w = &plan.workload;
-    let all_points: Vec<Point3> = w.scans.iter().flat_map(|s| s.points.iter().copied()).collect();
+    let all_points = w.merged_points();
     let inputs = w.inputs();
     let mut input_points: BTreeMap<&str, (u64, u64)> = BTreeMap::new();
     for s in &w.scans {
@@ -250,7 +250,7 @@ pub fn measure_approx(
     rows: &mut Vec<Row>,
 ) -> Result<()> {
     let w = &plan.workload;
-    let points: Vec<Point3> = w.scans.iter().flat_map(|s| s.points.iter().copied()).collect();
+    let points = w.merged_points();
     let n = points.len() as u64;
     progress.stage(
         &format!("approx3d {}", w.label),

@@ -106,6 +106,11 @@ pub struct Workload {
 }
 
 impl Workload {
+    /// Every point of every scan, in scan order (the registered cloud).
+    pub fn merged_points(&self) -> Vec<Point3> {
+        self.scans.iter().flat_map(|s| s.points.iter().copied()).collect()
+    }
+
     /// All points of all scans.
     pub fn points(&self) -> usize {
         self.scans.iter().map(|s| s.points.len()).sum()

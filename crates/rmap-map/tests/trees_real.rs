@@ -22,17 +22,11 @@ fn data_dir() -> Option<PathBuf> {
     None
 }
 
-/// A KITTI Velodyne frame: little-endian f32 x, y, z, reflectance per point.
+/// A KITTI Velodyne frame, through the project's reader (one scan, sensor at the origin).
 fn read_kitti(path: &std::path::Path) -> Vec<Point3> {
-    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    assert_eq!(bytes.len() % 16, 0, "{}: not whole records", path.display());
-    bytes
-        .chunks_exact(16)
-        .map(|r| {
-            let f = |i: usize| f64::from(f32::from_le_bytes([r[i], r[i + 1], r[i + 2], r[i + 3]]));
-            Point3::new(f(0), f(4), f(8))
-        })
-        .collect()
+    let scans =
+        rmap_io::read_all(path, &rmap_io::ReadOptions::default()).unwrap_or_else(|e| panic!("{e}"));
+    scans.into_iter().flat_map(|s| s.points).collect()
 }
 
 /// Three consecutive KITTI frames (no poses shipped: all from the origin, so the later ones
