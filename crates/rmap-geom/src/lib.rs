@@ -28,7 +28,7 @@ mod ray;
 pub use aabb::Aabb3;
 pub use key::{CellKey, Grid, GridError, GridResult, KEY_BITS, KEY_MAX, KEY_MIN};
 pub use pose::{Pose, pose_from_matrix};
-pub use ray::{RayArith, for_each_ray_cell, ray_keys, try_for_each_ray_cell};
+pub use ray::{RayArith, RayWalk, for_each_ray_cell, ray_keys, try_for_each_ray_cell};
 
 /// A point in metres.
 pub type Point3 = nalgebra::Point3<f64>;

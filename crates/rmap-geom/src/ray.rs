@@ -53,85 +53,161 @@ pub fn try_for_each_ray_cell(
     arith: RayArith,
     mut visit: impl FnMut(CellKey) -> bool,
 ) -> GridResult<()> {
-    let (o, e) = match arith {
-        RayArith::F64 => (*origin, *end),
-        RayArith::OctoMapF32 => (round_f32(origin), round_f32(end)),
-    };
-    let key_origin = grid.key(&o)?;
-    let key_end = grid.key(&e)?;
-    if key_origin == key_end {
+    let Some(mut walk) = RayWalk::new(grid, origin, end, arith)? else { return Ok(()) };
+    if !visit(walk.key()) {
         return Ok(());
     }
-    if !visit(key_origin) {
-        return Ok(());
-    }
-
-    let (dir, length) = match arith {
-        RayArith::F64 => {
-            let d = e - o;
-            let len = d.norm();
-            ([d.x / len, d.y / len, d.z / len], len)
-        }
-        RayArith::OctoMapF32 => {
-            // point3d direction = end - origin; float length = norm(); direction /= length;
-            let d = [e.x as f32 - o.x as f32, e.y as f32 - o.y as f32, e.z as f32 - o.z as f32];
-            let norm_sq = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-            let len = (norm_sq as f64).sqrt() as f32;
-            ([(d[0] / len) as f64, (d[1] / len) as f64, (d[2] / len) as f64], len as f64)
-        }
-    };
-
-    let size = grid.cell_size();
-    let o = [o.x, o.y, o.z];
-    let mut step = [0i32; 3];
-    let mut t_max = [f64::MAX; 3];
-    let mut t_delta = [f64::MAX; 3];
-    let mut current = key_origin.to_array();
-    for i in 0..3 {
-        step[i] = if dir[i] > 0.0 {
-            1
-        } else if dir[i] < 0.0 {
-            -1
-        } else {
-            0
-        };
-        if step[i] != 0 {
-            let half = step[i] as f64 * size[i] * 0.5;
-            let half = match arith {
-                RayArith::F64 => half,
-                RayArith::OctoMapF32 => half as f32 as f64,
-            };
-            let border = grid.index_to_coord(i, current[i]) + half;
-            t_max[i] = (border - o[i]) / dir[i];
-            t_delta[i] = size[i] / dir[i].abs();
-        }
-    }
-
-    let end = key_end.to_array();
-    loop {
-        let dim = if t_max[0] < t_max[1] {
-            if t_max[0] < t_max[2] { 0 } else { 2 }
-        } else if t_max[1] < t_max[2] {
-            1
-        } else {
-            2
-        };
-        current[dim] += step[dim];
-        t_max[dim] += t_delta[dim];
-        if current == end {
-            break;
-        }
-        let dist = t_max[0].min(t_max[1]).min(t_max[2]);
-        // Past the end without meeting its cell (rounding): stop, as OctoMap does.
-        // The extent check only guards against a walk that rounding pushed out.
-        if dist > length || !(KEY_MIN..=KEY_MAX).contains(&current[dim]) {
-            break;
-        }
-        if !visit(CellKey::from_array(current)) {
+    while walk.advance().is_some() {
+        if !visit(walk.key()) {
             break;
         }
     }
     Ok(())
+}
+
+/// A ray walk in progress, one cell at a time: the state of OctoMap's `computeRayKeys` loop.
+///
+/// It starts in the origin's cell; each [`RayWalk::advance`] moves to the next cell and says
+/// which axis it stepped, so a caller can update cell-local state incrementally (the scan
+/// integration keeps its position inside an 8³ block this way).
+///
+/// ```
+/// use rmap_geom::{CellKey, Grid, Point3, RayArith, RayWalk};
+/// let g = Grid::cubic(1.0).unwrap();
+/// let o = Point3::new(0.5, 0.5, 0.5);
+/// let mut w = RayWalk::new(&g, &o, &Point3::new(2.5, 0.5, 0.5), RayArith::F64).unwrap().unwrap();
+/// assert_eq!(w.key(), CellKey::new(0, 0, 0));
+/// assert_eq!(w.advance(), Some(0));
+/// assert_eq!(w.key(), CellKey::new(1, 0, 0));
+/// assert_eq!(w.advance(), None); // the end cell (2, 0, 0) is excluded
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+pub struct RayWalk {
+    current: [i32; 3],
+    end: [i32; 3],
+    step: [i32; 3],
+    t_max: [f64; 3],
+    t_delta: [f64; 3],
+    length: f64,
+}
+
+impl RayWalk {
+    /// The walk of the ray from `origin` to `end`, standing in the origin's cell; `None`
+    /// when both ends share a cell (the walk visits nothing). Errors when either end lies
+    /// outside the grid extent.
+    #[inline]
+    pub fn new(
+        grid: &Grid,
+        origin: &Point3,
+        end: &Point3,
+        arith: RayArith,
+    ) -> GridResult<Option<RayWalk>> {
+        let (o, e) = match arith {
+            RayArith::F64 => (*origin, *end),
+            RayArith::OctoMapF32 => (round_f32(origin), round_f32(end)),
+        };
+        let key_origin = grid.key(&o)?;
+        let key_end = grid.key(&e)?;
+        if key_origin == key_end {
+            return Ok(None);
+        }
+
+        let (dir, length) = match arith {
+            RayArith::F64 => {
+                let d = e - o;
+                let len = d.norm();
+                ([d.x / len, d.y / len, d.z / len], len)
+            }
+            RayArith::OctoMapF32 => {
+                // point3d direction = end - origin; float length = norm(); direction /= length;
+                let d = [e.x as f32 - o.x as f32, e.y as f32 - o.y as f32, e.z as f32 - o.z as f32];
+                let norm_sq = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                let len = (norm_sq as f64).sqrt() as f32;
+                ([(d[0] / len) as f64, (d[1] / len) as f64, (d[2] / len) as f64], len as f64)
+            }
+        };
+
+        let size = grid.cell_size();
+        let o = [o.x, o.y, o.z];
+        let current = key_origin.to_array();
+        let mut step = [0i32; 3];
+        let mut t_max = [f64::MAX; 3];
+        let mut t_delta = [f64::MAX; 3];
+        for i in 0..3 {
+            step[i] = if dir[i] > 0.0 {
+                1
+            } else if dir[i] < 0.0 {
+                -1
+            } else {
+                0
+            };
+            if step[i] != 0 {
+                let half = step[i] as f64 * size[i] * 0.5;
+                let half = match arith {
+                    RayArith::F64 => half,
+                    RayArith::OctoMapF32 => half as f32 as f64,
+                };
+                let border = grid.index_to_coord(i, current[i]) + half;
+                t_max[i] = (border - o[i]) / dir[i];
+                t_delta[i] = size[i] / dir[i].abs();
+            }
+        }
+        Ok(Some(RayWalk { current, end: key_end.to_array(), step, t_max, t_delta, length }))
+    }
+
+    /// The cell the walk stands in.
+    #[inline]
+    pub fn key(&self) -> CellKey {
+        CellKey::from_array(self.current)
+    }
+
+    /// The direction of travel per axis: −1, 0 or +1.
+    #[inline]
+    pub fn steps(&self) -> [i32; 3] {
+        self.step
+    }
+
+    /// Move to the next cell and return the axis stepped (0 = x, 1 = y, 2 = z), or `None`
+    /// when the walk is over: the next cell is the end cell, or starts beyond the ray's
+    /// length (rounding), or lies outside the extent. Once over, the walk stays over.
+    #[inline(always)]
+    pub fn advance(&mut self) -> Option<usize> {
+        // A tie advances the later axis, as OctoMap's `tMax[0] < tMax[1]` comparisons do.
+        // Written as selects on constant indices, not branches or `a[dim]`: which axis
+        // comes next is close to random, and a variable index keeps the state in memory.
+        let t = self.t_max;
+        let xy_is_x = t[0] < t[1];
+        let t_xy = if xy_is_x { t[0] } else { t[1] };
+        let on = [xy_is_x && t_xy < t[2], !xy_is_x && t_xy < t[2], t_xy >= t[2]];
+        let dim = if on[0] {
+            0
+        } else if on[1] {
+            1
+        } else {
+            2
+        };
+        for (i, &on) in on.iter().enumerate() {
+            self.current[i] += if on { self.step[i] } else { 0 };
+            self.t_max[i] += if on { self.t_delta[i] } else { 0.0 };
+        }
+        if self.current == self.end {
+            self.length = f64::NEG_INFINITY;
+            return None;
+        }
+        // `f64::min` also handles NaN, which these finite values never are.
+        let min = |a: f64, b: f64| if a < b { a } else { b };
+        let t = self.t_max;
+        let dist = min(min(t[0], t[1]), t[2]);
+        // Past the end without meeting its cell (rounding): stop, as OctoMap does.
+        // The extent check only guards against a walk that rounding pushed out.
+        let c = self.current;
+        let inside = |v: i32| (KEY_MIN..=KEY_MAX).contains(&v);
+        if dist > self.length || !(inside(c[0]) && inside(c[1]) && inside(c[2])) {
+            self.length = f64::NEG_INFINITY;
+            return None;
+        }
+        Some(dim)
+    }
 }
 
 /// The cells of a ray (see [`for_each_ray_cell`]), appended to `out` after clearing it.

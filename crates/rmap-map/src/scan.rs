@@ -9,7 +9,7 @@
 //! the number of threads; it is handed out in Morton order.
 
 use rayon::prelude::*;
-use rmap_geom::{CellKey, Grid, GridError, Point3, RayArith, for_each_ray_cell};
+use rmap_geom::{CellKey, Grid, GridError, Point3, RayArith, RayWalk};
 
 use crate::hashing::U64Map;
 use crate::{Error, Result};
@@ -131,14 +131,13 @@ impl ScanUpdate {
     }
 
     fn from_sets(free: BlockSet, occupied: BlockSet) -> Self {
-        let mut all: Vec<UpdateBlock> =
-            Vec::with_capacity(free.blocks.len() + occupied.blocks.len());
-        all.extend(free.blocks.into_iter().map(|(code, m)| UpdateBlock {
+        let mut all: Vec<UpdateBlock> = Vec::with_capacity(free.codes.len() + occupied.codes.len());
+        all.extend(free.into_blocks().map(|(code, m)| UpdateBlock {
             code,
             free: m,
             occupied: [0; BLOCK_WORDS],
         }));
-        all.extend(occupied.blocks.into_iter().map(|(code, m)| UpdateBlock {
+        all.extend(occupied.into_blocks().map(|(code, m)| UpdateBlock {
             code,
             free: [0; BLOCK_WORDS],
             occupied: m,
@@ -168,65 +167,156 @@ impl ScanUpdate {
     }
 }
 
-/// A set of cells as 8³ blocks of bits, remembering the last block touched.
-#[derive(Debug, Default)]
+/// A set of cells as 8³ blocks of bits.
+///
+/// Consecutive ray steps mostly stay in one block, and consecutive rays of a scan pass
+/// through the blocks the previous ray touched: a ray is walked with its position inside
+/// the current block kept incrementally, and a block is looked up only when the walk
+/// leaves it — first in a small direct-mapped cache of recent blocks, then in the map.
+#[derive(Debug)]
 struct BlockSet {
+    /// Packed block coordinates → index in `codes` / `masks`.
     index: U64Map<u32>,
-    blocks: Vec<(u64, BlockMask)>,
-    /// The last block's coordinates (key >> 3 per axis) and its index in `blocks`.
-    last: Option<([i32; 3], u32)>,
+    /// Morton code of each block.
+    codes: Vec<u64>,
+    masks: Vec<AlignedMask>,
+    /// Recently used blocks: `(packed coordinates, index)`, slot chosen by a hash.
+    cache: Box<[(u64, u32); CACHE_SLOTS]>,
+}
+
+/// A block mask on its own cache line.
+#[derive(Debug, Clone, Copy, Default)]
+#[repr(align(64))]
+struct AlignedMask(BlockMask);
+
+const CACHE_BITS: u32 = 10;
+const CACHE_SLOTS: usize = 1 << CACHE_BITS;
+/// No block packs to this (packed coordinates use 54 bits).
+const NO_BLOCK: u64 = u64::MAX;
+
+impl Default for BlockSet {
+    fn default() -> Self {
+        BlockSet {
+            index: U64Map::default(),
+            codes: Vec::new(),
+            masks: Vec::new(),
+            cache: Box::new([(NO_BLOCK, 0); CACHE_SLOTS]),
+        }
+    }
 }
 
 /// Bits 0..3 spread to bits 0, 3, 6: the local Morton index within a block, per axis.
 const SPREAD8: [usize; 8] = [0, 1, 8, 9, 64, 65, 72, 73];
 
+/// The local Morton index of the cell at block-local coordinates `l` (each 0..8).
+#[inline(always)]
+fn local_bit(l: [i32; 3]) -> usize {
+    // `& 7` is a no-op for callers' values; it lets the compiler drop bounds checks.
+    SPREAD8[(l[0] & 7) as usize]
+        | SPREAD8[(l[1] & 7) as usize] << 1
+        | SPREAD8[(l[2] & 7) as usize] << 2
+}
+
+/// A key's coordinates within its block. KEY_MIN is a multiple of 8, so the low 3 bits
+/// of a key are those of its unsigned form.
+#[inline(always)]
+fn local(key: CellKey) -> [i32; 3] {
+    [key.x & 7, key.y & 7, key.z & 7]
+}
+
 impl BlockSet {
+    /// The index of the block holding `key`, added empty if new.
     #[inline]
-    fn insert(&mut self, key: CellKey) {
-        // Consecutive ray steps mostly stay in one block: compare its coordinates and
-        // compute the Morton code (a hash lookup) only when the block changes.
-        let b = [key.x >> BLOCK_LEVEL, key.y >> BLOCK_LEVEL, key.z >> BLOCK_LEVEL];
-        let idx = match self.last {
-            Some((c, i)) if c == b => i,
-            _ => {
-                let code =
-                    CellKey::new(key.x & !7, key.y & !7, key.z & !7).morton() >> (3 * BLOCK_LEVEL);
-                let next = self.blocks.len() as u32;
-                let i = *self.index.entry(code).or_insert(next);
-                if i == next {
-                    self.blocks.push((code, [0; BLOCK_WORDS]));
-                }
-                self.last = Some((b, i));
-                i
-            }
-        };
-        // KEY_MIN is a multiple of 8, so the low 3 bits of a key are those of its
-        // unsigned form: the cell's index within the block.
-        let bit = SPREAD8[(key.x & 7) as usize]
-            | SPREAD8[(key.y & 7) as usize] << 1
-            | SPREAD8[(key.z & 7) as usize] << 2;
-        // `idx` always indexes `blocks`: it was pushed when first handed out.
-        if let Some((_, mask)) = self.blocks.get_mut(idx as usize) {
-            mask[bit >> 6] |= 1 << (bit & 63);
+    fn block(&mut self, key: CellKey) -> usize {
+        let [ux, uy, uz] = key.unsigned();
+        let packed = (ux >> BLOCK_LEVEL) as u64
+            | ((uy >> BLOCK_LEVEL) as u64) << 18
+            | ((uz >> BLOCK_LEVEL) as u64) << 36;
+        let slot = (packed.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - CACHE_BITS)) as usize;
+        let cached = &mut self.cache[slot];
+        if cached.0 == packed {
+            return cached.1 as usize;
+        }
+        let next = self.codes.len() as u32;
+        let i = *self.index.entry(packed).or_insert(next);
+        if i == next {
+            self.codes.push(key.morton() >> (3 * BLOCK_LEVEL));
+            self.masks.push(AlignedMask::default());
+        }
+        *cached = (packed, i);
+        i as usize
+    }
+
+    #[inline]
+    fn set(&mut self, block: usize, bit: usize) {
+        // `block` always indexes `masks`: it was pushed when first handed out.
+        if let Some(m) = self.masks.get_mut(block) {
+            m.0[bit >> 6] |= 1 << (bit & 63);
         }
     }
 
+    #[inline]
+    fn insert(&mut self, key: CellKey) {
+        let b = self.block(key);
+        self.set(b, local_bit(local(key)));
+    }
+
+    /// Insert every cell of a ray walk.
+    #[inline]
+    fn insert_walk(&mut self, mut walk: RayWalk) {
+        // The current block's bits gather in `acc` and are merged when the walk leaves it.
+        let mut acc: BlockMask = [0; BLOCK_WORDS];
+        let mut l = local(walk.key());
+        let mut b = self.block(walk.key());
+        let steps = walk.steps();
+        loop {
+            let bit = local_bit(l);
+            acc[bit >> 6] |= 1 << (bit & 63);
+            let Some(axis) = walk.advance() else { break };
+            l[axis] += steps[axis];
+            if !(0..8).contains(&l[axis]) {
+                l[axis] &= 7;
+                self.merge_into(b, &mut acc);
+                b = self.block(walk.key());
+            }
+        }
+        self.merge_into(b, &mut acc);
+    }
+
+    /// OR `acc` into block `block` and clear it.
+    #[inline]
+    fn merge_into(&mut self, block: usize, acc: &mut BlockMask) {
+        // `block` always indexes `masks`: it was pushed when first handed out.
+        if let Some(m) = self.masks.get_mut(block) {
+            for (w, a) in m.0.iter_mut().zip(acc.iter_mut()) {
+                *w |= *a;
+                *a = 0;
+            }
+        }
+    }
+
+    /// `(Morton code, mask)` of every block, in no particular order.
+    fn into_blocks(self) -> impl Iterator<Item = (u64, BlockMask)> {
+        self.codes.into_iter().zip(self.masks.into_iter().map(|m| m.0))
+    }
+
     fn merge(mut self, mut other: BlockSet) -> BlockSet {
-        if other.blocks.len() > self.blocks.len() {
+        if other.codes.len() > self.codes.len() {
             std::mem::swap(&mut self, &mut other);
         }
-        for (code, m) in other.blocks {
-            let next = self.blocks.len() as u32;
-            let i = *self.index.entry(code).or_insert(next);
-            if i == next {
-                self.blocks.push((code, m));
-            } else if let Some((_, mask)) = self.blocks.get_mut(i as usize) {
+        for (key, &i) in &other.index {
+            let next = self.codes.len() as u32;
+            let j = *self.index.entry(*key).or_insert(next);
+            let Some(&m) = other.masks.get(i as usize) else { continue };
+            if j == next {
+                self.codes.push(other.codes[i as usize]);
+                self.masks.push(m);
+            } else if let Some(mask) = self.masks.get_mut(j as usize) {
                 for w in 0..BLOCK_WORDS {
-                    mask[w] |= m[w];
+                    mask.0[w] |= m.0[w];
                 }
             }
         }
-        self.last = None;
         self
     }
 }
@@ -324,9 +414,10 @@ pub fn compute_scan_update(
             for (j, p) in pts.iter().enumerate() {
                 let (end, hit) = ray_end(origin, p, opts);
                 let mut step = || -> std::result::Result<(), GridError> {
-                    if opts.rays {
-                        let free = &mut acc.free;
-                        for_each_ray_cell(grid, &o, &end, opts.arith, |k| free.insert(k))?;
+                    if opts.rays
+                        && let Some(walk) = RayWalk::new(grid, &o, &end, opts.arith)?
+                    {
+                        acc.free.insert_walk(walk);
                     }
                     if hit {
                         let q = match opts.arith {
