@@ -10,7 +10,8 @@ use rmap_geom::CellKey;
 
 use crate::hashing::U64Map;
 use crate::model::Update;
-use crate::scan::{BLOCK_CELLS, BLOCK_LEVEL, BlockMask, ScanUpdate};
+use crate::par::for_each_disjoint;
+use crate::scan::{BLOCK_CELLS, BLOCK_LEVEL, BlockMask, ScanUpdate, UpdateBlock};
 use crate::store::OccupancyStore;
 
 /// One entry per cell: `HashMap<morton, log-odds>`.
@@ -124,10 +125,15 @@ impl Block {
     }
 }
 
-/// Spatially blocked hash table: `HashMap<block Morton code, Block>`.
+/// Spatially blocked hash table: block Morton code → a block in a slab.
+///
+/// The slab (rather than blocks stored in the map) lets a scan's update run on all cores:
+/// each update block's store block is found or added first, then distinct blocks are
+/// updated in parallel ([`crate::par`]).
 #[derive(Debug, Default, Clone)]
 pub struct BlockHash {
-    blocks: U64Map<Block>,
+    index: U64Map<u32>,
+    blocks: Vec<(u64, Block)>,
     len: usize,
 }
 
@@ -142,6 +148,51 @@ impl BlockHash {
         let m = key.morton();
         (m >> (3 * BLOCK_LEVEL), (m as usize) & (BLOCK_CELLS - 1))
     }
+
+    fn block(&self, code: u64) -> Option<&Block> {
+        let &i = self.index.get(&code)?;
+        self.blocks.get(i as usize).map(|b| &b.1)
+    }
+
+    /// The slab index of block `code`, added empty if new.
+    fn block_index(&mut self, code: u64) -> usize {
+        let next = self.blocks.len() as u32;
+        let i = *self.index.entry(code).or_insert(next);
+        if i == next {
+            self.blocks.push((code, Block::default()));
+        }
+        i as usize
+    }
+}
+
+impl Block {
+    /// Apply one scan's update to this block; returns the number of cells it adds.
+    fn apply(&mut self, ub: &UpdateBlock, hit: &Update, miss: &Update) -> usize {
+        let before = self.values.len();
+        let mut touched = ub.free;
+        for w in 0..WORDS {
+            touched[w] |= ub.occupied[w];
+        }
+        // New cells enter as NaN and are recognised as unknown below.
+        self.grow(&touched);
+        let mut r = 0usize;
+        for w in 0..WORDS {
+            let mut bits = self.known[w];
+            while bits != 0 {
+                let i = bits.trailing_zeros();
+                bits &= bits - 1;
+                if touched[w] >> i & 1 == 1 {
+                    let u = if ub.occupied[w] >> i & 1 == 1 { hit } else { miss };
+                    if let Some(v) = self.values.get_mut(r) {
+                        let old = if v.is_nan() { None } else { Some(*v) };
+                        *v = u.apply(old);
+                    }
+                }
+                r += 1;
+            }
+        }
+        self.values.len() - before
+    }
 }
 
 impl OccupancyStore for BlockHash {
@@ -151,13 +202,14 @@ impl OccupancyStore for BlockHash {
 
     fn get(&self, key: CellKey) -> Option<f32> {
         let (code, bit) = Self::split(key);
-        let b = self.blocks.get(&code)?;
+        let b = self.block(code)?;
         if b.has(bit) { b.values.get(b.rank(bit)).copied() } else { None }
     }
 
     fn set(&mut self, key: CellKey, value: f32) {
         let (code, bit) = Self::split(key);
-        let b = self.blocks.entry(code).or_default();
+        let i = self.block_index(code);
+        let Some((_, b)) = self.blocks.get_mut(i) else { return };
         if !b.has(bit) {
             let mut m = [0u64; WORDS];
             m[bit >> 6] = 1 << (bit & 63);
@@ -177,37 +229,16 @@ impl OccupancyStore for BlockHash {
     }
 
     fn apply_scan(&mut self, scan: &ScanUpdate, hit: &Update, miss: &Update) {
-        for ub in scan.blocks() {
-            let b = self.blocks.entry(ub.code).or_default();
-            let before: usize = b.values.len();
-            let mut touched = ub.free;
-            for w in 0..WORDS {
-                touched[w] |= ub.occupied[w];
-            }
-            // New cells enter as NaN and are recognised as unknown below.
-            b.grow(&touched);
-            self.len += b.values.len() - before;
-            let mut r = 0usize;
-            for w in 0..WORDS {
-                let mut bits = b.known[w];
-                while bits != 0 {
-                    let i = bits.trailing_zeros();
-                    bits &= bits - 1;
-                    if touched[w] >> i & 1 == 1 {
-                        let u = if ub.occupied[w] >> i & 1 == 1 { hit } else { miss };
-                        if let Some(v) = b.values.get_mut(r) {
-                            let old = if v.is_nan() { None } else { Some(*v) };
-                            *v = u.apply(old);
-                        }
-                    }
-                    r += 1;
-                }
-            }
-        }
+        let mut jobs: Vec<(usize, &UpdateBlock)> =
+            scan.blocks().iter().map(|ub| (self.block_index(ub.code), ub)).collect();
+        jobs.sort_unstable_by_key(|j| j.0);
+        let added =
+            for_each_disjoint(&mut self.blocks, &jobs, &|(_, b), ub| b.apply(ub, hit, miss));
+        self.len += added.iter().sum::<usize>();
     }
 
     fn for_each_cell(&self, visit: &mut dyn FnMut(CellKey, f32)) {
-        for (&code, b) in &self.blocks {
+        for &(code, ref b) in &self.blocks {
             let mut r = 0usize;
             for w in 0..WORDS {
                 let mut bits = b.known[w];
@@ -229,13 +260,16 @@ impl OccupancyStore for BlockHash {
     }
 
     fn memory_bytes(&self) -> usize {
-        let buckets = if self.blocks.capacity() == 0 {
+        let buckets = if self.index.capacity() == 0 {
             0
         } else {
-            (self.blocks.capacity() * 8 / 7).next_power_of_two()
+            (self.index.capacity() * 8 / 7).next_power_of_two()
         };
-        let values: usize = self.blocks.values().map(|b| b.values.capacity() * 4).sum();
-        std::mem::size_of::<Self>() + buckets * (std::mem::size_of::<(u64, Block)>() + 1) + values
+        let values: usize = self.blocks.iter().map(|b| b.1.values.capacity() * 4).sum();
+        std::mem::size_of::<Self>()
+            + buckets * (std::mem::size_of::<(u64, u32)>() + 1)
+            + self.blocks.capacity() * std::mem::size_of::<(u64, Block)>()
+            + values
     }
 }
 

@@ -43,6 +43,7 @@ mod kdtree;
 mod map;
 mod model;
 mod octree;
+mod par;
 mod rtree;
 mod scan;
 mod store;
