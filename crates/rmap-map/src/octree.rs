@@ -1,26 +1,39 @@
 //! The `octree` backend: a pointer-free octree over the whole key extent.
 //!
-//! Nodes live in one arena (`Vec<Node>`, 8 bytes each); an inner node holds the index of
-//! its block of 8 consecutive children. Leaves are at depth 21, the finest level; an
-//! inner node holds the maximum log-odds of its known children (OctoMap's
-//! `updateInnerOccupancy`), and 8 known childless children with one value are pruned
-//! into their parent (OctoMap's `pruneNode`), which expands again when one of its cells
-//! changes. A scan's cells arrive in Morton order, i.e. depth-first: the walk keeps the
-//! path to the last cell, descends only below the depth it shares with the next one, and
-//! recomputes (and prunes) each inner node once, when the walk leaves it.
+//! Nodes are 8 bytes (a log-odds and the index of a block of 8 consecutive children) and
+//! live in arenas. Leaves are at depth 21, the finest level; an inner node holds the
+//! maximum log-odds of its known children (OctoMap's `updateInnerOccupancy`), and 8 known
+//! childless children with one value are pruned into their parent (OctoMap's `pruneNode`),
+//! which expands again when one of its cells changes.
+//!
+//! The tree is stored in two tiers, so that one scan's update runs on all cores:
+//! depths 0–18 in one arena, and below each depth-18 node (an 8³ block, the unit of a
+//! [`ScanUpdate`]) a *brick*: the node's three lower levels in an arena of their own.
+//! A scan is applied in three passes: (1) in Morton order, the path to every touched
+//! depth-18 node is created (or a pruned node expanded) and its brick found; (2) the
+//! bricks are updated in parallel, each by one task ([`crate::par`]), each returning its
+//! new depth-18 value; (3) in Morton order again, those values are written and every
+//! ancestor is recomputed (and pruned) once, when the walk leaves it. The result is the
+//! same tree whatever the number of threads.
 
 use rmap_geom::{CellKey, KEY_BITS};
 
 use crate::model::Update;
-use crate::scan::ScanUpdate;
+use crate::par::for_each_disjoint;
+use crate::scan::{BLOCK_CELLS, BLOCK_LEVEL, BlockMask, ScanUpdate, UpdateBlock};
 use crate::store::{CoarseKey, OccupancyStore};
 
 /// Depth of the leaves.
 const DEPTH: usize = KEY_BITS as usize;
-/// `children` of a node without children (index 0 is the root, never a child).
+/// Depth of the nodes whose subtrees are bricks: one 8³ block each.
+const BRICK_DEPTH: usize = DEPTH - BLOCK_LEVEL as usize;
+/// `children` of a node without children. In the top arena index 0 is the root, never a
+/// child; in a brick, 0..8 is the brick's own top block, never another node's children;
+/// a depth-18 node holds 1 + its brick's index.
 const NONE: u32 = 0;
 /// The log-odds of an unknown node.
 const UNKNOWN: f32 = f32::NAN;
+const WORDS: usize = BLOCK_CELLS / 64;
 
 #[derive(Debug, Clone, Copy)]
 struct Node {
@@ -45,69 +58,14 @@ fn digit(m: u64, depth: usize) -> u32 {
     ((m >> (3 * (DEPTH - 1 - depth))) & 7) as u32
 }
 
-/// A pointer-free octree of log-odds, 21 levels deep.
-#[derive(Debug, Clone)]
-pub struct Octree {
+/// Nodes in blocks of 8 siblings, with released blocks reused before the arena grows.
+#[derive(Debug, Clone, Default)]
+struct Arena {
     nodes: Vec<Node>,
-    /// Released child blocks (their first index), reused before the arena grows.
     free_blocks: Vec<u32>,
 }
 
-impl Default for Octree {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
-impl Octree {
-    /// An empty tree (just an unknown root).
-    pub fn new() -> Self {
-        Octree { nodes: vec![Node::EMPTY], free_blocks: Vec::new() }
-    }
-
-    /// Nodes in use (inner and leaf, pruned included), not counting released blocks.
-    pub fn node_count(&self) -> usize {
-        let mut n = 0;
-        self.visit_nodes(0, 0, &mut |_, _| n += 1);
-        n
-    }
-
-    /// Known leaves (childless known nodes, pruned ones counted once) — OctoMap's leaf count.
-    pub fn leaf_count(&self) -> usize {
-        let mut n = 0;
-        self.visit_nodes(0, 0, &mut |node, _| {
-            if node.children == NONE && node.known().is_some() {
-                n += 1
-            }
-        });
-        n
-    }
-
-    /// The log-odds at `depth` (0 = root, 21 = finest) of the node holding `key`: an inner
-    /// node's is the maximum of its known cells; a pruned node answers for all depths below.
-    pub fn search(&self, key: CellKey, depth: u32) -> Option<f32> {
-        let m = key.morton();
-        let mut i = 0usize;
-        for d in 0..(depth as usize).min(DEPTH) {
-            let n = self.nodes[i];
-            if n.children == NONE {
-                return n.known();
-            }
-            i = (n.children + digit(m, d)) as usize;
-        }
-        self.nodes[i].known()
-    }
-
-    fn visit_nodes(&self, i: usize, depth: usize, f: &mut dyn FnMut(&Node, usize)) {
-        let n = &self.nodes[i];
-        f(n, depth);
-        if n.children != NONE {
-            for c in 0..8 {
-                self.visit_nodes(n.children as usize + c, depth + 1, f);
-            }
-        }
-    }
-
+impl Arena {
     fn alloc_block(&mut self, fill: Node) -> u32 {
         if let Some(b) = self.free_blocks.pop() {
             self.nodes[b as usize..b as usize + 8].fill(fill);
@@ -119,83 +77,474 @@ impl Octree {
         }
     }
 
-    /// Recompute an inner node from its children: prune 8 equal known leaves, else take
-    /// the maximum of the known children. A childless node is left alone.
+    /// Give node `i` children, unless it has them: 8 unknown ones below an unknown node,
+    /// 8 copies of a pruned node's value — the latter only if `would_change(value)`.
+    /// Returns the children's first index, or `None` for a pruned node left as is.
+    #[inline]
+    fn children_for_update(&mut self, i: usize, would_change: impl Fn(f32) -> bool) -> Option<u32> {
+        let n = self.nodes[i];
+        if n.children != NONE {
+            return Some(n.children);
+        }
+        let fill = match n.known() {
+            Some(v) if !would_change(v) => return None,
+            Some(v) => Node { value: v, children: NONE },
+            None => Node::EMPTY,
+        };
+        let b = self.alloc_block(fill);
+        self.nodes[i].children = b;
+        Some(b)
+    }
+
+    /// Recompute an inner node from its children at `kids`: prune 8 equal known leaves,
+    /// else take the maximum of the known children.
     #[inline]
     fn recompute(&mut self, i: usize) {
         let c = self.nodes[i].children as usize;
         if c == NONE as usize {
             return;
         }
-        let kids = &self.nodes[c..c + 8];
-        let first = kids[0];
-        let prunable = first.known().is_some()
-            && kids.iter().all(|k| k.children == NONE && k.value == first.value);
-        if prunable {
-            self.nodes[i] = Node { value: first.value, children: NONE };
-            self.free_blocks.push(c as u32);
-            return;
+        match summarize(&self.nodes[c..c + 8]) {
+            Summary::Pruned(v) => {
+                self.nodes[i] = Node { value: v, children: NONE };
+                self.free_blocks.push(c as u32);
+            }
+            Summary::Max(v) => self.nodes[i].value = v,
         }
-        let mut max = UNKNOWN;
-        for k in kids {
-            // NaN (unknown) never wins a comparison and is replaced by any known value.
-            if k.value > max || max.is_nan() {
-                max = if k.value.is_nan() { max } else { k.value };
+    }
+
+    fn capacity_bytes(&self) -> usize {
+        self.nodes.capacity() * std::mem::size_of::<Node>()
+            + self.free_blocks.capacity() * std::mem::size_of::<u32>()
+    }
+}
+
+/// What 8 siblings make of their parent.
+#[derive(Debug, Clone, Copy)]
+enum Summary {
+    /// All known, childless and equal: the parent becomes a leaf of this value.
+    Pruned(f32),
+    /// Otherwise the parent holds the maximum known value (NaN if none is known).
+    Max(f32),
+}
+
+#[inline]
+fn summarize(kids: &[Node]) -> Summary {
+    let first = kids[0];
+    if first.known().is_some() && kids.iter().all(|k| k.children == NONE && k.value == first.value)
+    {
+        return Summary::Pruned(first.value);
+    }
+    let mut max = UNKNOWN;
+    for k in kids {
+        // NaN (unknown) never wins a comparison and is replaced by any known value.
+        if k.value > max || max.is_nan() {
+            max = if k.value.is_nan() { max } else { k.value };
+        }
+    }
+    Summary::Max(max)
+}
+
+/// The three lowest levels below one depth-18 node. `nodes[0..8]` are its children at
+/// depth 19; their descendants' blocks follow.
+type Brick = Arena;
+
+/// What one batch does to the cells of one 8³ block.
+trait BlockChange: Sync {
+    /// The block's Morton code (its cells' codes shifted right by 9).
+    fn code(&self) -> u64;
+    /// The cells it changes (local Morton index).
+    fn touched(&self) -> BlockMask;
+    /// The new value of cell `bit`, touched, whose value is `old`.
+    fn value(&self, bit: usize, old: Option<f32>) -> f32;
+    /// Whether a cell of `cells` (a subset of `touched`) would change if it held `v` (a
+    /// pruned node's value).
+    fn changes(&self, cells: &BlockMask, v: f32) -> bool {
+        (0..BLOCK_CELLS).any(|b| cells[b >> 6] >> (b & 63) & 1 == 1 && self.value(b, Some(v)) != v)
+    }
+}
+
+/// A scan's update of one block: `hit` for occupied cells, `miss` for free ones.
+struct ScanChange<'a> {
+    block: &'a UpdateBlock,
+    hit: &'a Update,
+    miss: &'a Update,
+}
+
+impl BlockChange for ScanChange<'_> {
+    fn code(&self) -> u64 {
+        self.block.code
+    }
+
+    fn touched(&self) -> BlockMask {
+        let mut t = self.block.free;
+        for w in 0..WORDS {
+            t[w] |= self.block.occupied[w];
+        }
+        t
+    }
+
+    #[inline(always)]
+    fn value(&self, bit: usize, old: Option<f32>) -> f32 {
+        let occupied = self.block.occupied[bit >> 6] >> (bit & 63) & 1 == 1;
+        if occupied { self.hit.apply(old) } else { self.miss.apply(old) }
+    }
+
+    fn changes(&self, cells: &BlockMask, v: f32) -> bool {
+        let (mut free, mut occupied) = (false, false);
+        for w in 0..WORDS {
+            free |= cells[w] & self.block.free[w] != 0;
+            occupied |= cells[w] & self.block.occupied[w] != 0;
+        }
+        (free && self.miss.apply(Some(v)) != v) || (occupied && self.hit.apply(Some(v)) != v)
+    }
+}
+
+/// Cells of one block set to given values (`values` in local Morton order).
+struct SetChange<'a> {
+    code: u64,
+    touched: BlockMask,
+    values: &'a [f32],
+}
+
+impl BlockChange for SetChange<'_> {
+    fn code(&self) -> u64 {
+        self.code
+    }
+
+    fn touched(&self) -> BlockMask {
+        self.touched
+    }
+
+    #[inline]
+    fn value(&self, bit: usize, _old: Option<f32>) -> f32 {
+        // The rank of `bit` among the touched cells indexes `values`.
+        let w = bit >> 6;
+        let below: usize = self.touched[..w].iter().map(|x| x.count_ones() as usize).sum();
+        let r = below + (self.touched[w] & ((1u64 << (bit & 63)) - 1)).count_ones() as usize;
+        self.values.get(r).copied().unwrap_or(UNKNOWN)
+    }
+}
+
+/// One cell changed by a function of its value.
+struct CellChange<F> {
+    code: u64,
+    bit: usize,
+    f: F,
+}
+
+impl<F: Fn(Option<f32>) -> f32 + Sync> BlockChange for CellChange<F> {
+    fn code(&self) -> u64 {
+        self.code
+    }
+
+    fn touched(&self) -> BlockMask {
+        let mut t = [0; WORDS];
+        t[self.bit >> 6] = 1 << (self.bit & 63);
+        t
+    }
+
+    fn value(&self, _bit: usize, old: Option<f32>) -> f32 {
+        (self.f)(old)
+    }
+}
+
+/// At most a block of 8 per touched depth-19 node and per touched depth-20 node.
+fn brick_blocks(touched: &BlockMask) -> usize {
+    touched
+        .iter()
+        .map(|&t| {
+            let bytes = (0..8).filter(|j| (t >> (8 * j)) & 0xff != 0).count();
+            if t == 0 { 0 } else { 1 + bytes }
+        })
+        .sum()
+}
+
+/// Apply `change` to one brick; returns what its 8 top nodes make of the depth-18 node.
+fn apply_brick(brick: &mut Brick, change: &impl BlockChange) -> Summary {
+    let touched = change.touched();
+    for (w, &t) in touched.iter().enumerate() {
+        if t == 0 {
+            continue;
+        }
+        // Node `w` at depth 19 holds the 64 cells of word `w`; byte `j` of the word is its
+        // child `j` at depth 20; bit `k` of the byte is that node's leaf `k`.
+        let word_mask = |bits: u64| {
+            let mut m = [0u64; WORDS];
+            m[w] = bits;
+            m
+        };
+        let Some(c19) = brick.children_for_update(w, |v| change.changes(&word_mask(t), v)) else {
+            continue;
+        };
+        for j in 0..8usize {
+            let byte = (t >> (8 * j)) & 0xff;
+            if byte == 0 {
+                continue;
+            }
+            let n20 = c19 as usize + j;
+            let bits = byte << (8 * j);
+            let Some(c20) = brick.children_for_update(n20, |v| change.changes(&word_mask(bits), v))
+            else {
+                continue;
+            };
+            let mut b = byte;
+            while b != 0 {
+                let k = b.trailing_zeros() as usize;
+                b &= b - 1;
+                let leaf = &mut brick.nodes[c20 as usize + k];
+                leaf.value = change.value(w * 64 + j * 8 + k, leaf.known());
+            }
+            brick.recompute(n20);
+        }
+        brick.recompute(w);
+    }
+    summarize(&brick.nodes[0..8])
+}
+
+/// A pointer-free octree of log-odds, 21 levels deep.
+#[derive(Debug, Clone)]
+pub struct Octree {
+    /// Depths 0–18; `top.nodes[0]` is the root.
+    top: Arena,
+    bricks: Vec<Brick>,
+    /// Released bricks, reused before `bricks` grows.
+    free_bricks: Vec<u32>,
+}
+
+impl Default for Octree {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// A node of either tier: `brick` is `None` for the top arena.
+#[derive(Debug, Clone, Copy)]
+struct NodeRef {
+    brick: Option<u32>,
+    index: u32,
+}
+
+const ROOT: NodeRef = NodeRef { brick: None, index: 0 };
+
+/// The path from the root to the last depth-18 node visited, in the top arena.
+struct Path {
+    nodes: [usize; BRICK_DEPTH + 1],
+    /// Depth down to which `nodes` is the path of the previous block.
+    valid: usize,
+    prev: Option<u64>,
+}
+
+impl Path {
+    fn new() -> Self {
+        Path { nodes: [0; BRICK_DEPTH + 1], valid: 0, prev: None }
+    }
+
+    /// The depth shared with the previous block `code` walked, capped at `valid`.
+    #[inline]
+    fn shared(&self, code: u64) -> usize {
+        let shared = match self.prev {
+            // Block codes have 3 bits per level from the root down to depth 18.
+            Some(p) if p != code => {
+                BRICK_DEPTH - 1 - ((63 - (p ^ code).leading_zeros()) / 3) as usize
+            }
+            Some(_) => BRICK_DEPTH,
+            None => 0,
+        };
+        shared.min(self.valid)
+    }
+}
+
+impl Octree {
+    /// An empty tree (just an unknown root).
+    pub fn new() -> Self {
+        Octree {
+            top: Arena { nodes: vec![Node::EMPTY], free_blocks: Vec::new() },
+            bricks: Vec::new(),
+            free_bricks: Vec::new(),
+        }
+    }
+
+    #[inline]
+    fn node(&self, r: NodeRef) -> Node {
+        match r.brick {
+            None => self.top.nodes[r.index as usize],
+            Some(b) => self.bricks[b as usize].nodes[r.index as usize],
+        }
+    }
+
+    /// Child `c` of node `n` (at `depth`, referred to by `r`); `n` has children.
+    #[inline]
+    fn child(r: NodeRef, n: Node, depth: usize, c: u32) -> NodeRef {
+        if depth == BRICK_DEPTH {
+            NodeRef { brick: Some(n.children - 1), index: c }
+        } else {
+            NodeRef { brick: r.brick, index: n.children + c }
+        }
+    }
+
+    /// Nodes in use (inner and leaf, pruned included), not counting released blocks.
+    pub fn node_count(&self) -> usize {
+        let mut n = 0;
+        self.visit_nodes(ROOT, 0, &mut |_, _| n += 1);
+        n
+    }
+
+    /// Known leaves (childless known nodes, pruned ones counted once) — OctoMap's leaf count.
+    pub fn leaf_count(&self) -> usize {
+        let mut n = 0;
+        self.visit_nodes(ROOT, 0, &mut |node, _| {
+            if node.children == NONE && node.known().is_some() {
+                n += 1
+            }
+        });
+        n
+    }
+
+    /// The log-odds at `depth` (0 = root, 21 = finest) of the node holding `key`: an inner
+    /// node's is the maximum of its known cells; a pruned node answers for all depths below.
+    pub fn search(&self, key: CellKey, depth: u32) -> Option<f32> {
+        let m = key.morton();
+        let mut r = ROOT;
+        for d in 0..(depth as usize).min(DEPTH) {
+            let n = self.node(r);
+            if n.children == NONE {
+                return n.known();
+            }
+            r = Self::child(r, n, d, digit(m, d));
+        }
+        self.node(r).known()
+    }
+
+    fn visit_nodes(&self, r: NodeRef, depth: usize, f: &mut dyn FnMut(&Node, usize)) {
+        let n = self.node(r);
+        f(&n, depth);
+        if n.children != NONE {
+            for c in 0..8 {
+                self.visit_nodes(Self::child(r, n, depth, c), depth + 1, f);
             }
         }
-        self.nodes[i].value = max;
     }
 
-    /// Descend from `path[from]` to the leaf of `m`, creating and expanding nodes as
-    /// needed; returns the leaf's depth reached: `DEPTH`, or less when a pruned node would
-    /// not change (`would_change` false), in which case the walk stops there.
-    #[inline]
-    fn descend(
-        &mut self,
-        path: &mut [usize; DEPTH + 1],
-        from: usize,
-        m: u64,
-        would_change: impl Fn(f32) -> bool,
-    ) -> usize {
-        let mut i = path[from];
-        for d in from..DEPTH {
-            let n = self.nodes[i];
-            let children = if n.children != NONE {
-                n.children
-            } else if let Some(v) = n.known() {
-                if !would_change(v) {
-                    return d;
-                }
-                // Expand a pruned node: its 8 children inherit its value.
-                let b = self.alloc_block(Node { value: v, children: NONE });
-                self.nodes[i].children = b;
+    /// A brick whose 8 top nodes are `fill`, with room for `blocks` more blocks of 8.
+    fn alloc_brick(&mut self, fill: Node, blocks: usize) -> u32 {
+        let mut nodes = Vec::with_capacity(8 * (1 + blocks));
+        nodes.extend_from_slice(&[fill; 8]);
+        let brick = Brick { nodes, free_blocks: Vec::new() };
+        match self.free_bricks.pop() {
+            Some(b) => {
+                self.bricks[b as usize] = brick;
+                b
+            }
+            None => {
+                self.bricks.push(brick);
+                (self.bricks.len() - 1) as u32
+            }
+        }
+    }
+
+    /// Apply `changes` (sorted by block code, each block once): the three passes described
+    /// in the module documentation.
+    fn apply_changes<C: BlockChange>(&mut self, changes: &[C]) {
+        // Pass 1: paths and bricks, in Morton order. Jobs are (brick, (change, depth-18 node)).
+        let mut jobs: Vec<(usize, (usize, usize))> = Vec::with_capacity(changes.len());
+        let mut path = Path::new();
+        for (ci, change) in changes.iter().enumerate() {
+            let code = change.code();
+            let start = path.shared(code);
+            path.prev = Some(code);
+            path.valid = start;
+            let touched = change.touched();
+            let mut i = path.nodes[start];
+            let mut reached = true;
+            for d in start..BRICK_DEPTH {
+                let Some(c) = self.top.children_for_update(i, |v| change.changes(&touched, v))
+                else {
+                    reached = false;
+                    break;
+                };
+                i = (c + digit(code << (3 * BLOCK_LEVEL), d)) as usize;
+                path.nodes[d + 1] = i;
+                path.valid = d + 1;
+            }
+            if !reached {
+                continue;
+            }
+            let n = self.top.nodes[i];
+            // Room for what the brick may grow by, reserved here: allocating in parallel
+            // (pass 2) measured slower than on one thread (the allocator serialises).
+            let blocks = brick_blocks(&touched);
+            let brick = if n.children != NONE {
+                let b = n.children - 1;
+                let brick = &mut self.bricks[b as usize];
+                brick.nodes.reserve((8 * blocks).saturating_sub(8 * brick.free_blocks.len()));
                 b
             } else {
-                let b = self.alloc_block(Node::EMPTY);
-                self.nodes[i].children = b;
+                let fill = match n.known() {
+                    Some(v) if !change.changes(&touched, v) => continue,
+                    Some(v) => Node { value: v, children: NONE },
+                    None => Node::EMPTY,
+                };
+                let b = self.alloc_brick(fill, blocks);
+                self.top.nodes[i].children = b + 1;
                 b
             };
-            i = (children + digit(m, d)) as usize;
-            path[d + 1] = i;
+            jobs.push((brick as usize, (ci, i)));
         }
-        DEPTH
+
+        // Pass 2: the bricks, in parallel.
+        jobs.sort_unstable_by_key(|j| j.0);
+        let summaries = for_each_disjoint(&mut self.bricks, &jobs, &|brick, &(ci, _)| {
+            apply_brick(brick, &changes[ci])
+        });
+
+        // Pass 3: depth-18 values, then every ancestor once, deepest first, in Morton order.
+        let mut done: Vec<(u64, usize)> = Vec::with_capacity(jobs.len());
+        for (&(brick, (ci, i)), summary) in jobs.iter().zip(summaries) {
+            match summary {
+                Summary::Pruned(v) => {
+                    self.top.nodes[i] = Node { value: v, children: NONE };
+                    self.bricks[brick] = Brick::default();
+                    self.free_bricks.push(brick as u32);
+                }
+                Summary::Max(v) => self.top.nodes[i].value = v,
+            }
+            done.push((changes[ci].code(), i));
+        }
+        done.sort_unstable_by_key(|d| d.0);
+        let mut path = Path::new();
+        for &(code, _) in &done {
+            let start = path.shared(code);
+            for d in (start + 1..=path.valid.min(BRICK_DEPTH - 1)).rev() {
+                self.top.recompute(path.nodes[d]);
+            }
+            path.prev = Some(code);
+            path.valid = start;
+            let mut i = path.nodes[start];
+            for d in start..BRICK_DEPTH {
+                let c = self.top.nodes[i].children;
+                if c == NONE {
+                    // Pruned by a recompute above: nothing below it left to fix.
+                    break;
+                }
+                i = (c + digit(code << (3 * BLOCK_LEVEL), d)) as usize;
+                path.nodes[d + 1] = i;
+                path.valid = d + 1;
+            }
+        }
+        if path.prev.is_some() {
+            for d in (0..=path.valid.min(BRICK_DEPTH - 1)).rev() {
+                self.top.recompute(path.nodes[d]);
+            }
+        }
     }
 
-    /// Change one cell and fix its ancestors.
-    fn modify(&mut self, key: CellKey, f: impl Fn(Option<f32>) -> f32) -> f32 {
+    /// Change one cell by `f` of its value; returns the cell's value after.
+    fn modify(&mut self, key: CellKey, f: impl Fn(Option<f32>) -> f32 + Sync) -> f32 {
         let m = key.morton();
-        let mut path = [0usize; DEPTH + 1];
-        let reached = self.descend(&mut path, 0, m, |v| f(Some(v)) != v);
-        if reached < DEPTH {
-            return self.nodes[path[reached]].value;
-        }
-        let leaf = path[DEPTH];
-        let v = f(self.nodes[leaf].known());
-        self.nodes[leaf].value = v;
-        for d in (0..DEPTH).rev() {
-            self.recompute(path[d]);
-        }
-        v
+        let change = CellChange { code: m >> (3 * BLOCK_LEVEL), bit: (m as usize) & 511, f };
+        self.apply_changes(std::slice::from_ref(&change));
+        self.search(key, DEPTH as u32).unwrap_or(UNKNOWN)
     }
 
     /// Emit every finest cell below a known childless node at `depth` with Morton prefix `p`.
@@ -207,38 +556,38 @@ impl Octree {
         }
     }
 
-    fn cells_rec(&self, i: usize, depth: usize, p: u64, visit: &mut dyn FnMut(CellKey, f32)) {
-        let n = self.nodes[i];
+    fn cells_rec(&self, r: NodeRef, depth: usize, p: u64, visit: &mut dyn FnMut(CellKey, f32)) {
+        let n = self.node(r);
         if n.children == NONE {
             if let Some(v) = n.known() {
                 Self::emit_block(depth, p, v, visit);
             }
             return;
         }
-        for c in 0..8u64 {
-            self.cells_rec(n.children as usize + c as usize, depth + 1, p << 3 | c, visit);
+        for c in 0..8u32 {
+            self.cells_rec(Self::child(r, n, depth, c), depth + 1, p << 3 | c as u64, visit);
         }
     }
 
-    fn len_rec(&self, i: usize, depth: usize) -> usize {
-        let n = self.nodes[i];
+    fn len_rec(&self, r: NodeRef, depth: usize) -> usize {
+        let n = self.node(r);
         if n.children == NONE {
             return if n.known().is_some() { 1usize << (3 * (DEPTH - depth)) } else { 0 };
         }
-        (0..8).map(|c| self.len_rec(n.children as usize + c, depth + 1)).sum()
+        (0..8).map(|c| self.len_rec(Self::child(r, n, depth, c), depth + 1)).sum()
     }
 
     #[allow(clippy::too_many_arguments)]
     fn box_rec(
         &self,
-        i: usize,
+        r: NodeRef,
         depth: usize,
         p: u64,
         lo: [u32; 3],
         hi: [u32; 3],
         visit: &mut dyn FnMut(CellKey, f32),
     ) {
-        let n = self.nodes[i];
+        let n = self.node(r);
         let level = (DEPTH - depth) as u32;
         // The node's cell range per axis.
         let min = CellKey::from_morton(p << (3 * level)).unsigned();
@@ -261,20 +610,21 @@ impl Octree {
             }
             return;
         }
-        for c in 0..8u64 {
-            self.box_rec(n.children as usize + c as usize, depth + 1, p << 3 | c, lo, hi, visit);
+        for c in 0..8u32 {
+            let child = Self::child(r, n, depth, c);
+            self.box_rec(child, depth + 1, p << 3 | c as u64, lo, hi, visit);
         }
     }
 
     fn coarse_rec(
         &self,
-        i: usize,
+        r: NodeRef,
         depth: usize,
         p: u64,
         target: usize,
         visit: &mut dyn FnMut(CoarseKey, f32),
     ) {
-        let n = self.nodes[i];
+        let n = self.node(r);
         let level = (DEPTH - target) as u32;
         if depth == target {
             if let Some(v) = n.known() {
@@ -293,51 +643,9 @@ impl Octree {
             }
             return;
         }
-        for c in 0..8u64 {
-            self.coarse_rec(n.children as usize + c as usize, depth + 1, p << 3 | c, target, visit);
-        }
-    }
-}
-
-/// Changes to many cells in Morton order: keeps the path to the last cell, descends
-/// only below the depth shared with the next one, and recomputes each inner node once,
-/// when the walk leaves it.
-struct BatchWalk {
-    path: [usize; DEPTH + 1],
-    /// Depth down to which `path` is the path of the previous cell.
-    valid: usize,
-    prev: Option<u64>,
-}
-
-impl BatchWalk {
-    fn new() -> Self {
-        BatchWalk { path: [0; DEPTH + 1], valid: 0, prev: None }
-    }
-
-    #[inline]
-    fn step(&mut self, tree: &mut Octree, m: u64, f: impl Fn(Option<f32>) -> f32) {
-        let shared = match self.prev {
-            // The depth of the deepest node both cells lie below.
-            Some(p) if p != m => DEPTH - 1 - ((63 - (p ^ m).leading_zeros()) / 3) as usize,
-            Some(_) => DEPTH,
-            None => 0,
-        };
-        let start = shared.min(self.valid);
-        // Nodes below `start` on the old path are finished: recompute them deepest first.
-        for d in (start + 1..=self.valid.min(DEPTH - 1)).rev() {
-            tree.recompute(self.path[d]);
-        }
-        self.valid = tree.descend(&mut self.path, start, m, |v| f(Some(v)) != v);
-        if self.valid == DEPTH {
-            let leaf = &mut tree.nodes[self.path[DEPTH]];
-            leaf.value = f(leaf.known());
-        }
-        self.prev = Some(m);
-    }
-
-    fn finish(self, tree: &mut Octree) {
-        for d in (0..=self.valid.min(DEPTH - 1)).rev() {
-            tree.recompute(self.path[d]);
+        for c in 0..8u32 {
+            let child = Self::child(r, n, depth, c);
+            self.coarse_rec(child, depth + 1, p << 3 | c as u64, target, visit);
         }
     }
 }
@@ -360,48 +668,59 @@ impl OccupancyStore for Octree {
     }
 
     fn apply_scan(&mut self, scan: &ScanUpdate, hit: &Update, miss: &Update) {
-        let mut walk = BatchWalk::new();
-        scan.for_each(|key, occupied| {
-            let u = if occupied { hit } else { miss };
-            walk.step(self, key.morton(), |old| u.apply(old));
-        });
-        walk.finish(self);
+        let changes: Vec<ScanChange> =
+            scan.blocks().iter().map(|block| ScanChange { block, hit, miss }).collect();
+        self.apply_changes(&changes);
     }
 
     fn set_cells(&mut self, cells: &[(CellKey, f32)]) {
         let mut sorted: Vec<(u64, f32)> = cells.iter().map(|(k, v)| (k.morton(), *v)).collect();
         sorted.sort_unstable_by_key(|c| c.0);
-        let mut walk = BatchWalk::new();
-        for (m, v) in sorted {
-            walk.step(self, m, |_| v);
+        sorted.dedup_by_key(|c| c.0);
+        let values: Vec<f32> = sorted.iter().map(|c| c.1).collect();
+        let mut changes: Vec<SetChange> = Vec::new();
+        let mut start = 0;
+        while start < sorted.len() {
+            let code = sorted[start].0 >> (3 * BLOCK_LEVEL);
+            let mut touched = [0u64; WORDS];
+            let mut end = start;
+            while end < sorted.len() && sorted[end].0 >> (3 * BLOCK_LEVEL) == code {
+                let bit = (sorted[end].0 as usize) & (BLOCK_CELLS - 1);
+                touched[bit >> 6] |= 1 << (bit & 63);
+                end += 1;
+            }
+            changes.push(SetChange { code, touched, values: &values[start..end] });
+            start = end;
         }
-        walk.finish(self);
+        self.apply_changes(&changes);
     }
 
     fn for_each_cell(&self, visit: &mut dyn FnMut(CellKey, f32)) {
-        self.cells_rec(0, 0, 0, visit);
+        self.cells_rec(ROOT, 0, 0, visit);
     }
 
     fn len(&self) -> usize {
-        self.len_rec(0, 0)
+        self.len_rec(ROOT, 0)
     }
 
     fn memory_bytes(&self) -> usize {
         std::mem::size_of::<Self>()
-            + self.nodes.capacity() * std::mem::size_of::<Node>()
-            + self.free_blocks.capacity() * std::mem::size_of::<u32>()
+            + self.top.capacity_bytes()
+            + self.bricks.capacity() * std::mem::size_of::<Brick>()
+            + self.bricks.iter().map(Arena::capacity_bytes).sum::<usize>()
+            + self.free_bricks.capacity() * std::mem::size_of::<u32>()
     }
 
     fn for_each_in_box(&self, lo: CellKey, hi: CellKey, visit: &mut dyn FnMut(CellKey, f32)) {
         if lo.x > hi.x || lo.y > hi.y || lo.z > hi.z {
             return;
         }
-        self.box_rec(0, 0, 0, lo.unsigned(), hi.unsigned(), visit);
+        self.box_rec(ROOT, 0, 0, lo.unsigned(), hi.unsigned(), visit);
     }
 
     fn for_each_coarse(&self, level: u32, visit: &mut dyn FnMut(CoarseKey, f32)) {
         let target = DEPTH.saturating_sub(level as usize);
-        self.coarse_rec(0, 0, 0, target, visit);
+        self.coarse_rec(ROOT, 0, 0, target, visit);
     }
 }
 
@@ -439,9 +758,11 @@ mod tests {
         // Undo: equal again, pruned again; the released block is reused.
         t.update(CellKey::new(1, 1, 1), &Update { delta: -m.hit_log(), min: -10.0, max: 10.0 });
         assert_eq!(t.leaf_count(), 1);
-        let cap = t.nodes.len();
+        let slots =
+            |t: &Octree| t.top.nodes.len() + t.bricks.iter().map(|b| b.nodes.len()).sum::<usize>();
+        let cap = slots(&t);
         t.update(CellKey::new(0, 0, 0), &m.hit());
-        assert_eq!(t.nodes.len(), cap, "a released block is reused");
+        assert_eq!(slots(&t), cap, "a released block is reused");
     }
 
     #[test]

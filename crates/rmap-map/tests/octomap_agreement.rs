@@ -83,3 +83,42 @@ fn uos_scans_with_poses_and_max_range_agree_with_octomap() {
         assert_same(s.name(), &want, &rmap_cells(s, &scans, 0.2, Some(15.0)));
     }
 }
+
+/// Our octree's pruning against OctoMap's: the same leaves (pruned nodes counted once), on
+/// one thread and on three (the parallel store update builds the same tree).
+#[test]
+fn octree_prunes_like_octomap() {
+    use rmap_map::{Octree, OccupancyStore, SensorModel, compute_scan_update, thread_pool};
+    let Some(scans) = load("octomap/scan.dat") else { return };
+    let res = 0.2;
+    let mut o = rmap_octomap::OctoMap::new(res, &rmap_octomap::SensorModel::default()).unwrap();
+    for (origin, pts) in &scans {
+        o.insert_point_cloud(pts, *origin, &Default::default()).unwrap();
+    }
+    let want = o.counts().unwrap();
+    let grid = Grid::cubic(res).unwrap();
+    let opts = InsertOptions { arith: RayArith::OctoMapF32, ..Default::default() };
+    let model = SensorModel::default();
+    let build = |threads| {
+        thread_pool(Some(threads)).unwrap().install(|| {
+            let mut t = Octree::new();
+            for (origin, pts) in &scans {
+                let u = compute_scan_update(&grid, origin, pts, &opts).unwrap();
+                t.apply_scan(&u, &model.hit(), &model.miss());
+            }
+            t
+        })
+    };
+    let one = build(1);
+    assert!(want.leaf_nodes > 10_000 && (want.leaf_nodes as usize) < one.len(), "{want:?}");
+    assert_eq!(one.leaf_count() as u64, want.leaf_nodes);
+    let three = build(3);
+    assert_eq!(three.leaf_count(), one.leaf_count());
+    assert_eq!(three.node_count(), one.node_count());
+    let cells = |t: &Octree| {
+        let mut v = Vec::new();
+        t.for_each_cell(&mut |k, l| v.push((k, l.to_bits())));
+        v
+    };
+    assert_eq!(cells(&three), cells(&one));
+}
