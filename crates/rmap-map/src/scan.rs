@@ -127,43 +127,59 @@ impl ScanUpdate {
         let mut o = BlockSet::default();
         free.iter().for_each(|&k| f.insert(k));
         occupied.iter().for_each(|&k| o.insert(k));
-        Self::from_sets(f, o)
+        Self::from_sets(&[f], &[o])
     }
 
-    fn from_sets(free: BlockSet, occupied: BlockSet) -> Self {
-        let mut all: Vec<UpdateBlock> = Vec::with_capacity(free.codes.len() + occupied.codes.len());
-        all.extend(free.into_blocks().map(|(code, m)| UpdateBlock {
-            code,
-            free: m,
-            occupied: [0; BLOCK_WORDS],
-        }));
-        all.extend(occupied.into_blocks().map(|(code, m)| UpdateBlock {
-            code,
-            free: [0; BLOCK_WORDS],
-            occupied: m,
-        }));
-        all.sort_unstable_by_key(|b| b.code);
-        let mut blocks: Vec<UpdateBlock> = Vec::with_capacity(all.len());
-        for b in all {
-            match blocks.last_mut() {
-                Some(last) if last.code == b.code => {
-                    for w in 0..BLOCK_WORDS {
-                        last.free[w] |= b.free[w];
-                        last.occupied[w] |= b.occupied[w];
+    /// The union of several workers' sets, free cells that are also occupied dropped.
+    /// Sorting (code, set, block) entries and OR-ing each code's masks is parallel
+    /// throughout, and the sort key makes the result independent of how work was split.
+    fn from_sets(free: &[BlockSet], occupied: &[BlockSet]) -> Self {
+        // (code, which set: bit 31 = occupied, block index in that set)
+        let mut entries: Vec<(u64, u32, u32)> = Vec::new();
+        for (kind, sets) in [(0u32, free), (1 << 31, occupied)] {
+            for (si, set) in sets.iter().enumerate() {
+                let tag = kind | si as u32;
+                entries.extend(set.codes.iter().enumerate().map(|(i, &c)| (c, tag, i as u32)));
+            }
+        }
+        entries.par_sort_unstable();
+        let starts: Vec<usize> =
+            (0..entries.len()).filter(|&i| i == 0 || entries[i].0 != entries[i - 1].0).collect();
+        let blocks: Vec<UpdateBlock> = starts
+            .par_iter()
+            .enumerate()
+            .map(|(g, &from)| {
+                let to = starts.get(g + 1).copied().unwrap_or(entries.len());
+                let mut b = UpdateBlock {
+                    code: entries[from].0,
+                    free: [0; BLOCK_WORDS],
+                    occupied: [0; BLOCK_WORDS],
+                };
+                for &(_, tag, i) in &entries[from..to] {
+                    let (sets, out) = if tag >> 31 == 1 {
+                        (occupied, &mut b.occupied)
+                    } else {
+                        (free, &mut b.free)
+                    };
+                    let set = &sets[(tag & !(1 << 31)) as usize];
+                    if let Some(m) = set.masks.get(i as usize) {
+                        for w in 0..BLOCK_WORDS {
+                            out[w] |= m.0[w];
+                        }
                     }
                 }
-                _ => blocks.push(b),
-            }
-        }
-        let (mut nf, mut no) = (0, 0);
-        for b in &mut blocks {
-            for w in 0..BLOCK_WORDS {
-                b.free[w] &= !b.occupied[w];
-                nf += b.free[w].count_ones() as usize;
-                no += b.occupied[w].count_ones() as usize;
-            }
-        }
-        ScanUpdate { blocks, free: nf, occupied: no }
+                for w in 0..BLOCK_WORDS {
+                    b.free[w] &= !b.occupied[w];
+                }
+                b
+            })
+            .collect();
+        let count = |m: &BlockMask| m.iter().map(|w| w.count_ones() as usize).sum::<usize>();
+        let (free, occupied) = blocks
+            .par_iter()
+            .map(|b| (count(&b.free), count(&b.occupied)))
+            .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+        ScanUpdate { blocks, free, occupied }
     }
 }
 
@@ -294,31 +310,6 @@ impl BlockSet {
             }
         }
     }
-
-    /// `(Morton code, mask)` of every block, in no particular order.
-    fn into_blocks(self) -> impl Iterator<Item = (u64, BlockMask)> {
-        self.codes.into_iter().zip(self.masks.into_iter().map(|m| m.0))
-    }
-
-    fn merge(mut self, mut other: BlockSet) -> BlockSet {
-        if other.codes.len() > self.codes.len() {
-            std::mem::swap(&mut self, &mut other);
-        }
-        for (key, &i) in &other.index {
-            let next = self.codes.len() as u32;
-            let j = *self.index.entry(*key).or_insert(next);
-            let Some(&m) = other.masks.get(i as usize) else { continue };
-            if j == next {
-                self.codes.push(other.codes[i as usize]);
-                self.masks.push(m);
-            } else if let Some(mask) = self.masks.get_mut(j as usize) {
-                for w in 0..BLOCK_WORDS {
-                    mask.0[w] |= m.0[w];
-                }
-            }
-        }
-        self
-    }
 }
 
 #[derive(Debug, Default)]
@@ -327,20 +318,6 @@ struct Accum {
     occupied: BlockSet,
     /// The lowest-indexed failing point seen.
     error: Option<(usize, GridError)>,
-}
-
-impl Accum {
-    fn merge(self, other: Accum) -> Accum {
-        let error = match (self.error, other.error) {
-            (Some(a), Some(b)) => Some(if a.0 <= b.0 { a } else { b }),
-            (a, b) => a.or(b),
-        };
-        Accum {
-            free: self.free.merge(other.free),
-            occupied: self.occupied.merge(other.occupied),
-            error,
-        }
-    }
 }
 
 #[inline]
@@ -435,11 +412,13 @@ pub fn compute_scan_update(
             }
             acc
         })
-        .reduce(Accum::default, Accum::merge);
-    if let Some((index, source)) = acc.error {
+        .collect::<Vec<Accum>>();
+    if let Some((index, source)) = acc.iter().filter_map(|a| a.error.clone()).min_by_key(|e| e.0) {
         return Err(Error::PointOutOfExtent { index, source });
     }
-    Ok(ScanUpdate::from_sets(acc.free, acc.occupied))
+    let (free, occupied): (Vec<BlockSet>, Vec<BlockSet>) =
+        acc.into_iter().map(|a| (a.free, a.occupied)).unzip();
+    Ok(ScanUpdate::from_sets(&free, &occupied))
 }
 
 #[cfg(test)]
