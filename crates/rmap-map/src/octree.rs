@@ -10,9 +10,9 @@
 //! depths 0–18 in one arena, and below each depth-18 node (an 8³ block, the unit of a
 //! [`ScanUpdate`]) a *brick*: the node's three lower levels in an arena of their own.
 //! A scan is applied in three passes: (1) in Morton order, the path to every touched
-//! depth-18 node is created (or a pruned node expanded) and its brick found; (2) the
-//! bricks are updated in parallel, each by one task ([`crate::par`]), each returning its
-//! new depth-18 value; (3) in Morton order again, those values are written and every
+//! depth-18 node is created (or a pruned node expanded) and its brick found or given a
+//! slot; (2) the bricks are filled and updated in parallel, each by one task
+//! ([`crate::par`]), each returning its new depth-18 value; (3) in Morton order again, those values are written and every
 //! ancestor is recomputed (and pruned) once, when the walk leaves it. The result is the
 //! same tree whatever the number of threads.
 
@@ -261,8 +261,13 @@ fn brick_blocks(touched: &BlockMask) -> usize {
 }
 
 /// Apply `change` to one brick; returns what its 8 top nodes make of the depth-18 node.
-fn apply_brick(brick: &mut Brick, change: &impl BlockChange) -> Summary {
+fn apply_brick(brick: &mut Brick, change: &impl BlockChange, fill: Option<Node>) -> Summary {
     let touched = change.touched();
+    if let Some(fill) = fill {
+        // A new brick: every block it will need, in one allocation.
+        brick.nodes = Vec::with_capacity(8 * (1 + brick_blocks(&touched)));
+        brick.nodes.extend_from_slice(&[fill; 8]);
+    }
     for (w, &t) in touched.iter().enumerate() {
         if t == 0 {
             continue;
@@ -426,18 +431,13 @@ impl Octree {
         }
     }
 
-    /// A brick whose 8 top nodes are `fill`, with room for `blocks` more blocks of 8.
-    fn alloc_brick(&mut self, fill: Node, blocks: usize) -> u32 {
-        let mut nodes = Vec::with_capacity(8 * (1 + blocks));
-        nodes.extend_from_slice(&[fill; 8]);
-        let brick = Brick { nodes, free_blocks: Vec::new() };
+    /// A slot for a new brick, still empty: pass 2 fills it (allocating there, in
+    /// parallel).
+    fn new_brick(&mut self) -> u32 {
         match self.free_bricks.pop() {
-            Some(b) => {
-                self.bricks[b as usize] = brick;
-                b
-            }
+            Some(b) => b,
             None => {
-                self.bricks.push(brick);
+                self.bricks.push(Brick::default());
                 (self.bricks.len() - 1) as u32
             }
         }
@@ -446,8 +446,10 @@ impl Octree {
     /// Apply `changes` (sorted by block code, each block once): the three passes described
     /// in the module documentation.
     fn apply_changes<C: BlockChange>(&mut self, changes: &[C]) {
-        // Pass 1: paths and bricks, in Morton order. Jobs are (brick, (change, depth-18 node)).
-        let mut jobs: Vec<(usize, (usize, usize))> = Vec::with_capacity(changes.len());
+        // Pass 1: paths and brick slots, in Morton order. Jobs are (brick, (change,
+        // depth-18 node, the top nodes of a new brick)).
+        let mut jobs: Vec<(usize, (usize, usize, Option<Node>))> =
+            Vec::with_capacity(changes.len());
         let mut path = Path::new();
         for (ci, change) in changes.iter().enumerate() {
             let code = change.code();
@@ -471,36 +473,30 @@ impl Octree {
                 continue;
             }
             let n = self.top.nodes[i];
-            // Room for what the brick may grow by, reserved here: allocating in parallel
-            // (pass 2) measured slower than on one thread (the allocator serialises).
-            let blocks = brick_blocks(&touched);
             let brick = if n.children != NONE {
-                let b = n.children - 1;
-                let brick = &mut self.bricks[b as usize];
-                brick.nodes.reserve((8 * blocks).saturating_sub(8 * brick.free_blocks.len()));
-                b
+                (n.children - 1, None)
             } else {
                 let fill = match n.known() {
                     Some(v) if !change.changes(&touched, v) => continue,
                     Some(v) => Node { value: v, children: NONE },
                     None => Node::EMPTY,
                 };
-                let b = self.alloc_brick(fill, blocks);
+                let b = self.new_brick();
                 self.top.nodes[i].children = b + 1;
-                b
+                (b, Some(fill))
             };
-            jobs.push((brick as usize, (ci, i)));
+            jobs.push((brick.0 as usize, (ci, i, brick.1)));
         }
 
         // Pass 2: the bricks, in parallel.
         jobs.sort_unstable_by_key(|j| j.0);
-        let summaries = for_each_disjoint(&mut self.bricks, &jobs, &|brick, &(ci, _)| {
-            apply_brick(brick, &changes[ci])
+        let summaries = for_each_disjoint(&mut self.bricks, &jobs, &|brick, &(ci, _, fill)| {
+            apply_brick(brick, &changes[ci], fill)
         });
 
         // Pass 3: depth-18 values, then every ancestor once, deepest first, in Morton order.
         let mut done: Vec<(u64, usize)> = Vec::with_capacity(jobs.len());
-        for (&(brick, (ci, i)), summary) in jobs.iter().zip(summaries) {
+        for (&(brick, (ci, i, _)), summary) in jobs.iter().zip(summaries) {
             match summary {
                 Summary::Pruned(v) => {
                     self.top.nodes[i] = Node { value: v, children: NONE };
