@@ -323,6 +323,17 @@ impl Default for Octree {
     }
 }
 
+/// Pass 2's work on one brick.
+#[derive(Debug, Clone, Copy)]
+struct BrickJob {
+    /// Index of the change applied.
+    change: usize,
+    /// The brick's depth-18 node in the top arena.
+    node: usize,
+    /// For a new brick, what its 8 top nodes start as.
+    fill: Option<Node>,
+}
+
 /// A node of either tier: `brick` is `None` for the top arena.
 #[derive(Debug, Clone, Copy)]
 struct NodeRef {
@@ -446,10 +457,8 @@ impl Octree {
     /// Apply `changes` (sorted by block code, each block once): the three passes described
     /// in the module documentation.
     fn apply_changes<C: BlockChange>(&mut self, changes: &[C]) {
-        // Pass 1: paths and brick slots, in Morton order. Jobs are (brick, (change,
-        // depth-18 node, the top nodes of a new brick)).
-        let mut jobs: Vec<(usize, (usize, usize, Option<Node>))> =
-            Vec::with_capacity(changes.len());
+        // Pass 1: paths and brick slots, in Morton order.
+        let mut jobs: Vec<(usize, BrickJob)> = Vec::with_capacity(changes.len());
         let mut path = Path::new();
         for (ci, change) in changes.iter().enumerate() {
             let code = change.code();
@@ -485,18 +494,19 @@ impl Octree {
                 self.top.nodes[i].children = b + 1;
                 (b, Some(fill))
             };
-            jobs.push((brick.0 as usize, (ci, i, brick.1)));
+            jobs.push((brick.0 as usize, BrickJob { change: ci, node: i, fill: brick.1 }));
         }
 
         // Pass 2: the bricks, in parallel.
         jobs.sort_unstable_by_key(|j| j.0);
-        let summaries = for_each_disjoint(&mut self.bricks, &jobs, &|brick, &(ci, _, fill)| {
-            apply_brick(brick, &changes[ci], fill)
+        let summaries = for_each_disjoint(&mut self.bricks, &jobs, &|brick, job| {
+            apply_brick(brick, &changes[job.change], job.fill)
         });
 
         // Pass 3: depth-18 values, then every ancestor once, deepest first, in Morton order.
         let mut done: Vec<(u64, usize)> = Vec::with_capacity(jobs.len());
-        for (&(brick, (ci, i, _)), summary) in jobs.iter().zip(summaries) {
+        for (&(brick, BrickJob { change: ci, node: i, .. }), summary) in jobs.iter().zip(summaries)
+        {
             match summary {
                 Summary::Pruned(v) => {
                     self.top.nodes[i] = Node { value: v, children: NONE };
