@@ -1,0 +1,57 @@
+//! Runs OctoMap on any point cloud rmap reads (a KITTI frame, a 3DTK scan folder with its
+//! poses, PLY, PCD, ...): every scan is inserted with its own sensor origin, as `rmap insert`
+//! does. Prints what rmap compares against: finest-level occupied/free counts, leaf and node
+//! counts, OctoMap's memory estimate and the insertion time. With `--cells FILE` it also
+//! writes every finest-level cell as CSV (`ix,iy,iz,log_odds`, sorted by index) for a
+//! cell-for-cell diff against rmap's dump.
+//!
+//! `cargo run --release -p rmap-octomap --example octomap_insert -- INPUT [RES] [--cells FILE]`
+
+use std::io::Write;
+use std::time::Instant;
+
+use rmap_octomap::{InsertOptions, OctoMap, SensorModel};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let Some(path) = args.first() else {
+        return Err("usage: octomap_insert INPUT [RES] [--cells FILE]".into());
+    };
+    let res: f64 = match args.get(1).filter(|a| !a.starts_with("--")) {
+        Some(r) => r.parse()?,
+        None => 0.1,
+    };
+    let cells_out = args.iter().position(|a| a == "--cells").and_then(|i| args.get(i + 1));
+    let scans = rmap_io::read_all(path, &rmap_io::ReadOptions::default())?;
+    let points: usize = scans.iter().map(|s| s.points.len()).sum();
+
+    let mut map = OctoMap::new(res, &SensorModel::default())?;
+    let start = Instant::now();
+    for scan in &scans {
+        map.insert_point_cloud(&scan.points, scan.info.origin, &InsertOptions::default())?;
+    }
+    let seconds = start.elapsed().as_secs_f64();
+    let counts = map.counts()?;
+    println!(
+        "scans {} points {points} res {res} occupied {} free {} leaf_nodes {} nodes {} memory_usage {} insert_s {seconds:.3} points_per_s {:.0}",
+        scans.len(),
+        counts.occupied,
+        counts.free,
+        counts.leaf_nodes,
+        counts.nodes,
+        map.memory_usage(),
+        points as f64 / seconds
+    );
+
+    if let Some(out) = cells_out {
+        let tmp = format!("{out}.tmp");
+        let mut w = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
+        writeln!(w, "ix,iy,iz,log_odds")?;
+        for c in map.cells()? {
+            writeln!(w, "{},{},{},{}", c.index[0], c.index[1], c.index[2], c.log_odds)?;
+        }
+        w.into_inner().map_err(|e| e.into_error())?.sync_all()?;
+        std::fs::rename(&tmp, out)?;
+    }
+    Ok(())
+}
