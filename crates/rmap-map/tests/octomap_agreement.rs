@@ -88,7 +88,7 @@ fn uos_scans_with_poses_and_max_range_agree_with_octomap() {
 /// one thread and on three (the parallel store update builds the same tree).
 #[test]
 fn octree_prunes_like_octomap() {
-    use rmap_map::{Octree, OccupancyStore, SensorModel, compute_scan_update, thread_pool};
+    use rmap_map::{OccupancyStore, Octree, SensorModel, compute_scan_update, thread_pool};
     let Some(scans) = load("octomap/scan.dat") else { return };
     let res = 0.2;
     let mut o = rmap_octomap::OctoMap::new(res, &rmap_octomap::SensorModel::default()).unwrap();
