@@ -2,6 +2,7 @@
 
 #![allow(dead_code)]
 
+pub use rmap_testdata::data_dir;
 use std::path::{Path, PathBuf};
 use std::process::Output;
 
@@ -112,22 +113,6 @@ fn first_difference(a: &str, b: &str) -> String {
         }
     }
     format!("line counts differ: {} vs {}", a.lines().count(), b.lines().count())
-}
-
-/// The real-data folder (`RMAP_DATA`, default `../shared/data`), or `None` when it is
-/// missing outside CI. Under CI a missing folder fails the test.
-pub fn data_dir() -> Option<PathBuf> {
-    let dir = std::env::var_os("RMAP_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
-    if dir.join("SOURCES.md").is_file() {
-        return Some(dir);
-    }
-    if std::env::var_os("CI").is_some() {
-        panic!("real data not found at {} (set RMAP_DATA); CI requires it", dir.display());
-    }
-    eprintln!("note: real data not found at {}: test skipped", dir.display());
-    None
 }
 
 /// A file of the real data set, as a string path; `None` skips (see [`data_dir`]).

@@ -6,7 +6,6 @@
 //! `cargo bench -p rmap-approx --bench approximate3d` (data: env `RMAP_DATA`,
 //! default `../shared/data` beside the workspace).
 
-use std::path::PathBuf;
 use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
@@ -14,10 +13,7 @@ use rmap_approx::{Approx3dParams, approximate3d};
 use rmap_geom::{Aabb3, Point3, Vector3};
 
 fn fragment() -> Option<Vec<Point3>> {
-    let dir = std::env::var_os("RMAP_DATA").map(PathBuf::from).unwrap_or_else(|| {
-        PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data"))
-    });
-    let path = dir.join("rgbd/3dmatch_cloud_bin_4.ply");
+    let path = rmap_testdata::data_path().join("rgbd/3dmatch_cloud_bin_4.ply");
     if !path.is_file() {
         assert!(std::env::var_os("CI").is_none(), "{} is missing; CI requires it", path.display());
         eprintln!("note: {} not found: benchmark skipped", path.display());

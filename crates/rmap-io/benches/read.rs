@@ -18,15 +18,7 @@ use rmap_geom::Point3;
 use rmap_io::{Chunk, Column, ColumnType, ReadOptions, Reader, TableWriter, Value, WriteFormat};
 
 fn data_dir() -> PathBuf {
-    let dir = std::env::var_os("RMAP_DATA").map(PathBuf::from).unwrap_or_else(|| {
-        PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data"))
-    });
-    assert!(
-        dir.is_dir(),
-        "the read benchmarks need the real data in {} (RMAP_DATA)",
-        dir.display()
-    );
-    dir
+    rmap_testdata::bench_data("")
 }
 
 fn target_points() -> usize {

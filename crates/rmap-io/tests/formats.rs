@@ -8,28 +8,14 @@
 //! y -15..16, z -1..10 m; bunnies ~0.15 m tall; autzen in feet, UTM for ISPRS).
 
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use rmap_geom::Point3;
 use rmap_io::{
     Chunk, Column, ColumnType, Error, Format, Location, ReadOptions, Reader, TableWriter, Value,
     WriteFormat, read_all, write_points,
 };
-
-/// The shared data folder, or `None` (with a note) when it is missing outside CI.
-fn data_dir() -> Option<PathBuf> {
-    let dir = std::env::var_os("RMAP_DATA").map(PathBuf::from).unwrap_or_else(|| {
-        PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data"))
-    });
-    if dir.join("SOURCES.md").is_file() {
-        return Some(dir);
-    }
-    if std::env::var_os("CI").is_some() {
-        panic!("real data folder {} is missing (set RMAP_DATA); CI requires it", dir.display());
-    }
-    eprintln!("note: skipping real-data test, {} not found (set RMAP_DATA)", dir.display());
-    None
-}
+use rmap_testdata::data_dir;
 
 /// (file, finite points, skipped, bbox min, bbox max)
 type Expect = (&'static str, u64, u64, [f64; 3], [f64; 3]);

@@ -7,23 +7,9 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use rmap_io::{Format, ReadOptions, Reader, Scan, read_all};
+use rmap_testdata::data_dir;
 
 type Point3 = nalgebra::Point3<f64>;
-
-/// The shared data folder, or `None` (with a note) when it is absent outside CI.
-fn data_dir() -> Option<PathBuf> {
-    let dir = std::env::var_os("RMAP_DATA").map(PathBuf::from).unwrap_or_else(|| {
-        PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data"))
-    });
-    if dir.is_dir() {
-        return Some(dir);
-    }
-    if std::env::var_os("CI").is_some() {
-        panic!("CI is set but the real-data folder {} is missing", dir.display());
-    }
-    eprintln!("note: {} missing, real-data test skipped (set RMAP_DATA)", dir.display());
-    None
-}
 
 /// 3DTK points of a `.3d` file, parsed here independently of the crate.
 fn raw_3dtk_points(path: &Path) -> Vec<Vector3<f64>> {

@@ -9,7 +9,6 @@
 //! resident-set growth.
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::path::PathBuf;
 use std::sync::atomic::{AtomicIsize, Ordering};
 use std::time::Instant;
 
@@ -53,10 +52,7 @@ fn rss_bytes() -> usize {
 }
 
 fn kitti() -> Vec<Point3> {
-    let dir = std::env::var_os("RMAP_DATA").map(PathBuf::from).unwrap_or_else(|| {
-        PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data"))
-    });
-    let path = dir.join("lidar/kitti_velodyne_000000.bin");
+    let path = rmap_testdata::bench_data("lidar/kitti_velodyne_000000.bin");
     let scans = rmap_io::read_all(&path, &rmap_io::ReadOptions::default())
         .unwrap_or_else(|e| panic!("{}: {e} (set RMAP_DATA)", path.display()));
     scans.into_iter().flat_map(|s| s.points).collect()

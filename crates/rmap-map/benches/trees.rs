@@ -8,7 +8,6 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::collections::HashMap;
-use std::path::PathBuf;
 use std::sync::atomic::{AtomicIsize, Ordering};
 
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
@@ -51,10 +50,7 @@ fn live() -> isize {
 }
 
 fn kitti_scan(grid: &Grid) -> Option<(usize, ScanUpdate)> {
-    let dir = std::env::var_os("RMAP_DATA").map(PathBuf::from).unwrap_or_else(|| {
-        PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data"))
-    });
-    let path = dir.join("lidar/kitti_velodyne_000000.bin");
+    let path = rmap_testdata::data_path().join("lidar/kitti_velodyne_000000.bin");
     let Ok(bytes) = std::fs::read(&path) else {
         eprintln!("note: {} missing (set RMAP_DATA); skipping", path.display());
         return None;

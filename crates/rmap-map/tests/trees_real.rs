@@ -2,25 +2,13 @@
 //! given the same scans, on real KITTI frames (the four-way agreement for these two).
 
 use std::collections::HashMap;
-use std::path::PathBuf;
 
 use rmap_geom::{CellKey, Grid, Point3};
 use rmap_map::{
     BlockHash, InsertOptions, KdTreeStore, MapParams, OccupancyMap, OccupancyStore, Octree,
     RTreeAnchor, RTreeStore, ScanUpdate, SensorModel, Structure, compute_scan_update,
 };
-
-fn data_dir() -> Option<PathBuf> {
-    let dir = std::env::var_os("RMAP_DATA").map(PathBuf::from).unwrap_or_else(|| {
-        PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data"))
-    });
-    if dir.is_dir() {
-        return Some(dir);
-    }
-    assert!(std::env::var_os("CI").is_none(), "real data folder {} is missing", dir.display());
-    eprintln!("note: skipping, real data folder {} is missing (set RMAP_DATA)", dir.display());
-    None
-}
+use rmap_testdata::data_dir;
 
 /// A KITTI Velodyne frame, through the project's reader (one scan, sensor at the origin).
 fn read_kitti(path: &std::path::Path) -> Vec<Point3> {

@@ -1,26 +1,7 @@
 //! Shared helpers: locating the real data and reading a KITTI Velodyne frame.
 
-use std::path::PathBuf;
-
 use rmap_geom::Point3;
-
-/// The real-data folder (env `RMAP_DATA`, default `../shared/data` beside the workspace).
-/// `None` (with a note) when it is missing; panics when it is missing under CI.
-pub fn data_dir() -> Option<PathBuf> {
-    let dir = std::env::var_os("RMAP_DATA").map(PathBuf::from).unwrap_or_else(|| {
-        PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data"))
-    });
-    if dir.is_dir() {
-        return Some(dir);
-    }
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "real data folder {} is missing (set RMAP_DATA)",
-        dir.display()
-    );
-    eprintln!("note: skipping, real data folder {} is missing (set RMAP_DATA)", dir.display());
-    None
-}
+pub use rmap_testdata::data_dir;
 
 /// A KITTI Velodyne frame: little-endian f32 records x, y, z, reflectance, in metres, sensor at
 /// the origin.
