@@ -12,7 +12,8 @@
 # the same run, and two threads against one. Needs liboctomap-dev (bash .ci/run installs it).
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
-data=${RMAP_DATA:-$root/../shared/data}
+data=${RMAP_DATA:-../shared/data}
+case $data in /*) ;; *) data=$root/$data ;; esac  # relative: from the repository root
 input=${1:-$data/lidar/kitti_velodyne_000000.bin}
 res=${2:-0.1}
 rounds=${3:-3}
