@@ -9,12 +9,16 @@
 //! The tree is stored in two tiers, so that one scan's update runs on all cores:
 //! depths 0–18 in one arena, and below each depth-18 node (an 8³ block, the unit of a
 //! [`ScanUpdate`]) a *brick*: the node's three lower levels in an arena of their own.
-//! A scan is applied in three passes: (1) in Morton order, the path to every touched
-//! depth-18 node is created (or a pruned node expanded) and its brick found or given a
-//! slot; (2) the bricks are filled and updated in parallel, each by one task
-//! ([`crate::par`]), each returning its new depth-18 value; (3) in Morton order again, those values are written and every
-//! ancestor is recomputed (and pruned) once, when the walk leaves it. The result is the
-//! same tree whatever the number of threads.
+//! A scan is applied in three passes:
+//!
+//! 1. in Morton order, the path to every touched depth-18 node is created (or a pruned
+//!    node expanded) and its brick found or given a slot;
+//! 2. the bricks are filled and updated in parallel, each by one task ([`crate::par`]),
+//!    each returning its new depth-18 value;
+//! 3. in Morton order again, those values are written and every ancestor is recomputed
+//!    (and pruned) once, when the walk leaves it.
+//!
+//! The result is the same tree whatever the number of threads.
 
 use rmap_geom::{CellKey, KEY_BITS};
 
@@ -96,8 +100,8 @@ impl Arena {
         Some(b)
     }
 
-    /// Recompute an inner node from its children at `kids`: prune 8 equal known leaves,
-    /// else take the maximum of the known children.
+    /// Recompute inner node `i` from its children: prune 8 equal known leaves, else take
+    /// the maximum of the known children. A childless node is left alone.
     #[inline]
     fn recompute(&mut self, i: usize) {
         let c = self.nodes[i].children as usize;
@@ -260,13 +264,44 @@ fn brick_blocks(touched: &BlockMask) -> usize {
         .sum()
 }
 
+/// The blocks of 8 that `touched` adds to an existing brick (released blocks count as room).
+fn blocks_missing(brick: &Brick, touched: &BlockMask) -> usize {
+    let mut n = 0;
+    for (w, &t) in touched.iter().enumerate() {
+        if t == 0 {
+            continue;
+        }
+        let bytes = (0..8).filter(|j| (t >> (8 * j)) & 0xff != 0);
+        match brick.nodes.get(w) {
+            Some(node) if node.children != NONE => {
+                let c = node.children as usize;
+                n += bytes
+                    .filter(|&j| brick.nodes.get(c + j).is_some_and(|k| k.children == NONE))
+                    .count();
+            }
+            _ => n += 1 + bytes.count(),
+        }
+    }
+    n.saturating_sub(brick.free_blocks.len())
+}
+
 /// Apply `change` to one brick; returns what its 8 top nodes make of the depth-18 node.
 fn apply_brick(brick: &mut Brick, change: &impl BlockChange, fill: Option<Node>) -> Summary {
     let touched = change.touched();
-    if let Some(fill) = fill {
-        // A new brick: every block it will need, in one allocation.
-        brick.nodes = Vec::with_capacity(8 * (1 + brick_blocks(&touched)));
-        brick.nodes.extend_from_slice(&[fill; 8]);
+    match fill {
+        Some(fill) => {
+            // A new brick: every block it may need, in one allocation.
+            brick.nodes = Vec::with_capacity(8 * (1 + brick_blocks(&touched)));
+            brick.nodes.extend_from_slice(&[fill; 8]);
+        }
+        None => {
+            // Grow by exactly what this change adds: doubling would leave up to half of
+            // every brick unused.
+            let need = 8 * blocks_missing(brick, &touched);
+            if need > brick.nodes.capacity() - brick.nodes.len() {
+                brick.nodes.reserve_exact(need);
+            }
+        }
     }
     for (w, &t) in touched.iter().enumerate() {
         if t == 0 {
