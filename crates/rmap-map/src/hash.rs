@@ -259,6 +259,14 @@ impl OccupancyStore for BlockHash {
         self.len
     }
 
+    fn count_split(&self, threshold: f32) -> (usize, usize) {
+        // Values only: no key is rebuilt.
+        let at_least =
+            self.blocks.iter().map(|(_, b)| b.values.iter().filter(|&&v| v >= threshold).count());
+        let at_least: usize = at_least.sum();
+        (at_least, self.len - at_least)
+    }
+
     fn memory_bytes(&self) -> usize {
         let buckets = if self.index.capacity() == 0 {
             0

@@ -157,12 +157,8 @@ impl OccupancyMap {
 
     /// Finest-level cells by state.
     pub fn counts(&self) -> CellCounts {
-        let t = self.params.model.threshold_log();
-        let mut c = CellCounts::default();
-        self.store.for_each_cell(&mut |_, l| {
-            if l >= t { c.occupied += 1 } else { c.free += 1 }
-        });
-        c
+        let (occupied, free) = self.store.count_split(self.params.model.threshold_log());
+        CellCounts { occupied, free }
     }
 
     /// The known cells whose box intersects `b`, sorted by key `(z, y, x)`.

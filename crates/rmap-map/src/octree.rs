@@ -20,6 +20,7 @@
 //!
 //! The result is the same tree whatever the number of threads.
 
+use rayon::prelude::*;
 use rmap_geom::{CellKey, KEY_BITS};
 
 use crate::model::Update;
@@ -283,6 +284,27 @@ fn blocks_missing(brick: &Brick, touched: &BlockMask) -> usize {
         }
     }
     n.saturating_sub(brick.free_blocks.len())
+}
+
+/// Counts of a brick's known finest cells, `(≥ threshold, below)`.
+fn count_brick(brick: &Brick, threshold: f32) -> (usize, usize) {
+    fn rec(nodes: &[Node], i: usize, cells: usize, threshold: f32, out: &mut (usize, usize)) {
+        let Some(n) = nodes.get(i) else { return };
+        if n.children == NONE {
+            if let Some(v) = n.known() {
+                if v >= threshold { out.0 += cells } else { out.1 += cells }
+            }
+            return;
+        }
+        for c in 0..8 {
+            rec(nodes, n.children as usize + c, cells / 8, threshold, out);
+        }
+    }
+    let mut out = (0, 0);
+    for i in 0..brick.nodes.len().min(8) {
+        rec(&brick.nodes, i, 64, threshold, &mut out);
+    }
+    out
 }
 
 /// Apply `change` to one brick; returns what its 8 top nodes make of the depth-18 node.
@@ -610,6 +632,23 @@ impl Octree {
         }
     }
 
+    /// Counts of the known leaves of the top arena (pruned nodes down to depth 18).
+    fn count_top(&self, i: usize, depth: usize, threshold: f32, out: &mut (usize, usize)) {
+        let n = self.top.nodes[i];
+        if n.children == NONE {
+            if let Some(v) = n.known() {
+                let cells = 1usize << (3 * (DEPTH - depth));
+                if v >= threshold { out.0 += cells } else { out.1 += cells }
+            }
+            return;
+        }
+        if depth < BRICK_DEPTH {
+            for c in 0..8 {
+                self.count_top((n.children + c) as usize, depth + 1, threshold, out);
+            }
+        }
+    }
+
     fn len_rec(&self, r: NodeRef, depth: usize) -> usize {
         let n = self.node(r);
         if n.children == NONE {
@@ -742,6 +781,19 @@ impl OccupancyStore for Octree {
 
     fn len(&self) -> usize {
         self.len_rec(ROOT, 0)
+    }
+
+    fn count_split(&self, threshold: f32) -> (usize, usize) {
+        // The top arena down to depth 18, then every brick on its own (released bricks
+        // are empty), in parallel.
+        let mut out = (0, 0);
+        self.count_top(0, 0, threshold, &mut out);
+        let bricks = self
+            .bricks
+            .par_iter()
+            .map(|b| count_brick(b, threshold))
+            .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+        (out.0 + bricks.0, out.1 + bricks.1)
     }
 
     fn memory_bytes(&self) -> usize {

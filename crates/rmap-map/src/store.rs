@@ -84,6 +84,17 @@ pub trait OccupancyStore: Send + Sync + std::fmt::Debug {
     /// The number of known finest-level cells.
     fn len(&self) -> usize;
 
+    /// The known finest-level cells with log-odds `≥ threshold` and those below it,
+    /// `(at_least, below)` — occupied and free for the occupancy threshold. The default
+    /// walks [`OccupancyStore::for_each_cell`]; the octree counts a pruned node at once.
+    fn count_split(&self, threshold: f32) -> (usize, usize) {
+        let (mut at_least, mut below) = (0, 0);
+        self.for_each_cell(&mut |_, l| {
+            if l >= threshold { at_least += 1 } else { below += 1 }
+        });
+        (at_least, below)
+    }
+
     /// True when no cell is known.
     fn is_empty(&self) -> bool {
         self.len() == 0

@@ -58,6 +58,12 @@ fn check_equal(store: &dyn OccupancyStore, reference: &BTreeMap<CellKey, f32>, w
         assert_eq!(got.get(k), Some(v), "{}: cell {k:?} {when}", store.name());
         assert_eq!(store.get(*k), Some(*v), "{}: get {k:?} {when}", store.name());
     }
+    // Counts by threshold, at the occupancy threshold and around the values held.
+    for t in [0.0, -0.2, 0.5, f32::MIN, f32::MAX] {
+        let at_least = reference.values().filter(|&&v| v >= t).count();
+        let want = (at_least, reference.len() - at_least);
+        assert_eq!(store.count_split(t), want, "{}: count_split({t}) {when}", store.name());
+    }
 }
 
 fn apply_reference(
