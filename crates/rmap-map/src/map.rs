@@ -1,5 +1,6 @@
 //! [`OccupancyMap`]: a store with its parameters, scan integration and queries.
 
+use rayon::prelude::*;
 use rmap_geom::{Aabb3, CellKey, Point3, RayArith, Vector3, try_for_each_ray_cell};
 
 use crate::model::CellState;
@@ -149,9 +150,24 @@ impl OccupancyMap {
 
     /// Every known finest-level cell, sorted by key `(z, y, x)`.
     pub fn cells_sorted(&self) -> Vec<(CellKey, f32)> {
-        let mut v = Vec::with_capacity(self.store.len());
-        self.store.for_each_cell(&mut |k, l| v.push((k, l)));
-        v.sort_unstable_by_key(|c| c.0);
+        self.cells_sorted_where(|_| true)
+    }
+
+    /// The known cells whose log-odds pass `keep`, sorted by key `(z, y, x)` (a dump of
+    /// the occupied cells sorts only those).
+    pub fn cells_sorted_where(&self, keep: impl Fn(f32) -> bool) -> Vec<(CellKey, f32)> {
+        let mut v = Vec::new();
+        self.store.for_each_cell(&mut |k, l| {
+            if keep(l) {
+                v.push((k, l))
+            }
+        });
+        // (z, y, x) order as one integer: each unsigned key takes 21 bits.
+        let order = |k: &CellKey| {
+            let [x, y, z] = k.unsigned();
+            (z as u64) << 42 | (y as u64) << 21 | x as u64
+        };
+        v.par_sort_unstable_by_key(|c| order(&c.0));
         v
     }
 

@@ -251,8 +251,7 @@ fn write_dump(map: &OccupancyMap, path: &Path, fmt: WriteFormat, free: bool) -> 
     let grid = map.params().grid;
     let size = grid.cell_size();
     let threshold = map.params().model.threshold_log();
-    let cells: Vec<_> =
-        map.cells_sorted().into_iter().filter(|(_, l)| free || *l >= threshold).collect();
+    let cells = map.cells_sorted_where(|l| free || l >= threshold);
     let f64c = |n: &str| Column::new(n, ColumnType::F64);
     let mut cols =
         vec![f64c("x"), f64c("y"), f64c("z"), f64c("size_x"), f64c("size_y"), f64c("size_z")];
