@@ -156,19 +156,23 @@ impl OccupancyMap {
     /// The known cells whose log-odds pass `keep`, sorted by key `(z, y, x)` (a dump of
     /// the occupied cells sorts only those).
     pub fn cells_sorted_where(&self, keep: impl Fn(f32) -> bool) -> Vec<(CellKey, f32)> {
-        let mut v = Vec::new();
+        // (z, y, x) order as one integer, computed once per cell: each unsigned key
+        // takes 21 bits.
+        const MASK: u64 = (1 << 21) - 1;
+        let mut v: Vec<(u64, f32)> = Vec::new();
         self.store.for_each_cell(&mut |k, l| {
             if keep(l) {
-                v.push((k, l))
+                let [x, y, z] = k.unsigned();
+                v.push(((z as u64) << 42 | (y as u64) << 21 | x as u64, l));
             }
         });
-        // (z, y, x) order as one integer: each unsigned key takes 21 bits.
-        let order = |k: &CellKey| {
-            let [x, y, z] = k.unsigned();
-            (z as u64) << 42 | (y as u64) << 21 | x as u64
-        };
-        v.par_sort_unstable_by_key(|c| order(&c.0));
-        v
+        v.par_sort_unstable_by_key(|c| c.0);
+        v.into_par_iter()
+            .map(|(o, l)| {
+                let u = [o & MASK, o >> 21 & MASK, o >> 42].map(|c| c as u32);
+                (CellKey::from_unsigned(u), l)
+            })
+            .collect()
     }
 
     /// Finest-level cells by state.

@@ -619,8 +619,10 @@ impl Octree {
         }
     }
 
-    fn cells_rec(&self, r: NodeRef, depth: usize, p: u64, visit: &mut dyn FnMut(CellKey, f32)) {
-        let n = self.node(r);
+    /// Every known finest cell below node `i` of the top arena (prefix `p`); below
+    /// depth 18 the walk continues inside the brick's own slice.
+    fn cells_rec(&self, i: usize, depth: usize, p: u64, visit: &mut dyn FnMut(CellKey, f32)) {
+        let n = self.top.nodes[i];
         if n.children == NONE {
             if let Some(v) = n.known() {
                 Self::emit_block(depth, p, v, visit);
@@ -628,7 +630,33 @@ impl Octree {
             return;
         }
         for c in 0..8u32 {
-            self.cells_rec(Self::child(r, n, depth, c), depth + 1, p << 3 | c as u64, visit);
+            let q = p << 3 | c as u64;
+            if depth == BRICK_DEPTH {
+                let nodes = &self.bricks[(n.children - 1) as usize].nodes;
+                Self::brick_cells_rec(nodes, c as usize, depth + 1, q, visit);
+            } else {
+                self.cells_rec((n.children + c) as usize, depth + 1, q, visit);
+            }
+        }
+    }
+
+    fn brick_cells_rec(
+        nodes: &[Node],
+        i: usize,
+        depth: usize,
+        p: u64,
+        visit: &mut dyn FnMut(CellKey, f32),
+    ) {
+        let Some(&n) = nodes.get(i) else { return };
+        if n.children == NONE {
+            if let Some(v) = n.known() {
+                Self::emit_block(depth, p, v, visit);
+            }
+            return;
+        }
+        for c in 0..8u32 {
+            let q = p << 3 | c as u64;
+            Self::brick_cells_rec(nodes, (n.children + c) as usize, depth + 1, q, visit);
         }
     }
 
@@ -776,7 +804,7 @@ impl OccupancyStore for Octree {
     }
 
     fn for_each_cell(&self, visit: &mut dyn FnMut(CellKey, f32)) {
-        self.cells_rec(ROOT, 0, 0, visit);
+        self.cells_rec(0, 0, 0, visit);
     }
 
     fn len(&self) -> usize {
