@@ -23,9 +23,10 @@
 use rayon::prelude::*;
 use rmap_geom::{CellKey, KEY_BITS};
 
+use crate::hashing::U64Map;
 use crate::model::Update;
 use crate::par::for_each_disjoint;
-use crate::scan::{BLOCK_CELLS, BLOCK_LEVEL, BlockMask, ScanUpdate, UpdateBlock};
+use crate::scan::{BLOCK_CELLS, BLOCK_LEVEL, BlockMask, ScanUpdate, UpdateBlock, local, local_bit};
 use crate::store::{CoarseKey, OccupancyStore};
 
 /// Depth of the leaves.
@@ -782,24 +783,73 @@ impl OccupancyStore for Octree {
     }
 
     fn set_cells(&mut self, cells: &[(CellKey, f32)]) {
-        let mut sorted: Vec<(u64, f32)> = cells.iter().map(|(k, v)| (k.morton(), *v)).collect();
-        sorted.sort_unstable_by_key(|c| c.0);
-        sorted.dedup_by_key(|c| c.0);
-        let values: Vec<f32> = sorted.iter().map(|c| c.1).collect();
-        let mut changes: Vec<SetChange> = Vec::new();
-        let mut start = 0;
-        while start < sorted.len() {
-            let code = sorted[start].0 >> (3 * BLOCK_LEVEL);
-            let mut touched = [0u64; WORDS];
-            let mut end = start;
-            while end < sorted.len() && sorted[end].0 >> (3 * BLOCK_LEVEL) == code {
-                let bit = (sorted[end].0 as usize) & (BLOCK_CELLS - 1);
-                touched[bit >> 6] |= 1 << (bit & 63);
-                end += 1;
+        // Group the cells by block without sorting them all: index the blocks (a map file
+        // lists cells along x, so consecutive cells mostly share one), count, scatter, then
+        // order each block's few cells by their bit. A key given twice keeps its last value.
+        let mut index: U64Map<u32> = U64Map::default();
+        let mut codes: Vec<u64> = Vec::new();
+        let mut counts: Vec<u32> = Vec::new();
+        let mut block_of: Vec<u32> = Vec::with_capacity(cells.len());
+        let mut last = (u64::MAX, 0u32);
+        for (k, _) in cells {
+            let [ux, uy, uz] = k.unsigned().map(|u| (u >> BLOCK_LEVEL) as u64);
+            let packed = ux | uy << 18 | uz << 36;
+            if packed != last.0 {
+                let next = codes.len() as u32;
+                let b = *index.entry(packed).or_insert(next);
+                if b == next {
+                    codes.push(k.morton() >> (3 * BLOCK_LEVEL));
+                    counts.push(0);
+                }
+                last = (packed, b);
             }
-            changes.push(SetChange { code, touched, values: &values[start..end] });
-            start = end;
+            counts[last.1 as usize] += 1;
+            block_of.push(last.1);
         }
+        let mut starts: Vec<usize> = Vec::with_capacity(codes.len() + 1);
+        let mut total = 0;
+        for &c in &counts {
+            starts.push(total);
+            total += c as usize;
+        }
+        starts.push(total);
+        let mut fill = starts.clone();
+        let mut slots: Vec<(u16, u32, f32)> = vec![(0, 0, 0.0); cells.len()];
+        for (i, ((k, v), &b)) in cells.iter().zip(&block_of).enumerate() {
+            let at = &mut fill[b as usize];
+            slots[*at] = (local_bit(local(*k)) as u16, i as u32, *v);
+            *at += 1;
+        }
+        // Each block's cells by bit, then input position (for last-wins), in parallel.
+        let mut parts: Vec<&mut [(u16, u32, f32)]> = Vec::with_capacity(codes.len());
+        let mut rest = slots.as_mut_slice();
+        for w in starts.windows(2) {
+            let (part, tail) = rest.split_at_mut(w[1] - w[0]);
+            parts.push(part);
+            rest = tail;
+        }
+        let blocks: Vec<(BlockMask, Vec<f32>)> = parts
+            .into_par_iter()
+            .map(|part| {
+                part.sort_unstable_by_key(|s| (s.0, s.1));
+                let mut touched = [0u64; WORDS];
+                let mut values = Vec::with_capacity(part.len());
+                for (j, s) in part.iter().enumerate() {
+                    if part.get(j + 1).is_some_and(|n| n.0 == s.0) {
+                        continue;
+                    }
+                    touched[s.0 as usize >> 6] |= 1 << (s.0 & 63);
+                    values.push(s.2);
+                }
+                (touched, values)
+            })
+            .collect();
+        let mut order: Vec<usize> = (0..codes.len()).collect();
+        order.sort_unstable_by_key(|&b| codes[b]);
+        let changes: Vec<SetChange> = order
+            .iter()
+            .map(|&b| SetChange { code: codes[b], touched: blocks[b].0, values: &blocks[b].1 })
+            .collect();
         self.apply_changes(&changes);
     }
 

@@ -226,7 +226,7 @@ const SPREAD8: [usize; 8] = [0, 1, 8, 9, 64, 65, 72, 73];
 
 /// The local Morton index of the cell at block-local coordinates `l` (each 0..8).
 #[inline(always)]
-fn local_bit(l: [i32; 3]) -> usize {
+pub(crate) fn local_bit(l: [i32; 3]) -> usize {
     // `& 7` is a no-op for callers' values; it lets the compiler drop bounds checks.
     SPREAD8[(l[0] & 7) as usize]
         | SPREAD8[(l[1] & 7) as usize] << 1
@@ -236,7 +236,7 @@ fn local_bit(l: [i32; 3]) -> usize {
 /// A key's coordinates within its block. KEY_MIN is a multiple of 8, so the low 3 bits
 /// of a key are those of its unsigned form.
 #[inline(always)]
-fn local(key: CellKey) -> [i32; 3] {
+pub(crate) fn local(key: CellKey) -> [i32; 3] {
     [key.x & 7, key.y & 7, key.z & 7]
 }
 

@@ -243,6 +243,25 @@ pub fn conformance<S: OccupancyStore + 'static>(make: impl Fn() -> S) {
         apply_reference(&mut reference, &back, &hit, &miss);
     }
     check_equal(&s, &reference, "after the block became uniform again");
+
+    // Bulk loading (a map file): cells sorted by key, into a fresh store and over a full one.
+    let listed: Vec<(CellKey, f32)> = {
+        let mut v: Vec<_> = reference.iter().map(|(k, v)| (*k, *v)).collect();
+        v.sort_by_key(|c| c.0);
+        v
+    };
+    let mut loaded = make();
+    loaded.set_cells(&listed);
+    check_equal(&loaded, &reference, "after set_cells into an empty store");
+    let mut over: Vec<(CellKey, f32)> =
+        listed.iter().step_by(3).map(|&(k, v)| (k, v + 0.25)).collect();
+    over.push((CellKey::new(-70, 3, 2), 1.5));
+    over.sort_by_key(|c| c.0);
+    loaded.set_cells(&over);
+    for &(k, v) in &over {
+        reference.insert(k, v);
+    }
+    check_equal(&loaded, &reference, "after set_cells over known cells");
     let mut n = 0;
     s.for_each_coarse(2, &mut |k, v| {
         n += 1;
