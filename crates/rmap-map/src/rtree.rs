@@ -80,24 +80,40 @@ impl std::fmt::Display for RTreeAnchor {
 }
 
 /// One stored cuboid: its box in metres, the grid cell holding its centre, its log-odds.
+///
+/// The box is kept as rstar's envelope: `AABB::from_corners` orders its corners, and bulk
+/// loading asks for envelopes in every comparison of its partitioning (profiled: building
+/// them there was over half of loading a KITTI frame).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Cuboid {
-    min: [f64; 3],
-    max: [f64; 3],
+    env: AABB<[f64; 3]>,
     key: CellKey,
     value: f32,
 }
 
 impl Cuboid {
     fn new(b: &Aabb3, key: CellKey, value: f32) -> Self {
-        Cuboid { min: [b.min.x, b.min.y, b.min.z], max: [b.max.x, b.max.y, b.max.z], key, value }
+        Self::from_corners([b.min.x, b.min.y, b.min.z], [b.max.x, b.max.y, b.max.z], key, value)
+    }
+
+    fn from_corners(min: [f64; 3], max: [f64; 3], key: CellKey, value: f32) -> Self {
+        Cuboid { env: AABB::from_corners(min, max), key, value }
+    }
+
+    fn min(&self) -> [f64; 3] {
+        self.env.lower()
+    }
+
+    fn max(&self) -> [f64; 3] {
+        self.env.upper()
     }
 
     /// Volume shared with `[lo, hi]`, 0 when they only touch (within a relative epsilon).
     fn overlap(&self, lo: &[f64; 3], hi: &[f64; 3]) -> f64 {
+        let (min, max) = (self.min(), self.max());
         let mut v = 1.0;
         for a in 0..3 {
-            let d = self.max[a].min(hi[a]) - self.min[a].max(lo[a]);
+            let d = max[a].min(hi[a]) - min[a].max(lo[a]);
             if d <= 1e-9 * (hi[a] - lo[a]) {
                 return 0.0;
             }
@@ -111,7 +127,7 @@ impl RTreeObject for Cuboid {
     type Envelope = AABB<[f64; 3]>;
 
     fn envelope(&self) -> Self::Envelope {
-        AABB::from_corners(self.min, self.max)
+        self.env
     }
 }
 
@@ -184,15 +200,7 @@ impl RTreeStore {
     pub fn cuboids(&self) -> Vec<(Point3, Point3, f32)> {
         let mut all: Vec<&Cuboid> = self.tree.iter().collect();
         all.sort_unstable_by_key(|c| c.key);
-        all.iter()
-            .map(|c| {
-                (
-                    Point3::new(c.min[0], c.min[1], c.min[2]),
-                    Point3::new(c.max[0], c.max[1], c.max[2]),
-                    c.value,
-                )
-            })
-            .collect()
+        all.iter().map(|c| (Point3::from(c.min()), Point3::from(c.max()), c.value)).collect()
     }
 
     /// The stored cuboid overlapping `[lo, hi]` the most (ties: the smallest key).
@@ -378,7 +386,7 @@ impl OccupancyStore for RTreeStore {
             // The caller guarantees the point is inside the extent; one outside is skipped
             // rather than given a wrapped key.
             let Ok(key) = self.grid.key(p) else { continue };
-            self.tree.insert(Cuboid { min: lo, max: hi, key, value: hit.apply(None) });
+            self.tree.insert(Cuboid::from_corners(lo, hi, key, hit.apply(None)));
             touched.insert(key);
         }
         for key in scan.free_keys() {
