@@ -26,7 +26,9 @@ use rmap_geom::{CellKey, KEY_BITS};
 use crate::hashing::U64Map;
 use crate::model::Update;
 use crate::par::for_each_disjoint;
-use crate::scan::{BLOCK_CELLS, BLOCK_LEVEL, BlockMask, ScanUpdate, UpdateBlock, local, local_bit};
+use crate::scan::{
+    BLOCK_CELLS, BLOCK_LEVEL, BlockMask, ScanUpdate, UpdateBlock, local, local_bit, packed_block,
+};
 use crate::store::{CoarseKey, OccupancyStore};
 
 /// Depth of the leaves.
@@ -792,8 +794,7 @@ impl OccupancyStore for Octree {
         let mut block_of: Vec<u32> = Vec::with_capacity(cells.len());
         let mut last = (u64::MAX, 0u32);
         for (k, _) in cells {
-            let [ux, uy, uz] = k.unsigned().map(|u| (u >> BLOCK_LEVEL) as u64);
-            let packed = ux | uy << 18 | uz << 36;
+            let packed = packed_block(*k);
             if packed != last.0 {
                 let next = codes.len() as u32;
                 let b = *index.entry(packed).or_insert(next);

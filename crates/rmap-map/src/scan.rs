@@ -240,14 +240,19 @@ pub(crate) fn local(key: CellKey) -> [i32; 3] {
     [key.x & 7, key.y & 7, key.z & 7]
 }
 
+/// The block holding `key` as one integer: its unsigned block coordinates, 18 bits each
+/// (cheaper than its Morton code, for lookups).
+#[inline(always)]
+pub(crate) fn packed_block(key: CellKey) -> u64 {
+    let [ux, uy, uz] = key.unsigned().map(|u| (u >> BLOCK_LEVEL) as u64);
+    ux | uy << 18 | uz << 36
+}
+
 impl BlockSet {
     /// The index of the block holding `key`, added empty if new.
     #[inline]
     fn block(&mut self, key: CellKey) -> usize {
-        let [ux, uy, uz] = key.unsigned();
-        let packed = (ux >> BLOCK_LEVEL) as u64
-            | ((uy >> BLOCK_LEVEL) as u64) << 18
-            | ((uz >> BLOCK_LEVEL) as u64) << 36;
+        let packed = packed_block(key);
         let slot = (packed.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - CACHE_BITS)) as usize;
         let cached = &mut self.cache[slot];
         if cached.0 == packed {
