@@ -622,28 +622,10 @@ impl Octree {
         }
     }
 
-    /// Every known finest cell below node `i` of the top arena (prefix `p`); below
-    /// depth 18 the walk continues inside the brick's own slice.
-    fn cells_rec(&self, i: usize, depth: usize, p: u64, visit: &mut dyn FnMut(CellKey, f32)) {
-        let n = self.top.nodes[i];
-        if n.children == NONE {
-            if let Some(v) = n.known() {
-                Self::emit_block(depth, p, v, visit);
-            }
-            return;
-        }
-        for c in 0..8u32 {
-            let q = p << 3 | c as u64;
-            if depth == BRICK_DEPTH {
-                let nodes = &self.bricks[(n.children - 1) as usize].nodes;
-                Self::brick_cells_rec(nodes, c as usize, depth + 1, q, visit);
-            } else {
-                self.cells_rec((n.children + c) as usize, depth + 1, q, visit);
-            }
-        }
-    }
-
-    fn brick_cells_rec(
+    /// Every known finest cell below node `i` of `nodes` (the top arena or a brick) at
+    /// `depth`, Morton prefix `p`; below depth 18 the walk goes on in the brick's slice.
+    fn cells_rec(
+        &self,
         nodes: &[Node],
         i: usize,
         depth: usize,
@@ -657,9 +639,13 @@ impl Octree {
             }
             return;
         }
-        for c in 0..8u32 {
-            let q = p << 3 | c as u64;
-            Self::brick_cells_rec(nodes, (n.children + c) as usize, depth + 1, q, visit);
+        let (below, first) = if depth == BRICK_DEPTH {
+            (self.bricks[(n.children - 1) as usize].nodes.as_slice(), 0)
+        } else {
+            (nodes, n.children as usize)
+        };
+        for c in 0..8 {
+            self.cells_rec(below, first + c, depth + 1, p << 3 | c as u64, visit);
         }
     }
 
@@ -855,7 +841,7 @@ impl OccupancyStore for Octree {
     }
 
     fn for_each_cell(&self, visit: &mut dyn FnMut(CellKey, f32)) {
-        self.cells_rec(0, 0, 0, visit);
+        self.cells_rec(&self.top.nodes, 0, 0, 0, visit);
     }
 
     fn len(&self) -> usize {
