@@ -129,7 +129,7 @@ impl Block {
 ///
 /// The slab (rather than blocks stored in the map) lets a scan's update run on all cores:
 /// each update block's store block is found or added first, then distinct blocks are
-/// updated in parallel ([`crate::par`]).
+/// updated in parallel.
 #[derive(Debug, Default, Clone)]
 pub struct BlockHash {
     index: U64Map<u32>,
