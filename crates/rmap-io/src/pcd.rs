@@ -10,7 +10,8 @@
 //!
 //! VIEWPOINT: PCL stores points in the cloud's own frame and never moves them by the
 //! viewpoint; the viewpoint is the sensor's pose in that frame. So the scan's pose is
-//! the viewpoint (origin = its translation) and the points come out exactly as stored.
+//! the viewpoint (origin = its translation) and the points come out exactly as stored:
+//! they are already in the world frame, so the reader does not apply the pose to them.
 //! An identity viewpoint (or none) gives `pose: None`.
 
 use std::io::BufRead;
@@ -76,9 +77,6 @@ pub(crate) struct PcdBackend {
     record: usize,
     /// Per axis: byte offset in a record (binary) or of the column (compressed), and type.
     xyz: [(usize, Scalar); 3],
-    /// Maps stored (cloud-frame) points into the sensor frame, so that the reader's
-    /// pose puts them back where they were stored. `None` for an identity viewpoint.
-    to_sensor: Option<Pose>,
     scans: Vec<ScanInfo>,
     details: Details,
 }
@@ -184,17 +182,7 @@ impl PcdBackend {
                 format!("{} {} {} {} {} {} {}", vp.tx, vp.ty, vp.tz, vp.qw, vp.qx, vp.qy, vp.qz),
             ),
         ];
-        Ok(PcdBackend {
-            ctx,
-            body,
-            points,
-            index: 0,
-            record: record.max(1),
-            xyz,
-            to_sensor: pose.map(|p| p.inverse()),
-            scans,
-            details,
-        })
+        Ok(PcdBackend { ctx, body, points, index: 0, record: record.max(1), xyz, scans, details })
     }
 }
 
@@ -320,15 +308,15 @@ pub(crate) fn lzf_decompress(
 
 impl PcdBackend {
     fn push(&self, chunk: &mut Chunk, p: Point3, at: Location) -> Result<()> {
-        let p = match &self.to_sensor {
-            Some(t) => t * p,
-            None => p,
-        };
         chunk.push(p, &self.ctx, || at)
     }
 }
 
 impl Backend for PcdBackend {
+    fn points_in_world_frame(&self) -> bool {
+        true
+    }
+
     fn read_chunk(&mut self, chunk: &mut Chunk, max: usize) -> Result<bool> {
         chunk.scan = 0;
         let left = self.points - self.index;

@@ -128,14 +128,20 @@ pub(crate) fn open(path: &Path, ctx: &Ctx) -> Result<File> {
 
 /// One format's reader. Private: [`Reader`] is the one public face of all of them.
 pub(crate) trait Backend: Send {
-    /// Append up to `max` points of ONE scan to `chunk` (in that scan's sensor frame,
-    /// right-handed metres) and set `chunk.scan`. `Ok(false)` at the end of the input.
+    /// Append up to `max` points of ONE scan to `chunk` (in that scan's sensor frame, or
+    /// the world frame when [`Backend::points_in_world_frame`]; right-handed metres) and set
+    /// `chunk.scan`. `Ok(false)` at the end of the input.
     /// A scan may span several chunks; chunks come in scan order.
     fn read_chunk(&mut self, chunk: &mut Chunk, max: usize) -> Result<bool>;
     /// The scans met so far (all of them once the input is exhausted).
     fn scans(&self) -> &[ScanInfo];
     /// Format details for `rmap stats`.
     fn details(&self) -> Details;
+    /// True when `read_chunk` already yields world-frame points, the pose only telling
+    /// where the sensor stood (PCD's VIEWPOINT): the reader then leaves them as they are.
+    fn points_in_world_frame(&self) -> bool {
+        false
+    }
 }
 
 /// Reads any supported point-cloud input, in chunks, in the world frame.
@@ -254,7 +260,8 @@ impl Reader {
             break;
         }
         self.points += chunk.points.len() as u64;
-        if let Some(pose) = self.backend.scans().get(chunk.scan).and_then(|s| s.pose) {
+        let pose = self.backend.scans().get(chunk.scan).and_then(|s| s.pose);
+        if let Some(pose) = pose.filter(|_| !self.backend.points_in_world_frame()) {
             for p in &mut chunk.points {
                 *p = pose * *p;
             }

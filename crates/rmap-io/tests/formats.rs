@@ -334,6 +334,27 @@ fn pcd_viewpoints_become_poses_without_moving_the_points() {
 }
 
 #[test]
+fn pcd_points_come_out_bit_for_bit_whatever_the_viewpoint() {
+    // PCL never moves points by the viewpoint: the stored values are the world-frame points.
+    let pcd = "# .PCD v0.7\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\n\
+               WIDTH 3\nHEIGHT 1\nVIEWPOINT 1.5 -2 0.25 0.8660254 0.5 0 0\nPOINTS 3\nDATA ascii\n\
+               0.1 0.2 0.3\n-12.345 6.789 0.001\n1000.5 -0.7 3.3\n";
+    let stored = [[0.1, 0.2, 0.3], [-12.345, 6.789, 0.001], [1000.5, -0.7, 3.3]];
+    let r = Reader::new(
+        std::io::Cursor::new(pcd.as_bytes().to_vec()),
+        "<stdin>",
+        Format::Pcd,
+        &ReadOptions::default(),
+    )
+    .unwrap();
+    let scan = r.scans_iter().next().unwrap().unwrap();
+    assert!(scan.info.pose.is_some());
+    assert_eq!(scan.info.origin, Point3::new(1.5, -2.0, 0.25));
+    let want: Vec<Point3> = stored.iter().map(|&p| Point3::from(p)).collect();
+    assert_eq!(scan.points, want);
+}
+
+#[test]
 fn ply_and_las_details() {
     let Some(dir) = data_dir() else { return };
     let r = summarise(&dir.join("stanford_bunny/bun000.ply"), 1 << 16).reader;
