@@ -35,3 +35,7 @@ compare *args:
 # Everything CI runs
 ci:
     bash .ci/run
+
+# rmap against OctoMap on the same scans, one process per run (e.g. `just vs-octomap ../shared/data/uos_3dtk 0.1 3`)
+vs-octomap input="" res="0.1" rounds="3" structures="hash octree":
+    bash benches/insert_vs_octomap.sh "{{input}}" "{{res}}" "{{rounds}}" "{{structures}}"
