@@ -313,20 +313,10 @@ fn count_brick(brick: &Brick, threshold: f32) -> (usize, usize) {
 /// Apply `change` to one brick; returns what its 8 top nodes make of the depth-18 node.
 fn apply_brick(brick: &mut Brick, change: &impl BlockChange, fill: Option<Node>) -> Summary {
     let touched = change.touched();
-    match fill {
-        Some(fill) => {
-            // A new brick: every block it may need, in one allocation.
-            brick.nodes = Vec::with_capacity(8 * (1 + brick_blocks(&touched)));
-            brick.nodes.extend_from_slice(&[fill; 8]);
-        }
-        None => {
-            // Grow by exactly what this change adds: doubling would leave up to half of
-            // every brick unused.
-            let need = 8 * blocks_missing(brick, &touched);
-            if need > brick.nodes.capacity() - brick.nodes.len() {
-                brick.nodes.reserve_exact(need);
-            }
-        }
+    if let Some(fill) = fill {
+        // A new brick: every block it may need, in one allocation.
+        brick.nodes = Vec::with_capacity(8 * (1 + brick_blocks(&touched)));
+        brick.nodes.extend_from_slice(&[fill; 8]);
     }
     for (w, &t) in touched.iter().enumerate() {
         if t == 0 {
@@ -543,7 +533,15 @@ impl Octree {
             }
             let n = self.top.nodes[i];
             let brick = if n.children != NONE {
-                (n.children - 1, None)
+                let b = n.children - 1;
+                // Room for the blocks this change adds, made here: growing in the parallel
+                // pass reallocated across the threads' allocator arenas and stopped scaling.
+                let brick = &mut self.bricks[b as usize];
+                let need = 8 * blocks_missing(brick, &touched);
+                if need > brick.nodes.capacity() - brick.nodes.len() {
+                    brick.nodes.reserve_exact(need);
+                }
+                (b, None)
             } else {
                 let fill = match n.known() {
                     Some(v) if !change.changes(&touched, v) => continue,
