@@ -514,20 +514,9 @@ mod tests {
 
     #[test]
     fn set_cells_loads_in_bulk_and_overwrites() {
-        let mut t = RTreeStore::new(Grid::cubic(0.1).unwrap(), RTreeAnchor::Grid);
-        t.set(CellKey::new(1, 2, 3), 9.0);
-        let cells: Vec<(CellKey, f32)> = (0..3000)
-            .map(|i| (CellKey::new(i % 10, (i / 10) % 10, i / 100), i as f32 * 0.001))
-            .collect();
-        t.set_cells(&cells);
-        assert_eq!(t.len(), 3000);
-        for (k, v) in &cells {
-            assert_eq!(t.get(*k), Some(*v));
-        }
-        // A small batch into a big tree goes in one by one.
-        t.set_cells(&[(CellKey::new(-7, 0, 0), 0.5), (CellKey::new(0, 0, 0), 0.25)]);
-        assert_eq!(t.len(), 3001);
-        assert_eq!(t.get(CellKey::new(-7, 0, 0)), Some(0.5));
-        assert_eq!(t.get(CellKey::new(0, 0, 0)), Some(0.25));
+        crate::testkit::set_cells_bulk_then_small(RTreeStore::new(
+            Grid::cubic(0.1).unwrap(),
+            RTreeAnchor::Grid,
+        ));
     }
 }
