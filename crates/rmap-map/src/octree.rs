@@ -257,18 +257,8 @@ impl<F: Fn(Option<f32>) -> f32 + Sync> BlockChange for CellChange<F> {
     }
 }
 
-/// At most a block of 8 per touched depth-19 node and per touched depth-20 node.
-fn brick_blocks(touched: &BlockMask) -> usize {
-    touched
-        .iter()
-        .map(|&t| {
-            let bytes = (0..8).filter(|j| (t >> (8 * j)) & 0xff != 0).count();
-            if t == 0 { 0 } else { 1 + bytes }
-        })
-        .sum()
-}
-
-/// The blocks of 8 that `touched` adds to an existing brick (released blocks count as room).
+/// The blocks of 8 that `touched` adds to a brick (released blocks count as room): for an
+/// empty brick, one per touched depth-19 node and one per touched depth-20 node.
 fn blocks_missing(brick: &Brick, touched: &BlockMask) -> usize {
     let mut n = 0;
     for (w, &t) in touched.iter().enumerate() {
@@ -315,7 +305,7 @@ fn apply_brick(brick: &mut Brick, change: &impl BlockChange, fill: Option<Node>)
     let touched = change.touched();
     if let Some(fill) = fill {
         // A new brick: every block it may need, in one allocation.
-        brick.nodes = Vec::with_capacity(8 * (1 + brick_blocks(&touched)));
+        brick.nodes = Vec::with_capacity(8 * (1 + blocks_missing(brick, &touched)));
         brick.nodes.extend_from_slice(&[fill; 8]);
     }
     for (w, &t) in touched.iter().enumerate() {
@@ -664,14 +654,6 @@ impl Octree {
         }
     }
 
-    fn len_rec(&self, r: NodeRef, depth: usize) -> usize {
-        let n = self.node(r);
-        if n.children == NONE {
-            return if n.known().is_some() { 1usize << (3 * (DEPTH - depth)) } else { 0 };
-        }
-        (0..8).map(|c| self.len_rec(Self::child(r, n, depth, c), depth + 1)).sum()
-    }
-
     #[allow(clippy::too_many_arguments)]
     fn box_rec(
         &self,
@@ -843,7 +825,8 @@ impl OccupancyStore for Octree {
     }
 
     fn len(&self) -> usize {
-        self.len_rec(ROOT, 0)
+        // Every known value is finite, so all of them are at least f32::MIN.
+        self.count_split(f32::MIN).0
     }
 
     fn count_split(&self, threshold: f32) -> (usize, usize) {
