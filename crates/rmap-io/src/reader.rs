@@ -2,6 +2,7 @@ use std::fs::File;
 use std::io::{BufRead, BufReader};
 use std::ops::Range;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 
 use rmap_geom::{Point3, Pose};
 
@@ -23,6 +24,25 @@ pub struct ReadOptions {
 impl Default for ReadOptions {
     fn default() -> Self {
         ReadOptions { format: None, strict: false, chunk_size: 1 << 16, scans: None }
+    }
+}
+
+/// Things a reader noticed that do not stop it (a header that under-declares its records, a
+/// unit converted, a layout guessed). The binary prints each as one `rmap: warning:` line.
+///
+/// Shared by the backends of one [`Reader`] (cloned contexts push into the same list).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Warnings(Arc<Mutex<Vec<String>>>);
+
+impl Warnings {
+    pub(crate) fn push(&self, msg: String) {
+        if let Ok(mut w) = self.0.lock() {
+            w.push(msg);
+        }
+    }
+
+    fn take(&self) -> Vec<String> {
+        self.0.lock().map(|mut w| std::mem::take(&mut *w)).unwrap_or_default()
     }
 }
 
@@ -93,9 +113,16 @@ pub(crate) struct Ctx {
     pub name: String,
     /// See [`ReadOptions::strict`].
     pub strict: bool,
+    /// Where the backend's warnings go (see [`Reader::take_warnings`]).
+    pub warnings: Warnings,
 }
 
 impl Ctx {
+    /// Note something the user should know, naming the input: `"{name}: {msg}"`.
+    pub(crate) fn warn(&self, msg: impl std::fmt::Display) {
+        self.warnings.push(format!("{}: {msg}", self.name));
+    }
+
     pub(crate) fn invalid(&self, at: Location, msg: impl Into<String>) -> Error {
         Error::invalid(&self.name, at, msg)
     }
@@ -164,6 +191,7 @@ pub struct Reader {
     chunk_size: usize,
     skipped: u64,
     points: u64,
+    warnings: Warnings,
 }
 
 impl Reader {
@@ -200,7 +228,8 @@ impl Reader {
     }
 
     fn open(input: Input, name: String, format: Format, opts: &ReadOptions) -> Result<Reader> {
-        let ctx = Ctx { name: name.clone(), strict: opts.strict };
+        let warnings = Warnings::default();
+        let ctx = Ctx { name: name.clone(), strict: opts.strict, warnings: warnings.clone() };
         let backend = crate::backends::open(format, input, ctx, opts)?;
         Ok(Reader {
             backend,
@@ -209,6 +238,7 @@ impl Reader {
             chunk_size: opts.chunk_size.max(1),
             skipped: 0,
             points: 0,
+            warnings,
         })
     }
 
@@ -230,6 +260,13 @@ impl Reader {
     /// Format details (header fields, encodings, scale and offset...).
     pub fn details(&self) -> Details {
         self.backend.details()
+    }
+
+    /// The warnings noticed since the last call, each one line naming the input (a header
+    /// that declares fewer records than the file holds, a unit converted to metres, a record
+    /// layout guessed). Callers print them; the reader never writes to stderr itself.
+    pub fn take_warnings(&mut self) -> Vec<String> {
+        self.warnings.take()
     }
 
     /// Finite points returned so far.
@@ -286,6 +323,11 @@ impl ScanIter {
     /// The reader underneath (for its scan list and details).
     pub fn reader(&self) -> &Reader {
         &self.reader
+    }
+
+    /// See [`Reader::take_warnings`].
+    pub fn take_warnings(&mut self) -> Vec<String> {
+        self.reader.take_warnings()
     }
 }
 

@@ -266,6 +266,7 @@ struct Current {
 pub(crate) struct ScanFolder<T: ScanText> {
     text: T,
     strict: bool,
+    warnings: crate::reader::Warnings,
     pending: Vec<Pending>,
     scans: Vec<ScanInfo>,
     pose_sources: Vec<&'static str>,
@@ -278,6 +279,7 @@ impl<T: ScanText> ScanFolder<T> {
         ScanFolder {
             text,
             strict: ctx.strict,
+            warnings: ctx.warnings.clone(),
             pending: Vec::new(),
             scans: Vec::new(),
             pose_sources: Vec::new(),
@@ -303,7 +305,8 @@ impl<T: ScanText> ScanFolder<T> {
     /// Open the next scan file; `false` when none is left.
     fn open_next(&mut self) -> Result<bool> {
         let Some(p) = self.pending.get_mut(self.next) else { return Ok(false) };
-        let ctx = Ctx { name: p.name.clone(), strict: self.strict };
+        let ctx =
+            Ctx { name: p.name.clone(), strict: self.strict, warnings: self.warnings.clone() };
         let input = p.input.take().ok_or_else(|| ctx.invalid(Location::None, "scan read twice"))?;
         let lines = Lines::new(input.into_read(&ctx)?);
         self.text.start();
@@ -535,7 +538,7 @@ mod tests {
 
     #[test]
     fn header_lines_are_tolerated_up_to_ten() {
-        let ctx = Ctx { name: "t".into(), strict: false };
+        let ctx = Ctx { name: "t".into(), strict: false, warnings: Default::default() };
         let mut u = UosText::default();
         u.start();
         assert_eq!(u.line(b"81360 x 1", 1, &ctx).unwrap(), None);

@@ -11,7 +11,7 @@ use rmap_geom::{Aabb3, Point3};
 use rmap_io::{AtomicFile, Chunk, Reader};
 use serde::Serialize;
 
-use super::common::{InputArgs, warn_skipped};
+use super::common::{InputArgs, print_warnings, warn_skipped};
 use crate::usage;
 
 /// Arguments of `rmap approximate3d`.
@@ -81,6 +81,7 @@ pub(crate) fn read_points(inputs: &[PathBuf], input: &InputArgs) -> anyhow::Resu
             points.extend_from_slice(&chunk.points);
         }
         warn_skipped(reader.name(), reader.skipped());
+        print_warnings(reader.take_warnings());
     }
     Ok(points)
 }

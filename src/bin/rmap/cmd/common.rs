@@ -92,6 +92,13 @@ pub fn warn_skipped(name: &str, skipped: u64) {
     }
 }
 
+/// Print what a reader noticed (one `rmap: warning:` line each; the messages name the input).
+pub fn print_warnings(warnings: Vec<String>) {
+    for w in warnings {
+        eprintln!("rmap: warning: {w}");
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

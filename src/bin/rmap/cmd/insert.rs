@@ -10,7 +10,9 @@ use rmap_geom::{Grid, Point3, RayArith};
 use rmap_io::{AtomicFile, Column, ColumnType, Reader, TableWriter, Value, WriteFormat};
 use rmap_map::{InsertOptions, MapParams, OccupancyMap, RTreeAnchor, SensorModel, Structure};
 
-use super::common::{InputArgs, parse_floats, parse_vec3, progress, warn_skipped};
+use super::common::{
+    InputArgs, parse_floats, parse_vec3, print_warnings, progress, warn_skipped,
+};
 use crate::usage;
 
 /// Arguments of `rmap insert`.
@@ -193,7 +195,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         let name = reader.name().to_owned();
         let bar = progress(reader.scans().len() as u64, "insert");
         let mut skipped = 0;
-        for scan in reader.scans_iter() {
+        let mut scan_iter = reader.scans_iter();
+        for scan in scan_iter.by_ref() {
             let scan = scan?;
             skipped += scan.skipped;
             let o = origin.unwrap_or(scan.info.origin);
@@ -208,6 +211,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
         bar.finish_and_clear();
         warn_skipped(&name, skipped);
+        print_warnings(scan_iter.take_warnings());
     }
 
     if let Some(out) = &args.out {

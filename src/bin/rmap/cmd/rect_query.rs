@@ -97,6 +97,7 @@ pub fn run_rect_query(q: RectQuery<'_>) -> anyhow::Result<ExitCode> {
                 pts.extend_from_slice(&chunk.points);
             }
             super::common::warn_skipped(reader.name(), reader.skipped());
+            super::common::print_warnings(reader.take_warnings());
         }
         let answers: Vec<Vec<usize>> = pts.iter().map(|p| set.containing(p)).collect();
         if q.json {

@@ -9,7 +9,7 @@ use rmap_geom::{Aabb3, Point3, Vector3};
 use rmap_io::{Chunk, Reader};
 use serde::Serialize;
 
-use super::common::{InputArgs, progress, warn_skipped};
+use super::common::{InputArgs, print_warnings, progress, warn_skipped};
 
 /// Arguments of `rmap stats`.
 #[derive(Debug, clap::Args)]
@@ -91,6 +91,7 @@ fn collect(path: &Path, input: &InputArgs) -> anyhow::Result<Stats> {
     bar.finish_and_clear();
     let points = reader.points_read();
     warn_skipped(reader.name(), reader.skipped());
+    print_warnings(reader.take_warnings());
     let has = !bbox.is_empty();
     let volume = bbox.volume();
     let details: serde_json::Map<String, serde_json::Value> =
