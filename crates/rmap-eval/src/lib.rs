@@ -52,11 +52,14 @@ pub use measure::{
     TIMING_METRICS, fmt_num, fmt_opt, measure_approx, measure_occupancy, series_key,
 };
 pub use output::{
-    Machine, Series, Summary, human, series, write_report, write_results_csv, write_summary,
+    Machine, Series, Summary, human, series, stage_report, stage_results_csv, stage_summary,
+    write_report, write_results_csv, write_summary,
 };
 pub use plots::{Line, Panel, draw_figure, plots_available};
 pub use rng::SeededRng;
 pub use scene::{Hit, Kind, Primitive, Scene, Shape, UrbanParams};
 pub use subject::{Subject, SubjectFactory, SubjectStats};
 pub use workload::{UrbanSpec, WorkScan, Workload, random_workload, real_workload, urban_workload};
-pub use writers::{ScanFormat, atomic_write, pose_from_uos, pose_to_uos, to_uos, write_scans};
+pub use writers::{
+    ScanFormat, atomic_write, pose_from_uos, pose_to_uos, stage, to_uos, write_scans,
+};

@@ -5,11 +5,17 @@ use std::path::Path;
 
 use crate::error::{Error, Result};
 use crate::measure::{COLUMNS, Row, Spread, fmt_num, fmt_opt, series_key};
-use crate::writers::atomic_write;
+use crate::writers::{commit, stage};
 
 /// Write the tidy rows, columns in [`COLUMNS`] order, rows in measurement order.
 pub fn write_results_csv(path: &Path, rows: &[Row]) -> Result<()> {
-    atomic_write(path, |w| {
+    commit(stage_results_csv(path, rows)?, path)
+}
+
+/// [`write_results_csv`] without the commit: the file appears when the caller commits it
+/// (with the other outputs, [`rmap_io::commit_all`]).
+pub fn stage_results_csv(path: &Path, rows: &[Row]) -> Result<rmap_io::AtomicFile> {
+    stage(path, |w| {
         writeln!(w, "{}", COLUMNS.join(","))?;
         for r in rows {
             writeln!(
@@ -173,8 +179,13 @@ pub struct Summary {
 
 /// Write `summary.json` (pretty, keys in a fixed order).
 pub fn write_summary(path: &Path, summary: &Summary) -> Result<()> {
+    commit(stage_summary(path, summary)?, path)
+}
+
+/// [`write_summary`] without the commit.
+pub fn stage_summary(path: &Path, summary: &Summary) -> Result<rmap_io::AtomicFile> {
     let text = serde_json::to_string_pretty(summary).map_err(|e| Error::Invalid(e.to_string()))?;
-    atomic_write(path, |w| writeln!(w, "{text}"))
+    stage(path, |w| writeln!(w, "{text}"))
 }
 
 /// Human-readable value with its unit.
@@ -192,6 +203,15 @@ pub fn human(v: f64, unit: &str) -> String {
 
 /// Write `report.md`: machine, parameters, seed, the plots and tables of medians (min–max).
 pub fn write_report(path: &Path, summary: &Summary, plots: &[(String, String)]) -> Result<()> {
+    commit(stage_report(path, summary, plots)?, path)
+}
+
+/// [`write_report`] without the commit.
+pub fn stage_report(
+    path: &Path,
+    summary: &Summary,
+    plots: &[(String, String)],
+) -> Result<rmap_io::AtomicFile> {
     let mut md = String::new();
     md.push_str("# rmap compare\n\n");
     md.push_str(&format!(
@@ -297,5 +317,5 @@ pub fn write_report(path: &Path, summary: &Summary, plots: &[(String, String)]) 
             md.push('\n');
         }
     }
-    atomic_write(path, |w| w.write_all(md.as_bytes()))
+    stage(path, |w| w.write_all(md.as_bytes()))
 }

@@ -2,7 +2,7 @@
 //! folder with poses. Every file is written to a temporary name beside its
 //! target and renamed into place, so a failed run leaves no half-written file.
 
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use rmap_geom::{Matrix3, Point3, Pose};
@@ -40,60 +40,68 @@ impl ScanFormat {
 }
 
 /// Write `scans` into folder `dir` (created if missing) in `format`; returns
-/// the files written, in scan order.
+/// the files written, in scan order. All files appear together, or none does.
 pub fn write_scans(dir: &Path, scans: &[SimScan], format: ScanFormat) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let mut written = Vec::new();
+    let mut files = Vec::new();
+    let mut add = |path: PathBuf, body: &dyn Fn(&mut dyn Write) -> std::io::Result<()>| {
+        let mut out = rmap_io::AtomicFile::create(&path).map_err(|e| io_error(&path, e))?;
+        body(&mut out).map_err(|e| io_error(&path, rmap_io::Error::io(out.name(), e)))?;
+        files.push(out);
+        written.push(path);
+        Ok::<(), Error>(())
+    };
     for s in scans {
         let stem = format!("scan{:03}", s.index);
         match format {
-            ScanFormat::Ply => {
-                let path = dir.join(format!("{stem}.ply"));
-                atomic_write(&path, |w| write_ply(w, s))?;
-                written.push(path);
-            }
-            ScanFormat::Pcd => {
-                let path = dir.join(format!("{stem}.pcd"));
-                atomic_write(&path, |w| write_pcd(w, s))?;
-                written.push(path);
-            }
+            ScanFormat::Ply => add(dir.join(format!("{stem}.ply")), &|w| write_ply(w, s))?,
+            ScanFormat::Pcd => add(dir.join(format!("{stem}.pcd")), &|w| write_pcd(w, s))?,
             ScanFormat::Uos => {
-                let path = dir.join(format!("{stem}.3d"));
-                atomic_write(&path, |w| write_3d(w, s))?;
-                written.push(path);
-                let path = dir.join(format!("{stem}.pose"));
-                atomic_write(&path, |w| {
+                add(dir.join(format!("{stem}.3d")), &|w| write_3d(w, s))?;
+                add(dir.join(format!("{stem}.pose")), &|w| {
                     let (t, r) = pose_to_uos(&s.pose);
                     writeln!(w, "{:.6} {:.6} {:.6}", t[0], t[1], t[2])?;
                     writeln!(w, "{:.9} {:.9} {:.9}", r[0], r[1], r[2])
                 })?;
-                written.push(path);
             }
         }
     }
+    rmap_io::commit_all(files).map_err(|e| io_error(dir, e))?;
     Ok(written)
 }
 
-/// Write `path` through a temporary sibling renamed into place on success.
+/// An rmap-io error as this crate's (naming its file; `path` for any other error).
+fn io_error(path: &Path, e: rmap_io::Error) -> Error {
+    match e {
+        rmap_io::Error::Io { name, err, .. } => Error::io(name, err),
+        other => Error::io(path, std::io::Error::other(other.to_string())),
+    }
+}
+
+/// Write `path` whole or not at all, through [`rmap_io::AtomicFile`] (a temporary
+/// sibling renamed into place on success; a link followed, a device written through).
 pub fn atomic_write(
     path: &Path,
     body: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
 ) -> Result<()> {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
-    let result = (|| {
-        let f = std::fs::File::create(&tmp)?;
-        let mut w = BufWriter::new(f);
-        body(&mut w)?;
-        let f = w.into_inner().map_err(|e| e.into_error())?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if let Err(e) = result {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(Error::io(path, e));
-    }
-    Ok(())
+    commit(stage(path, body)?, path)
+}
+
+/// Open `path` and write it with `body`, not committed: it appears when the caller commits
+/// it ([`rmap_io::AtomicFile::commit`], or with others through [`rmap_io::commit_all`]).
+pub fn stage(
+    path: &Path,
+    body: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+) -> Result<rmap_io::AtomicFile> {
+    let mut out = rmap_io::AtomicFile::create(path).map_err(|e| io_error(path, e))?;
+    body(&mut out).map_err(|e| io_error(path, rmap_io::Error::io(out.name(), e)))?;
+    Ok(out)
+}
+
+/// Commit one output staged by [`stage`].
+pub(crate) fn commit(out: rmap_io::AtomicFile, path: &Path) -> Result<()> {
+    out.commit().map_err(|e| io_error(path, e))
 }
 
 fn write_ply(w: &mut dyn Write, s: &SimScan) -> std::io::Result<()> {

@@ -32,7 +32,8 @@ pub enum Error {
     Io {
         /// The input or output.
         name: String,
-        /// What the system said.
+        /// What the system said (the source, so a closed pipe can be told apart).
+        #[source]
         err: std::io::Error,
     },
     /// The content is not what the format says it must be.
@@ -63,8 +64,21 @@ impl Error {
         Error::Invalid { name: name.to_owned(), at, msg: msg.into() }
     }
 
-    /// An [`Error::Io`] for `name`.
+    /// An [`Error::Io`] for `name` (an error [`crate::AtomicFile`] already named is
+    /// unwrapped, not named twice).
     pub fn io(name: &str, err: std::io::Error) -> Error {
+        let named = err
+            .get_ref()
+            .and_then(|e| e.downcast_ref::<Error>())
+            .is_some_and(|e| matches!(e, Error::Io { name: n, .. } if n == name));
+        if named {
+            let kind = err.kind();
+            return match err.into_inner().map(|e| e.downcast::<Error>()) {
+                Some(Ok(e)) => *e,
+                // Not reached (checked above); keep a plain error all the same.
+                _ => Error::Io { name: name.to_owned(), err: kind.into() },
+            };
+        }
         Error::Io { name: name.to_owned(), err }
     }
 }

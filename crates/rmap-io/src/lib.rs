@@ -7,7 +7,8 @@ Point-cloud input and output for rmap.
   never sits in memory whole. Points come out in metres, right-handed, z up, in the world
   frame (each scan's pose applied), and each scan keeps its sensor origin ([`ScanInfo`]).
 * [`read_all`] collects an input into whole [`Scan`]s.
-* [`AtomicFile`] is an output that appears whole or not at all.
+* [`AtomicFile`] is an output that appears whole or not at all; [`commit_all`] commits
+  several together.
 * [`Error`] names the input and the line or byte offset of every problem.
 
 # Example
@@ -41,7 +42,7 @@ mod text;
 mod uos;
 mod write;
 
-pub use atomic::AtomicFile;
+pub use atomic::{AtomicFile, commit_all, output_key, remove_temp_files, resolve_output};
 pub use error::{Error, Location, Result};
 pub use format::Format;
 pub use reader::{Chunk, Details, ReadOptions, Reader, Scan, ScanInfo, ScanIter, read_all};

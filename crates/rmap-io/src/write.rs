@@ -183,12 +183,16 @@ impl TableWriter {
         columns: Vec<Column>,
         rows: Option<u64>,
     ) -> Result<TableWriter> {
-        let name = path.as_ref().display().to_string();
-        let bad = |msg: String| Error::invalid(&name, Location::None, msg);
+        Self::check(&path.as_ref().display().to_string(), format, &columns, rows)?;
+        TableWriter::new(AtomicFile::create(path)?, format, columns, rows)
+    }
+
+    fn check(name: &str, format: WriteFormat, columns: &[Column], rows: Option<u64>) -> Result<()> {
+        let bad = |msg: String| Error::invalid(name, Location::None, msg);
         if columns.is_empty() {
             return Err(bad("a table needs at least one column".to_owned()));
         }
-        for c in &columns {
+        for c in columns {
             let ok_name = !c.name.is_empty()
                 && c.name.chars().all(|ch| ch.is_ascii_alphanumeric() || ch == '_')
                 && !c.name.starts_with(|ch: char| ch.is_ascii_digit());
@@ -205,7 +209,17 @@ impl TableWriter {
         if format.is_ply() && rows.is_none() {
             return Err(bad("PLY output needs the row count before the first row".to_owned()));
         }
-        let mut out = AtomicFile::create(path)?;
+        Ok(())
+    }
+
+    /// Start writing into `out`, an output opened before (see [`crate::commit_all`]).
+    pub fn new(
+        mut out: AtomicFile,
+        format: WriteFormat,
+        columns: Vec<Column>,
+        rows: Option<u64>,
+    ) -> Result<TableWriter> {
+        Self::check(out.name(), format, &columns, rows)?;
         let mut head = String::new();
         match format {
             WriteFormat::Csv => {
@@ -309,6 +323,11 @@ impl TableWriter {
 
     /// Finish: check the row count and move the file into place.
     pub fn finish(self) -> Result<()> {
+        self.into_output()?.commit()
+    }
+
+    /// Check the row count and hand back the output, to commit with others.
+    pub fn into_output(self) -> Result<AtomicFile> {
         if let Some(n) = self.rows
             && n != self.written
         {
@@ -318,7 +337,7 @@ impl TableWriter {
                 format!("{} rows written, {n} announced", self.written),
             ));
         }
-        self.out.commit()
+        Ok(self.out)
     }
 }
 

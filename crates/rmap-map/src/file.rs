@@ -71,19 +71,19 @@ impl OccupancyMap {
         b
     }
 
-    /// Write the map to `path` atomically: a temporary file beside it, renamed into place.
+    /// Write the map to `path` atomically through [`rmap_io::AtomicFile`]: a temporary
+    /// file beside it renamed into place (a link followed, a device written through).
     pub fn save(&self, path: &Path) -> Result<()> {
-        let bytes = self.to_bytes();
-        let dir = match path.parent() {
-            Some(d) if !d.as_os_str().is_empty() => d,
-            _ => Path::new("."),
+        let to_err = |e: rmap_io::Error| {
+            let source = match e {
+                rmap_io::Error::Io { err, .. } => err,
+                other => std::io::Error::other(other.to_string()),
+            };
+            Error::Io { path: path.to_path_buf(), source }
         };
-        let mut tmp =
-            tempfile::Builder::new().prefix(".rmap-tmp-").tempfile_in(dir).map_err(io_err(path))?;
-        tmp.write_all(&bytes).map_err(io_err(path))?;
-        tmp.as_file().sync_all().map_err(io_err(path))?;
-        tmp.persist(path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e.error })?;
-        Ok(())
+        let mut out = rmap_io::AtomicFile::create(path).map_err(to_err)?;
+        out.write_all(&self.to_bytes()).map_err(|e| to_err(rmap_io::Error::io(out.name(), e)))?;
+        out.commit().map_err(to_err)
     }
 
     /// Read a map file.

@@ -43,7 +43,24 @@ enum Command {
     Simulate(cmd::simulate::Args),
 }
 
+/// On SIGINT, SIGTERM or SIGHUP: remove the temporary files of the outputs being
+/// written (their targets keep what they held), then end as the signal would have.
+fn remove_temp_files_on_signal() {
+    use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+    let Ok(mut signals) = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGHUP]) else {
+        return;
+    };
+    std::thread::spawn(move || {
+        if let Some(sig) = signals.forever().next() {
+            rmap_io::remove_temp_files();
+            let _ = signal_hook::low_level::emulate_default_handler(sig);
+            std::process::exit(128 + sig);
+        }
+    });
+}
+
 fn main() -> ExitCode {
+    remove_temp_files_on_signal();
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) if e.use_stderr() => {

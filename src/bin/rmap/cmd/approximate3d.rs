@@ -5,7 +5,6 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
-use anyhow::Context;
 use rmap_approx::{Approx3dParams, FileFormat, RectSet, approximate3d, check_epsilon_omega};
 use rmap_geom::{Aabb3, Point3};
 use rmap_io::{AtomicFile, Chunk, Reader};
@@ -86,14 +85,15 @@ pub(crate) fn read_points(inputs: &[PathBuf], input: &InputArgs) -> anyhow::Resu
     Ok(points)
 }
 
-/// Write one output atomically with `write`; the file appears only on `commit`.
-pub(crate) fn start_output(
-    path: &Path,
+/// Write one output opened before (see `Outputs`) with `write`; a file appears only at
+/// the commit.
+pub(crate) fn write_output(
+    file: Option<AtomicFile>,
     write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
-) -> anyhow::Result<AtomicFile> {
-    let mut file = AtomicFile::create(path)?;
-    write(&mut file).with_context(|| format!("writing {}", path.display()))?;
-    Ok(file)
+) -> anyhow::Result<Option<AtomicFile>> {
+    let Some(mut file) = file else { return Ok(None) };
+    write(&mut file).map_err(|e| rmap_io::Error::io(file.name(), e))?;
+    Ok(Some(file))
 }
 
 #[derive(Debug, Serialize)]
@@ -149,9 +149,9 @@ pub(crate) fn print_summary(
     if to_stderr {
         std::io::stderr().write_all(&buf)?;
     } else {
-        let mut out = std::io::stdout().lock();
+        let mut out = super::outputs::stdout();
         out.write_all(&buf)?;
-        out.flush()?;
+        out.commit()?;
     }
     Ok(())
 }
@@ -164,11 +164,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let out_format = args.out.as_deref().map(|p| output_format(p, "--out", true)).transpose()?;
     let undef_format =
         args.undefined.as_deref().map(|p| output_format(p, "--undefined", false)).transpose()?;
-    if args.out.as_deref() == Some(Path::new("-"))
-        && args.undefined.as_deref() == Some(Path::new("-"))
-    {
-        usage!("--out and --undefined cannot both be stdout");
-    }
+    // Opened (so checked) before the work, committed together after it.
+    let mut outputs = super::outputs::Outputs::default();
+    let rect_file = outputs.open_opt("--out", args.out.as_deref())?;
+    let undef_file = outputs.open_opt("--undefined", args.undefined.as_deref())?;
 
     let points = read_points(&args.inputs, &args.input)?;
     let names: Vec<String> = args.inputs.iter().map(|p| p.display().to_string()).collect();
@@ -183,21 +182,17 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let set = RectSet::new(approx.cuboids.iter().map(|c| c.bounds).collect());
 
     // Both files are written before either appears.
-    let rect_file = match (&args.out, out_format) {
-        (Some(p), Some(f)) => {
-            Some(start_output(p, |w| rmap_approx::write_cuboids(w, &approx.cuboids, f))?)
-        }
-        _ => None,
+    let rect_file = match out_format {
+        Some(f) => write_output(rect_file, |w| rmap_approx::write_cuboids(w, &approx.cuboids, f))?,
+        None => None,
     };
-    let undef_file = match (&args.undefined, undef_format) {
-        (Some(p), Some(f)) => {
-            Some(start_output(p, |w| rmap_approx::write_points(w, &approx.undefined, f))?)
+    let undef_file = match undef_format {
+        Some(f) => {
+            write_output(undef_file, |w| rmap_approx::write_points(w, &approx.undefined, f))?
         }
-        _ => None,
+        None => None,
     };
-    for f in [rect_file, undef_file].into_iter().flatten() {
-        f.commit()?;
-    }
+    super::outputs::commit_all([rect_file, undef_file])?;
 
     let finite = |x: f64| x.is_finite().then_some(x);
     let summary = Summary {

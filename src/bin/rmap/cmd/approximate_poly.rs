@@ -12,7 +12,7 @@ use rmap_approx::{
 use serde::Serialize;
 
 use super::approximate3d::{
-    SummaryFormat, output_format, print_summary, read_points, start_output,
+    SummaryFormat, output_format, print_summary, read_points, write_output,
 };
 use super::common::InputArgs;
 use crate::usage;
@@ -145,12 +145,19 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         if args.polygons.is_some() {
             usage!("--hulls writes the segments of a cloud: give INPUT, not --polygons");
         }
-        if h.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref()
-            != Some("json")
+        if h != Path::new("-")
+            && h.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref()
+                != Some("json")
         {
             usage!("--hulls {}: hulls are written as .json", h.display());
         }
     }
+
+    // Opened (so checked) before the work, committed together after it.
+    let mut outputs = super::outputs::Outputs::default();
+    let rect_file = outputs.open_opt("--out", args.out.as_deref())?;
+    let undef_file = outputs.open_opt("--undefined", args.undefined.as_deref())?;
+    let hulls_file = outputs.open_opt("--hulls", args.hulls.as_deref())?;
 
     let start = Instant::now();
     let mut result = PlanarApproximation::default();
@@ -217,22 +224,23 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let time_s = start.elapsed().as_secs_f64();
     let set = RectSet::new(result.rects.iter().map(|r| r.bounds).collect());
 
-    let mut files = Vec::new();
-    if let (Some(p), Some(f)) = (&args.out, out_format) {
-        files.push(start_output(p, |w| rmap_approx::write_planar_rects(w, &result.rects, f))?);
-    }
-    if let (Some(p), Some(f)) = (&args.undefined, undef_format) {
-        files.push(start_output(p, |w| rmap_approx::write_points(w, &result.undefined, f))?);
-    }
-    if let Some(p) = &args.hulls {
-        files.push(start_output(p, |w| {
-            serde_json::to_writer(&mut *w, &serde_json::json!({ "polygons": hulls }))?;
-            writeln!(w)
-        })?);
-    }
-    for f in files {
-        f.commit()?;
-    }
+    let rect_file = match out_format {
+        Some(f) => {
+            write_output(rect_file, |w| rmap_approx::write_planar_rects(w, &result.rects, f))?
+        }
+        None => None,
+    };
+    let undef_file = match undef_format {
+        Some(f) => {
+            write_output(undef_file, |w| rmap_approx::write_points(w, &result.undefined, f))?
+        }
+        None => None,
+    };
+    let hulls_file = write_output(hulls_file, |w| {
+        serde_json::to_writer(&mut *w, &serde_json::json!({ "polygons": hulls }))?;
+        writeln!(w)
+    })?;
+    super::outputs::commit_all([rect_file, undef_file, hulls_file])?;
 
     let summary = Summary {
         mode: match args.mode {
@@ -251,8 +259,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         time_s,
         rtree_bytes: set.memory_bytes(),
     };
-    let to_stderr =
-        [&args.out, &args.undefined].iter().any(|p| p.as_deref() == Some(Path::new("-")));
+    let to_stderr = [&args.out, &args.undefined, &args.hulls]
+        .iter()
+        .any(|p| p.as_deref() == Some(Path::new("-")));
     print_summary(&summary, args.format, to_stderr)?;
     Ok(ExitCode::SUCCESS)
 }

@@ -348,8 +348,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     drop(progress);
 
-    let results = args.out.join("results.csv");
-    rmap_eval::write_results_csv(&results, &rows)?;
+    // results.csv, summary.json and report.md appear together (the plots, drawn between,
+    // each appear whole on their own).
+    let results = rmap_eval::stage_results_csv(&args.out.join("results.csv"), &rows)?;
     let series = rmap_eval::series(&rows);
     let mut plots = Vec::new();
     if !args.no_plots {
@@ -374,8 +375,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         wall_s: started.elapsed().as_secs_f64(),
         series,
     };
-    rmap_eval::write_summary(&args.out.join("summary.json"), &summary)?;
-    rmap_eval::write_report(&args.out.join("report.md"), &summary, &plots)?;
+    let summary_file = rmap_eval::stage_summary(&args.out.join("summary.json"), &summary)?;
+    let report = rmap_eval::stage_report(&args.out.join("report.md"), &summary, &plots)?;
+    rmap_io::commit_all([results, summary_file, report])?;
     eprintln!(
         "rmap compare: {} rows, {} plots in {} ({:.1} s)",
         rows.len(),

@@ -10,9 +10,8 @@ use rmap_geom::{Grid, Point3, RayArith};
 use rmap_io::{AtomicFile, Column, ColumnType, Reader, TableWriter, Value, WriteFormat};
 use rmap_map::{InsertOptions, MapParams, OccupancyMap, RTreeAnchor, SensorModel, Structure};
 
-use super::common::{
-    InputArgs, parse_floats, parse_vec3, print_warnings, progress, warn_skipped,
-};
+use super::common::{InputArgs, parse_floats, parse_vec3, print_warnings, progress, warn_skipped};
+use super::outputs::{self, Outputs};
 use crate::usage;
 
 /// Arguments of `rmap insert`.
@@ -159,6 +158,9 @@ fn params_from_flags(args: &Args, base: Option<&MapParams>) -> anyhow::Result<Ma
 }
 
 fn dump_format(path: &Path) -> anyhow::Result<WriteFormat> {
+    if path == Path::new("-") {
+        return Ok(WriteFormat::Csv);
+    }
     match WriteFormat::from_path(path) {
         Some(f @ (WriteFormat::Csv | WriteFormat::PlyBinary)) => Ok(f),
         _ => usage!("--dump {}: the name must end in .csv or .ply", path.display()),
@@ -168,6 +170,9 @@ fn dump_format(path: &Path) -> anyhow::Result<WriteFormat> {
 /// Run `rmap insert`.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let dump_fmt = args.dump.as_deref().map(dump_format).transpose()?;
+    if args.append && args.out.as_deref() == Some(Path::new("-")) {
+        usage!("--append reads the map at --out: name a file, not stdout");
+    }
     let mut map = if args.append {
         let out = args.out.as_deref().unwrap_or(Path::new(""));
         let map = OccupancyMap::load(out).context("--append")?;
@@ -185,6 +190,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         rays: !args.no_rays,
         arith: if args.octomap_arith { RayArith::OctoMapF32 } else { RayArith::F64 },
     };
+    // Every output is opened (so checked) before the work and committed together after it.
+    let mut outputs = Outputs::default();
+    let map_file = outputs.open_opt("--out", args.out.as_deref())?;
+    let dump_file = outputs.open_opt("--dump", args.dump.as_deref())?;
+    let metrics_file = outputs.open_opt("--metrics", args.metrics.as_deref())?;
     let pool = rmap_map::thread_pool(args.threads).context("starting worker threads")?;
     let origin = args.origin.map(Point3::from);
 
@@ -214,12 +224,17 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         print_warnings(scan_iter.take_warnings());
     }
 
-    if let Some(out) = &args.out {
-        map.save(out)?;
-    }
-    if let (Some(path), Some(fmt)) = (&args.dump, dump_fmt) {
-        write_dump(&map, path, fmt, args.dump_free)?;
-    }
+    let map_file = match map_file {
+        Some(mut f) => {
+            f.write_all(&map.to_bytes())?;
+            Some(f)
+        }
+        None => None,
+    };
+    let dump_file = match (dump_file, dump_fmt) {
+        (Some(f), Some(fmt)) => Some(write_dump(&map, f, fmt, args.dump_free)?),
+        _ => None,
+    };
     let counts = map.counts();
     let res = map.params().grid.cell_size();
     let resolution = if map.params().grid.is_cubic() {
@@ -239,19 +254,34 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         insert_secs,
         map.memory_bytes()
     );
-    match &args.metrics {
-        Some(path) => write_metrics(path, &row)?,
-        None => {
-            let mut out = std::io::stdout().lock();
-            writeln!(out, "{METRICS_HEADER}\n{row}")?;
-            out.flush()?;
+    let metrics_file = match (metrics_file, &args.metrics) {
+        (Some(f), Some(path)) => Some(write_metrics(f, path, &row)?),
+        _ => None,
+    };
+    let to_stdout = [&args.out, &args.dump].iter().any(|p| p.as_deref() == Some(Path::new("-")));
+    outputs::commit_all([map_file, dump_file, metrics_file])?;
+    if args.metrics.is_none() {
+        // The row goes to stderr when stdout carries the map or the dump.
+        let text = format!("{METRICS_HEADER}\n{row}\n");
+        if to_stdout {
+            std::io::stderr().write_all(text.as_bytes())?;
+        } else {
+            let mut out = outputs::stdout();
+            out.write_all(text.as_bytes())?;
+            out.commit()?;
         }
     }
     Ok(ExitCode::SUCCESS)
 }
 
-/// The finest-level cells, sorted by key (z, y, x), as CSV or binary PLY.
-fn write_dump(map: &OccupancyMap, path: &Path, fmt: WriteFormat, free: bool) -> anyhow::Result<()> {
+/// The finest-level cells, sorted by key (z, y, x), as CSV or binary PLY, written into
+/// `out` (committed by the caller).
+fn write_dump(
+    map: &OccupancyMap,
+    out: AtomicFile,
+    fmt: WriteFormat,
+    free: bool,
+) -> anyhow::Result<AtomicFile> {
     let grid = map.params().grid;
     let size = grid.cell_size();
     let threshold = map.params().model.threshold_log();
@@ -268,7 +298,7 @@ fn write_dump(map: &OccupancyMap, path: &Path, fmt: WriteFormat, free: bool) -> 
     } else {
         Column::new("state", ColumnType::Text)
     });
-    let mut w = TableWriter::create(path, fmt, cols, Some(cells.len() as u64))?;
+    let mut w = TableWriter::new(out, fmt, cols, Some(cells.len() as u64))?;
     for (k, l) in cells {
         let c = grid.center(k);
         let state = map.state(Some(l));
@@ -286,13 +316,18 @@ fn write_dump(map: &OccupancyMap, path: &Path, fmt: WriteFormat, free: bool) -> 
             last,
         ])?;
     }
-    w.finish()?;
-    Ok(())
+    Ok(w.into_output()?)
 }
 
-/// Write (or append to, when it has the same header) a metrics CSV, atomically.
-fn write_metrics(path: &Path, row: &str) -> anyhow::Result<()> {
-    let mut text = match std::fs::read_to_string(path) {
+/// Write (or append to, when it has the same header) a metrics CSV into `out`.
+fn write_metrics(mut out: AtomicFile, path: &Path, row: &str) -> anyhow::Result<AtomicFile> {
+    // Only a regular file is read back (a FIFO or a device is not).
+    let old = if std::fs::metadata(path).is_ok_and(|m| m.is_file()) {
+        std::fs::read_to_string(path)
+    } else {
+        Err(std::io::ErrorKind::NotFound.into())
+    };
+    let mut text = match old {
         Ok(old) if old.lines().next() == Some(METRICS_HEADER) => {
             let mut t = old;
             if !t.ends_with('\n') {
@@ -304,8 +339,6 @@ fn write_metrics(path: &Path, row: &str) -> anyhow::Result<()> {
     };
     text.push_str(row);
     text.push('\n');
-    let mut f = AtomicFile::create(path)?;
-    f.write_all(text.as_bytes()).with_context(|| path.display().to_string())?;
-    f.commit()?;
-    Ok(())
+    out.write_all(text.as_bytes())?;
+    Ok(out)
 }

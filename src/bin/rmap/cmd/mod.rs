@@ -5,6 +5,7 @@ pub mod approximate_poly;
 pub mod common;
 pub mod compare;
 pub mod insert;
+pub mod outputs;
 pub mod query;
 pub mod rect_query;
 pub mod simulate;

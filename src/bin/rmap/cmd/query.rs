@@ -1,7 +1,7 @@
 //! `rmap query MAP`: ask an occupancy map about points, a box, a ray or a coarse level.
 
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context;
@@ -181,6 +181,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     {
         usage!("--max-range {r}: must be a positive finite number of metres");
     }
+    // Opened (so checked) before the work.
+    let mut out = AtomicFile::create(args.out.as_deref().unwrap_or(Path::new("-")))?;
     let map = OccupancyMap::load(&args.map)?;
     let table = if !args.at.is_empty() || args.points.is_some() {
         let mut pts: Vec<Point3> = args.at.iter().map(|&p| Point3::from(p)).collect();
@@ -271,9 +273,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         OutFormat::Csv => table.csv(),
         OutFormat::Json => table.json(),
     };
-    let target = args.out.unwrap_or_else(|| PathBuf::from("-"));
-    let mut f = AtomicFile::create(&target)?;
-    f.write_all(text.as_bytes()).with_context(|| target.display().to_string())?;
-    f.commit()?;
+    out.write_all(text.as_bytes())?;
+    out.commit()?;
     Ok(ExitCode::SUCCESS)
 }

@@ -57,6 +57,8 @@ pub fn run_rect_query(q: RectQuery<'_>) -> anyhow::Result<ExitCode> {
     if modes != 1 {
         usage!("a rectangle query takes exactly one of --at, --points, --box");
     }
+    // Opened (so checked) before the work.
+    let mut file = AtomicFile::create(q.out.unwrap_or(Path::new("-")))?;
     let mut set = RectSet::load(q.rects)?;
     if q.inflate > 0.0 {
         set = set.inflate(q.inflate)?;
@@ -122,7 +124,6 @@ pub fn run_rect_query(q: RectQuery<'_>) -> anyhow::Result<ExitCode> {
             }
         }
     }
-    let mut file = AtomicFile::create(q.out.unwrap_or(Path::new("-")))?;
     file.write_all(&buf)?;
     file.commit()?;
     Ok(ExitCode::SUCCESS)

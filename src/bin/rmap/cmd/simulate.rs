@@ -125,7 +125,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let spec = args.urban.spec(base)?;
     let scans = spec.simulate()?;
     let files = write_scans(&args.out, &scans, format)?;
-    let mut out = std::io::stdout().lock();
+    let mut out = super::outputs::stdout();
     writeln!(out, "scan,x,y,z,heading_deg,rays,misses,points")?;
     let mut total = 0;
     for s in &scans {
@@ -145,6 +145,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         )?;
         total += s.points.len();
     }
+    out.commit()?;
     eprintln!(
         "rmap simulate: {} scans, {total} points, {} files in {}",
         scans.len(),

@@ -4,7 +4,6 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use anyhow::Context;
 use rmap_geom::{Aabb3, Point3, Vector3};
 use rmap_io::{Chunk, Reader};
 use serde::Serialize;
@@ -133,8 +132,8 @@ fn collect(path: &Path, input: &InputArgs) -> anyhow::Result<Stats> {
 
 /// Run `rmap stats`.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let stdout = std::io::stdout();
-    let mut out = stdout.lock();
+    // Write errors name `<stdout>`; a closed pipe ends the run quietly (main.rs).
+    let mut out = super::outputs::stdout();
     if args.format == OutFormat::Csv {
         writeln!(out, "{}", CSV_HEADER)?;
     }
@@ -150,8 +149,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 write_table(&mut out, &stats)?;
             }
         }
-        out.flush().context("writing stdout")?;
+        out.flush()?;
     }
+    out.commit()?;
     Ok(ExitCode::SUCCESS)
 }
 
