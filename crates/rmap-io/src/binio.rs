@@ -61,8 +61,10 @@ pub(crate) fn read_header(
         }
         if bytes.len() > MAX_HEADER_BYTES {
             return Err(ctx.invalid(
-                Location::Byte(0),
-                format!("no end of the {what} header within {MAX_HEADER_BYTES} bytes"),
+                Location::Line(lines),
+                format!(
+                    "no end of the {what} header within {MAX_HEADER_BYTES} bytes (1 MiB; not a {what} file?)"
+                ),
             ));
         }
         let text = String::from_utf8_lossy(line);
@@ -99,6 +101,24 @@ pub(crate) fn read_full(read: &mut dyn Read, buf: &mut [u8]) -> std::io::Result<
 /// Skip `n` bytes of a stream; returns how many were there.
 pub(crate) fn skip(read: &mut dyn Read, n: u64) -> std::io::Result<u64> {
     std::io::copy(&mut read.take(n), &mut std::io::sink())
+}
+
+/// Read a stream to its end: how many bytes were left, and whether they were all zero
+/// (PCL pads binary_compressed files with zeros). Memory: one buffer of the stream's.
+pub(crate) fn rest_of(read: &mut dyn BufRead) -> std::io::Result<(u64, bool)> {
+    let (mut n, mut zero) = (0u64, true);
+    loop {
+        let buf = match read.fill_buf() {
+            Ok([]) => return Ok((n, zero)),
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e) => return Err(e),
+        };
+        zero = zero && buf.iter().all(|&b| b == 0);
+        let k = buf.len();
+        n += k as u64;
+        read.consume(k);
+    }
 }
 
 /// A fixed-size number type in a binary record.

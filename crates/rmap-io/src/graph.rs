@@ -6,18 +6,20 @@
 //! `u32 nodes`, per node `u32 n`, `n × (i32 3, f64 x y z)`, pose `i32 3, f64 t×3, i32 4,
 //! f64 qw qx qy qz`, `u32 id`; then `u32 edges`, per edge `u32 u32`, pose, `f64 weight`.
 //!
-//! The pose follows the points, so a file is indexed first (seeking over the points) and
-//! then streamed; a stream (stdin) is read into memory to be indexed the same way.
+//! The pose follows the points, so a file is indexed first (skipping over the points
+//! inside one read buffer) and then streamed; a stream (stdin) is first copied to a
+//! temporary file, so memory stays bounded whatever its size.
 
-use std::io::{BufRead, BufReader, Cursor, Read, Seek, SeekFrom};
+use std::fs::File;
+use std::io::{BufRead, BufReader, Read, Seek, SeekFrom};
 
 use nalgebra::{Quaternion, Translation3, UnitQuaternion};
 use rmap_geom::{Point3, Pose};
 
 use crate::reader::{Backend, Chunk, Ctx, Details, Input, ScanInfo, open};
-use crate::text::{Line, Lines};
+use crate::text::{Line, Lines, fields};
 use crate::uos::{parse_number, parse_xyz};
-use crate::{Location, ReadOptions, Result};
+use crate::{Error, Location, ReadOptions, Result};
 
 /// Bytes of one point record: `i32 3` + 3 × f64.
 const POINT: u64 = 4 + 24;
@@ -25,9 +27,8 @@ const POINT: u64 = 4 + 24;
 const POSE: u64 = 4 + 24 + 4 + 32;
 /// Bytes of an edge record: two ids, a pose, a weight.
 const EDGE: u64 = 8 + POSE + 8;
-
-trait ReadSeek: Read + Seek + Send {}
-impl<T: Read + Seek + Send> ReadSeek for T {}
+/// The fewest bytes a node takes: its point count, pose and id.
+const MIN_NODE: u64 = 4 + POSE + 4;
 
 /// Where one node's points are.
 struct Node {
@@ -39,9 +40,11 @@ struct Node {
 /// The binary `.graph` backend.
 pub(crate) struct GraphBackend {
     ctx: Ctx,
-    src: Box<dyn ReadSeek>,
+    src: Source,
     nodes: Vec<Node>,
     scans: Vec<ScanInfo>,
+    /// Nodes in the file, before `ReadOptions::scans` picks some.
+    node_count: usize,
     edges: u64,
     /// The node being read, and how many of its points have been read.
     current: usize,
@@ -61,28 +64,76 @@ fn le_f64(b: &[u8]) -> f64 {
     f64::from_le_bytes(a)
 }
 
-/// Reads records at known offsets, naming the offset in every error.
-struct Cursorish<'a> {
-    src: &'a mut dyn ReadSeek,
-    ctx: &'a Ctx,
+/// A buffered file and the offset of its position. Moving forward goes through
+/// `BufReader::seek_relative`, which keeps the read buffer when the target is inside it:
+/// `Seek::seek` drops it, and indexing 30,000 small nodes paid a system call and a
+/// refill for each (7 s).
+struct Source {
+    file: BufReader<File>,
     at: u64,
     len: u64,
+    /// The copy of stdin the file is, removed when the backend is dropped.
+    _spill: Option<tempfile::TempPath>,
+}
+
+impl Source {
+    fn seek_to(&mut self, to: u64) -> std::io::Result<()> {
+        if to != self.at {
+            let delta = i64::try_from(to).unwrap_or(i64::MAX) - i64::try_from(self.at).unwrap_or(0);
+            self.file.seek_relative(delta)?;
+            self.at = to;
+        }
+        Ok(())
+    }
+
+    fn read_exact(&mut self, buf: &mut [u8]) -> std::io::Result<()> {
+        self.file.read_exact(buf)?;
+        self.at += buf.len() as u64;
+        Ok(())
+    }
+}
+
+/// Copy a stream to an unlinked-on-drop temporary file (`.rmap-tmp-*.graph` in the
+/// system's temporary folder), so that it can be indexed like a file without holding
+/// it in memory.
+fn spill(mut stream: Box<dyn BufRead + Send>, ctx: &Ctx) -> Result<(File, tempfile::TempPath)> {
+    let dir = std::env::temp_dir();
+    let why = |e: std::io::Error| {
+        let msg = format!("copying to a temporary file in {}: {e}", dir.display());
+        ctx.io(std::io::Error::new(e.kind(), msg))
+    };
+    let tmp =
+        tempfile::Builder::new().prefix(".rmap-tmp-").suffix(".graph").tempfile().map_err(why)?;
+    let (mut file, path) = tmp.into_parts();
+    std::io::copy(&mut stream, &mut file).map_err(why)?;
+    file.seek(SeekFrom::Start(0)).map_err(why)?;
+    Ok((file, path))
+}
+
+/// Reads records at known offsets, naming the offset in every error.
+struct Cursorish<'a> {
+    src: &'a mut Source,
+    ctx: &'a Ctx,
 }
 
 impl Cursorish<'_> {
+    fn at(&self) -> u64 {
+        self.src.at
+    }
+
+    fn left(&self) -> u64 {
+        self.src.len.saturating_sub(self.src.at)
+    }
+
     fn read<const N: usize>(&mut self, what: &str) -> Result<[u8; N]> {
         let mut b = [0u8; N];
-        if self.at + N as u64 > self.len {
+        if self.left() < N as u64 {
             return Err(self.ctx.invalid(
-                Location::Byte(self.at),
-                format!(
-                    "truncated: {what} needs {N} bytes, {} remain",
-                    self.len.saturating_sub(self.at)
-                ),
+                Location::Byte(self.at()),
+                format!("truncated: {what} needs {N} bytes, {} remain", self.left()),
             ));
         }
         self.src.read_exact(&mut b).map_err(|e| self.ctx.io(e))?;
-        self.at += N as u64;
         Ok(b)
     }
 
@@ -92,7 +143,7 @@ impl Cursorish<'_> {
 
     /// An `i32` component count OctoMap writes before each vector and quaternion.
     fn marker(&mut self, want: u32, what: &str) -> Result<()> {
-        let at = self.at;
+        let at = self.at();
         let got = self.u32(what)?;
         if got != want {
             return Err(self.ctx.invalid(
@@ -104,7 +155,7 @@ impl Cursorish<'_> {
     }
 
     fn pose(&mut self, what: &str) -> Result<Pose> {
-        let at = self.at;
+        let at = self.at();
         self.marker(3, what)?;
         let t: [u8; 24] = self.read(what)?;
         self.marker(4, what)?;
@@ -119,10 +170,10 @@ impl Cursorish<'_> {
         })
     }
 
+    /// Skip `bytes` (the caller has checked that they are there).
     fn skip(&mut self, bytes: u64) -> Result<()> {
-        self.src.seek(SeekFrom::Current(bytes as i64)).map_err(|e| self.ctx.io(e))?;
-        self.at += bytes;
-        Ok(())
+        let to = self.at() + bytes;
+        self.src.seek_to(to).map_err(|e| self.ctx.io(e))
     }
 }
 
@@ -141,39 +192,46 @@ fn pose_from_parts(t: [f64; 3], q: [f64; 4]) -> Option<Pose> {
 
 impl GraphBackend {
     pub(crate) fn open(input: Input, ctx: Ctx, opts: &ReadOptions) -> Result<GraphBackend> {
-        let (mut src, len): (Box<dyn ReadSeek>, u64) = match input {
-            Input::Path(p) => {
-                let f = open(&p, &ctx)?;
-                let len = f.metadata().map_err(|e| ctx.io(e))?.len();
-                (Box::new(BufReader::with_capacity(1 << 20, f)), len)
-            }
-            Input::Stream(mut s) => {
-                let mut bytes = Vec::new();
-                s.read_to_end(&mut bytes).map_err(|e| ctx.io(e))?;
-                let len = bytes.len() as u64;
-                (Box::new(Cursor::new(bytes)), len)
+        let (file, spilled) = match input {
+            Input::Path(p) => (open(&p, &ctx)?, None),
+            Input::Stream(s) => {
+                let (file, path) = spill(s, &ctx)?;
+                (file, Some(path))
             }
         };
+        let len = file.metadata().map_err(|e| ctx.io(e))?.len();
+        let mut src =
+            Source { file: BufReader::with_capacity(1 << 20, file), at: 0, len, _spill: spilled };
         if len == 0 {
             return Err(ctx.invalid(Location::Byte(0), "empty file"));
         }
-        let mut c = Cursorish { src: &mut *src, ctx: &ctx, at: 0, len };
+        let mut c = Cursorish { src: &mut src, ctx: &ctx };
         let node_count = c.u32("node count")?;
+        // Checked before anything is allocated: a lying count cannot cost memory.
+        if u64::from(node_count) * MIN_NODE > c.left() {
+            return Err(ctx.invalid(
+                Location::Byte(0),
+                format!(
+                    "truncated: {node_count} nodes need at least {} bytes, only {} remain",
+                    u64::from(node_count) * MIN_NODE,
+                    c.left()
+                ),
+            ));
+        }
         let mut nodes = Vec::new();
         let mut scans = Vec::new();
         for i in 0..node_count {
-            let count_at = c.at;
+            let count_at = c.at();
             let count = c.u32("point count")? as u64;
             let need = count * POINT;
-            let left = len - c.at;
-            // Checked before anything is allocated: a lying count cannot cost memory.
+            let left = c.left();
             if need > left {
                 return Err(ctx.invalid(
                     Location::Byte(count_at),
                     format!("truncated: node {i} declares {count} points ({need} bytes), only {left} bytes remain"),
                 ));
             }
-            let points_at = c.at;
+            let points_at = c.at();
             c.skip(need)?;
             let pose = c.pose(&format!("pose of node {i}"))?;
             let id = c.u32("node id")?;
@@ -187,23 +245,44 @@ impl GraphBackend {
                 });
             }
         }
-        let edges_at = c.at;
+        let edges_at = c.at();
         let edges = c.u32("edge count")? as u64;
-        let left = len - c.at;
+        let left = c.left();
         if edges * EDGE > left {
             return Err(ctx.invalid(
                 Location::Byte(edges_at),
                 format!(
-                    "truncated: {edges} edges need {} bytes, only {left} bytes remain",
+                    "truncated: {edges} edges need {} bytes, only {left} bytes remain (or the file holds more than the {node_count} nodes its header declares)",
                     edges * EDGE
                 ),
             ));
+        }
+        // The edges' component counts tell an edge list from the nodes of a header
+        // that declares fewer than the file holds.
+        for e in 0..edges {
+            c.skip(8)?;
+            let what = format!("edge {e} (after the {node_count} nodes the header declares)");
+            c.marker(3, &what)?;
+            c.skip(24)?;
+            c.marker(4, &what)?;
+            c.skip(32 + 8)?;
+        }
+        let end = c.at();
+        if end < len {
+            ctx.lying_header(
+                Location::Byte(end),
+                format!(
+                    "{} bytes follow the {node_count} nodes and {edges} edges the file declares (ignored)",
+                    len - end
+                ),
+            )?;
         }
         Ok(GraphBackend {
             ctx,
             src,
             nodes,
             scans,
+            node_count: node_count as usize,
             edges,
             current: 0,
             done_in_current: 0,
@@ -223,11 +302,11 @@ impl Backend for GraphBackend {
                 continue;
             }
             let at = node.points_at + self.done_in_current * POINT;
-            if self.done_in_current == 0 {
-                self.src.seek(SeekFrom::Start(at)).map_err(|e| self.ctx.io(e))?;
-            }
+            // Usually a short skip forward (the pose and id of the node before), inside
+            // the read buffer.
+            self.src.seek_to(at).map_err(|e| self.ctx.io(e))?;
             let room = max.saturating_sub(chunk.points.len()).max(1) as u64;
-            let n = left.min(room);
+            let n = left.min(room).min(crate::binio::MAX_BUFFER_BYTES as u64 / POINT);
             self.buf.resize((n * POINT) as usize, 0);
             self.src.read_exact(&mut self.buf).map_err(|e| self.ctx.io(e))?;
             chunk.scan = self.current;
@@ -254,6 +333,14 @@ impl Backend for GraphBackend {
 
     fn scans(&self) -> &[ScanInfo] {
         &self.scans
+    }
+
+    fn applies_scan_range(&self) -> bool {
+        true
+    }
+
+    fn scans_in_input(&self) -> Option<usize> {
+        Some(self.node_count)
     }
 
     fn details(&self) -> Details {
@@ -340,6 +427,34 @@ impl GraphLogBackend {
     }
 }
 
+impl GraphLogBackend {
+    /// The error for a line before any NODE line, telling a 3DMatch / Redwood pose log
+    /// (the other common `.log`: `i j n` lines, each followed by a 4×4 matrix) apart.
+    fn before_first_node(&mut self, line: &[u8], at: u64) -> Error {
+        let numbers = |l: &[u8]| fields(l).all(|f| parse_number(f).is_some());
+        let integers = |l: &[u8]| fields(l).all(|f| f.iter().all(u8::is_ascii_digit));
+        let mut looks_3dmatch = fields(line).count() == 3 && integers(line);
+        if looks_3dmatch {
+            // Read on: the block's matrix rows are four numbers each.
+            for _ in 0..4 {
+                match self.lines.next_line(&self.ctx) {
+                    Ok(Some(l)) if fields(l).count() == 4 && numbers(l) => {}
+                    _ => {
+                        looks_3dmatch = false;
+                        break;
+                    }
+                }
+            }
+        }
+        let msg = if looks_3dmatch {
+            "not an OctoMap log (it looks like a 3DMatch/Redwood pose log: `i j n` lines, each followed by a 4x4 matrix); an OctoMap log starts with a NODE line"
+        } else {
+            "a point before the first NODE line (not an OctoMap log?)"
+        };
+        self.ctx.invalid(Location::Line(at), msg)
+    }
+}
+
 impl Backend for GraphLogBackend {
     fn read_chunk(&mut self, chunk: &mut Chunk, max: usize) -> Result<bool> {
         while chunk.points.len() < max {
@@ -367,9 +482,8 @@ impl Backend for GraphLogBackend {
                 continue;
             }
             let Some((_, keep)) = self.node else {
-                return Err(self
-                    .ctx
-                    .invalid(Location::Line(at), "a point before the first NODE line"));
+                let line = line.to_vec();
+                return Err(self.before_first_node(&line, at));
             };
             match parse_xyz(line) {
                 Line::Point(p) => {
@@ -388,6 +502,14 @@ impl Backend for GraphLogBackend {
 
     fn scans(&self) -> &[ScanInfo] {
         &self.scans
+    }
+
+    fn applies_scan_range(&self) -> bool {
+        true
+    }
+
+    fn scans_in_input(&self) -> Option<usize> {
+        Some(self.node.map_or(0, |(p, _)| p + 1))
     }
 
     fn details(&self) -> Details {

@@ -79,6 +79,8 @@ pub(crate) struct PcdBackend {
     xyz: [(usize, Scalar); 3],
     scans: Vec<ScanInfo>,
     details: Details,
+    /// Whether the data after the declared points has been looked at.
+    end_checked: bool,
 }
 
 impl PcdBackend {
@@ -126,6 +128,22 @@ impl PcdBackend {
             cols[k] = col;
         }
         let points = meta.num_points;
+        // POINTS sizes the body (pcd-rs trusts it too); PCL rejects a file whose
+        // WIDTH × HEIGHT differs. Warn with both, an error under --strict.
+        let grid = meta.width.checked_mul(meta.height);
+        if grid != Some(points) {
+            let line = (1..=text.lines)
+                .find(|&n| text.line(n).is_some_and(|l| l.trim_start().starts_with("POINTS")))
+                .map_or(Location::None, Location::Line);
+            let grid = grid.map_or("more than 2^64".to_owned(), |g| g.to_string());
+            ctx.lying_header(
+                line,
+                format!(
+                    "POINTS {points} but WIDTH {} x HEIGHT {} = {grid}; reading {points} points",
+                    meta.width, meta.height
+                ),
+            )?;
+        }
         let body_start = text.bytes.len() as u64;
         let body = match meta.data {
             DataKind::Ascii => {
@@ -139,7 +157,16 @@ impl PcdBackend {
             }
             DataKind::Binary => Body::Binary { read, buf: Vec::new(), offset: body_start },
             DataKind::BinaryCompressed => {
-                let data = decompress_body(&mut read, &ctx, body_start, points, record)?;
+                let (data, end) = decompress_body(&mut read, &ctx, body_start, points, record)?;
+                // PCL's writer pads the file with zeros after the compressed block
+                // (a few kB in every PCL file at hand): padding, not more data.
+                let (extra, zeros) = binio::rest_of(&mut read).map_err(|e| ctx.io(e))?;
+                if extra > 0 && !zeros {
+                    ctx.lying_header(
+                        Location::Byte(end),
+                        format!("{extra} bytes follow the compressed body of the {points} points the header declares (ignored)"),
+                    )?;
+                }
                 // Column k starts after all the earlier fields' columns.
                 for axis in &mut xyz {
                     axis.0 = axis.0.saturating_mul(points as usize);
@@ -182,7 +209,17 @@ impl PcdBackend {
                 format!("{} {} {} {} {} {} {}", vp.tx, vp.ty, vp.tz, vp.qw, vp.qx, vp.qy, vp.qz),
             ),
         ];
-        Ok(PcdBackend { ctx, body, points, index: 0, record: record.max(1), xyz, scans, details })
+        Ok(PcdBackend {
+            ctx,
+            body,
+            points,
+            index: 0,
+            record: record.max(1),
+            xyz,
+            scans,
+            details,
+            end_checked: false,
+        })
     }
 }
 
@@ -207,7 +244,7 @@ fn decompress_body(
     start: u64,
     points: u64,
     record: usize,
-) -> Result<Vec<u8>> {
+) -> Result<(Vec<u8>, u64)> {
     let mut sizes = [0u8; 8];
     let got = binio::read_full(read, &mut sizes).map_err(|e| ctx.io(e))?;
     if got < 8 {
@@ -247,9 +284,10 @@ fn decompress_body(
             ),
         ));
     }
-    lzf_decompress(&packed, uncompressed as usize).map_err(|(at, why)| {
+    let data = lzf_decompress(&packed, uncompressed as usize).map_err(|(at, why)| {
         ctx.invalid(Location::Byte(start + 8 + at as u64), format!("corrupt LZF data: {why}"))
-    })
+    })?;
+    Ok((data, start + 8 + compressed))
 }
 
 /// Decompress LZF (liblzf's format, as PCL writes it) into exactly `len` bytes.
@@ -310,6 +348,49 @@ impl PcdBackend {
     fn push(&self, chunk: &mut Chunk, p: Point3, at: Location) -> Result<()> {
         chunk.push(p, &self.ctx, || at)
     }
+
+    /// After the declared points: more data is a warning naming both counts (an error
+    /// under `--strict`), not silently ignored. (binary_compressed is checked on open.)
+    fn check_end(&mut self) -> Result<()> {
+        let points = self.points;
+        match &mut self.body {
+            Body::Ascii { lines, .. } => {
+                let first = lines.line + 1;
+                let mut extra = 0u64;
+                while let Some(line) = lines.next_line(&self.ctx)? {
+                    if crate::text::fields(line).next().is_some() {
+                        extra += 1;
+                    }
+                }
+                if extra > 0 {
+                    let msg = format!(
+                        "the header declares POINTS {points}, the file holds {} point lines ({extra} after the last declared one, ignored)",
+                        points + extra
+                    );
+                    self.ctx.lying_header(Location::Line(first), msg)?;
+                }
+            }
+            Body::Binary { read, offset, .. } => {
+                let extra = binio::skip(read, u64::MAX).map_err(|e| self.ctx.io(e))?;
+                if extra > 0 {
+                    let record = self.record as u64;
+                    let msg = if extra % record == 0 {
+                        format!(
+                            "the header declares POINTS {points}, the file holds {} ({extra} bytes after the last declared point, ignored)",
+                            points + extra / record
+                        )
+                    } else {
+                        format!(
+                            "{extra} bytes follow the last of the {points} points the header declares (ignored)"
+                        )
+                    };
+                    self.ctx.lying_header(Location::Byte(*offset), msg)?;
+                }
+            }
+            Body::Columns { .. } => {}
+        }
+        Ok(())
+    }
 }
 
 impl Backend for PcdBackend {
@@ -321,6 +402,10 @@ impl Backend for PcdBackend {
         chunk.scan = 0;
         let left = self.points - self.index;
         if left == 0 {
+            if !self.end_checked {
+                self.end_checked = true;
+                self.check_end()?;
+            }
             return Ok(false);
         }
         let n = left.min(max.saturating_sub(chunk.points.len()).max(1) as u64) as usize;
@@ -399,6 +484,23 @@ impl Backend for PcdBackend {
                             ty.decode(at(oy, ty), false),
                             tz.decode(at(oz, tz), false),
                         );
+                        // The body is columns, so no one file offset holds the point:
+                        // --strict names its index and where its first bad
+                        // coordinate sits in the decompressed body.
+                        if self.ctx.strict
+                            && !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite())
+                        {
+                            let (o, t) = [(ox, tx), (oy, ty), (oz, tz)]
+                                [[p.x, p.y, p.z].iter().position(|v| !v.is_finite()).unwrap_or(0)];
+                            return Err(self.ctx.invalid(
+                                Location::None,
+                                format!(
+                                    "point {i} (0-based, of {}): non-finite coordinate (NaN or Inf) at byte {} of the decompressed binary_compressed body, rejected by --strict",
+                                    self.points,
+                                    o + i * t.size()
+                                ),
+                            ));
+                        }
                         self.push(chunk, p, Location::None)?;
                     }
                     self.index += n as u64;

@@ -117,6 +117,8 @@ pub(crate) struct PlyBackend {
     vertex: Layout,
     /// Elements after `vertex`, skipped once the vertices are read.
     after: Vec<Layout>,
+    /// The header's last element: what any data after the end would be more of.
+    last: Layout,
     /// Vertices read so far.
     index: u64,
     /// Byte offset of the stream position (binary) and line reader (ascii).
@@ -181,6 +183,7 @@ impl PlyBackend {
             encoding: header.encoding,
             vertex,
             after: layouts[vpos + 1..].to_vec(),
+            last: layouts[layouts.len() - 1].clone(),
             index: 0,
             offset: text.bytes.len() as u64,
             lines,
@@ -193,6 +196,48 @@ impl PlyBackend {
             backend.skip_element(before)?;
         }
         Ok(backend)
+    }
+
+    /// After the last element: data the header does not declare is a warning naming
+    /// both counts (an error under `--strict`), not silently ignored.
+    fn check_end(&mut self) -> Result<()> {
+        let last = &self.last;
+        if let Some(lines) = &mut self.lines {
+            let first = lines.line + 1;
+            let mut extra = 0u64;
+            while let Some(line) = lines.next_line(&self.ctx)? {
+                if fields(line).next().is_some() {
+                    extra += 1;
+                }
+            }
+            if extra > 0 {
+                let msg = format!(
+                    "the header declares {} {} records, the file holds {} lines of them ({extra} after the last declared one, ignored)",
+                    last.count,
+                    last.name,
+                    last.count + extra
+                );
+                self.ctx.lying_header(Location::Line(first), msg)?;
+            }
+            return Ok(());
+        }
+        let extra = binio::skip(&mut self.read, u64::MAX).map_err(|e| self.ctx.io(e))?;
+        if extra > 0 {
+            let msg = match last.fixed {
+                Some(size) if extra % size as u64 == 0 => format!(
+                    "the header declares {} {} records, the file holds {} ({extra} bytes after the last declared one, ignored)",
+                    last.count,
+                    last.name,
+                    last.count + extra / size as u64
+                ),
+                _ => format!(
+                    "{extra} bytes follow the last of the {} {} records the header declares (ignored)",
+                    last.count, last.name
+                ),
+            };
+            self.ctx.lying_header(Location::Byte(self.offset), msg)?;
+        }
+        Ok(())
     }
 
     fn big_endian(&self) -> bool {
@@ -511,6 +556,7 @@ impl Backend for PlyBackend {
             for layout in std::mem::take(&mut self.after) {
                 self.skip_element(&layout)?;
             }
+            self.check_end()?;
             return Ok(false);
         }
         let room = max.saturating_sub(chunk.points.len()).max(1) as u64;

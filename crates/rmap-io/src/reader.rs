@@ -123,6 +123,20 @@ impl Ctx {
         self.warnings.push(format!("{}: {msg}", self.name));
     }
 
+    /// A header that declares fewer records than the file holds: a warning naming both
+    /// counts, or an error under `strict`.
+    pub(crate) fn lying_header(&self, at: Location, msg: impl std::fmt::Display) -> Result<()> {
+        if self.strict {
+            return Err(self.invalid(at, format!("{msg} (rejected by --strict)")));
+        }
+        // `at` prints as ": line 7"; the warning reads "name: line 7: msg".
+        match at {
+            Location::None => self.warn(msg),
+            _ => self.warn(format!("{}: {msg}", at.to_string().trim_start_matches(": "))),
+        }
+        Ok(())
+    }
+
     pub(crate) fn invalid(&self, at: Location, msg: impl Into<String>) -> Error {
         Error::invalid(&self.name, at, msg)
     }
@@ -148,6 +162,28 @@ impl Input {
     }
 }
 
+/// Why a path cannot be read, in words that tell a missing file from a broken or looping
+/// symbolic link (`io::ErrorKind::NotFound` alone prints "entity not found" for all three).
+fn describe_missing(path: &Path, err: std::io::Error) -> std::io::Error {
+    let is_link = std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink());
+    let msg = match err.kind() {
+        std::io::ErrorKind::NotFound if is_link => {
+            "broken symbolic link (its target does not exist)".to_owned()
+        }
+        std::io::ErrorKind::NotFound => "no such file or directory".to_owned(),
+        // ELOOP has no stable ErrorKind: the system's text, without "(os error 40)".
+        _ => {
+            let text = err.to_string();
+            let text = text.split(" (os error").next().unwrap_or(&text).to_owned();
+            let mut text = text.chars();
+            let first = text.next().map(|c| c.to_lowercase().to_string()).unwrap_or_default();
+            let text = first + text.as_str();
+            if is_link { format!("{text} (a symlink loop?)") } else { text }
+        }
+    };
+    std::io::Error::new(err.kind(), msg)
+}
+
 /// Open a file for reading, naming it in the error.
 pub(crate) fn open(path: &Path, ctx: &Ctx) -> Result<File> {
     File::open(path).map_err(|e| ctx.io(e))
@@ -168,6 +204,16 @@ pub(crate) trait Backend: Send {
     /// where the sensor stood (PCD's VIEWPOINT): the reader then leaves them as they are.
     fn points_in_world_frame(&self) -> bool {
         false
+    }
+    /// True when the backend applies [`ReadOptions::scans`] itself (graphs, scan folders);
+    /// otherwise the input is one scan, numbered 0, and the reader applies the range.
+    fn applies_scan_range(&self) -> bool {
+        false
+    }
+    /// How many scans the input holds before [`ReadOptions::scans`] picks some, when
+    /// known (for saying that a range selects none of them).
+    fn scans_in_input(&self) -> Option<usize> {
+        None
     }
 }
 
@@ -192,6 +238,10 @@ pub struct Reader {
     skipped: u64,
     points: u64,
     warnings: Warnings,
+    /// `ReadOptions::scans`, to say when it selects nothing.
+    range: Option<Range<usize>>,
+    /// The range excludes the one scan of a single-scan input: nothing is read.
+    excluded: bool,
 }
 
 impl Reader {
@@ -205,8 +255,8 @@ impl Reader {
             return Reader::new(stdin, "<stdin>", opts.format.unwrap_or(Format::Xyz), opts);
         }
         let name = path.display().to_string();
-        if !path.exists() {
-            return Err(Error::io(&name, std::io::Error::from(std::io::ErrorKind::NotFound)));
+        if let Err(e) = std::fs::metadata(path) {
+            return Err(Error::io(&name, describe_missing(path, e)));
         }
         let format = match opts.format {
             Some(f) => f,
@@ -231,6 +281,8 @@ impl Reader {
         let warnings = Warnings::default();
         let ctx = Ctx { name: name.clone(), strict: opts.strict, warnings: warnings.clone() };
         let backend = crate::backends::open(format, input, ctx, opts)?;
+        let excluded =
+            !backend.applies_scan_range() && opts.scans.as_ref().is_some_and(|r| !r.contains(&0));
         Ok(Reader {
             backend,
             format,
@@ -239,6 +291,8 @@ impl Reader {
             skipped: 0,
             points: 0,
             warnings,
+            range: opts.scans.clone(),
+            excluded,
         })
     }
 
@@ -254,7 +308,7 @@ impl Reader {
 
     /// The scans met so far (all once [`Reader::read_chunk`] has returned `false`).
     pub fn scans(&self) -> &[ScanInfo] {
-        self.backend.scans()
+        if self.excluded { &[] } else { self.backend.scans() }
     }
 
     /// Format details (header fields, encodings, scale and offset...).
@@ -279,19 +333,55 @@ impl Reader {
         self.skipped
     }
 
+    /// Why the input gave no finite point, once [`Reader::read_chunk`] has returned
+    /// `false`: one line naming the input (`"x.xyz: no finite points (3 non-finite
+    /// dropped)"`, or that `--scans` selects none of its scans). `None` when it gave points.
+    ///
+    /// Commands that build something from the points make this an error; `rmap stats`
+    /// prints it as a warning.
+    pub fn no_points_reason(&self) -> Option<String> {
+        if self.points > 0 {
+            return None;
+        }
+        let name = &self.name;
+        if let Some(r) = &self.range
+            && self.scans().is_empty()
+        {
+            let total = self.backend.scans_in_input().unwrap_or(self.backend.scans().len());
+            return Some(format!(
+                "--scans {}..{} selects no scan of {name} (it has {total})",
+                r.start, r.end
+            ));
+        }
+        Some(match self.skipped {
+            0 => format!("{name}: no points"),
+            k => format!("{name}: no finite points ({k} non-finite dropped)"),
+        })
+    }
+
     /// Replace `chunk`'s contents with the next batch of points (world frame).
     /// Returns `false` at the end of the input.
     pub fn read_chunk(&mut self, chunk: &mut Chunk) -> Result<bool> {
         chunk.points.clear();
         chunk.skipped = 0;
+        if self.excluded {
+            return Ok(false);
+        }
         loop {
-            let before = chunk.skipped;
-            if !self.backend.read_chunk(chunk, self.chunk_size)? {
+            // Every backend call starts from zero skipped, so that a backend can tell
+            // "read something" by a non-empty chunk: a count carried over from the call
+            // before looked like progress at the end of the input, and an input of only
+            // non-finite points looped forever.
+            let carried = std::mem::take(&mut chunk.skipped);
+            let more = self.backend.read_chunk(chunk, self.chunk_size);
+            let now = chunk.skipped;
+            chunk.skipped += carried;
+            self.skipped += now;
+            if !more? {
                 return Ok(false);
             }
-            self.skipped += chunk.skipped - before;
             // A batch of only non-finite points: read on, its count carried in `chunk.skipped`.
-            if chunk.points.is_empty() && chunk.skipped > 0 {
+            if chunk.points.is_empty() && now > 0 {
                 continue;
             }
             break;

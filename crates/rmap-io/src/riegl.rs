@@ -19,8 +19,8 @@ use crate::folder::{ScanFile, list_scans};
 use crate::reader::{Ctx, Details, Input};
 use crate::text::fields;
 use crate::uos::{
-    ScanFolder, ScanText, count_fields, euler_to_matrix3, is_blank, leading_numbers, missing_pose,
-    point_from_3dtk, pose_from_3dtk, read_numbers,
+    Keep, ScanFolder, ScanText, count_fields, euler_to_matrix3, is_blank, leading_numbers,
+    missing_pose, point_from_3dtk, pose_from_3dtk, read_numbers,
 };
 use crate::{Error, Location, ReadOptions, Result};
 
@@ -56,7 +56,7 @@ fn riegl_to_3dtk(m: &[f64; 16]) -> [f64; 16] {
 /// Read `scanNNN.dat` (a 4×4 matrix, 16 numbers) into our pose, the way 3DTK does.
 pub(crate) fn read_riegl_pose(path: &std::path::Path) -> Result<Pose> {
     let name = path.display().to_string();
-    let nums = read_numbers(path)?;
+    let nums = read_numbers(path, Keep::First(16))?;
     if nums.len() < 16 {
         let at = nums.last().map_or(Location::None, |&(_, l)| Location::Line(l));
         return Err(Error::invalid(
@@ -163,6 +163,7 @@ pub(crate) fn open_riegl(input: Input, ctx: Ctx, opts: &ReadOptions) -> Result<R
     let mut b = ScanFolder::new(RieglText::default(), &ctx);
     match input {
         Input::Path(path) if path.is_dir() => {
+            b.folder = true;
             for scan in list_scans(&path, "txt", opts.scans.as_ref())? {
                 let dat = scan.sibling("dat");
                 if !dat.is_file() {

@@ -1,7 +1,7 @@
 //! Plain-text point clouds: one point per line, `x y z` first (or the columns a header
 //! names), whitespace or comma separated, `#` comments, extra columns ignored.
 
-use std::io::BufRead;
+use std::io::{BufRead, Read};
 
 use rmap_geom::Point3;
 
@@ -52,23 +52,42 @@ fn parse_f64(field: &[u8]) -> Option<f64> {
     fast_float2::parse(field).ok()
 }
 
+/// A column name of a header line: a letter or `_`, then letters, digits or `_ - . ( ) [ ] / :`;
+/// never a number (`nan`, `inf` and `infinity` are values).
+fn is_column_name(name: &str) -> bool {
+    let mut chars = name.chars();
+    let first_ok = chars.next().is_some_and(|c| c.is_alphabetic() || c == '_');
+    first_ok
+        && chars.all(|c| c.is_alphanumeric() || "_-.()[]/:".contains(c))
+        && name.parse::<f64>().is_err()
+}
+
 impl LineParser {
     /// A parser taking x, y, z from the given columns.
     pub(crate) fn with_columns(cols: [usize; 3]) -> Self {
         LineParser { cols, last: cols.into_iter().max().unwrap_or(2) }
     }
 
-    /// If `line` is a header naming x, y and z columns (or any non-numeric first line),
-    /// the parser it implies.
+    /// If `line` is a header, the parser it implies: columns named `x`, `y`, `z` (any
+    /// case) are used, else the first three.
+    ///
+    /// A header is a line that starts with `//` (CloudCompare's `//X,Y,Z`) or whose
+    /// fields are all column names (a letter or `_` first, not a number such as `nan`):
+    /// `x y z`, `X,Y,Z,intensity`, `"x";"y";"z"`. Anything else is data, so a first line
+    /// like `1.0 2.0 abc` is an error at line 1 instead of being dropped as a header.
     pub(crate) fn from_header(line: &[u8]) -> Option<LineParser> {
+        let slashes = line.trim_ascii_start().starts_with(b"//");
         let names: Vec<String> = fields(line)
-            .map(|f| String::from_utf8_lossy(f).trim_matches('"').to_ascii_lowercase())
+            .map(|f| {
+                let f = String::from_utf8_lossy(f);
+                let f = f.trim_matches(|c| c == '"' || c == '\'');
+                f.trim_start_matches("//").to_lowercase()
+            })
             .collect();
-        let first = names.first()?;
-        if first.parse::<f64>().is_ok() {
+        if names.is_empty() || !(slashes || names.iter().all(|n| is_column_name(n))) {
             return None;
         }
-        let find = |n: &str| names.iter().position(|c| c == n || c == &format!("//{n}"));
+        let find = |n: &str| names.iter().position(|c| c == n);
         Some(match (find("x"), find("y"), find("z")) {
             (Some(x), Some(y), Some(z)) => LineParser::with_columns([x, y, z]),
             _ => LineParser::default(),
@@ -108,7 +127,16 @@ impl LineParser {
     }
 }
 
-/// Reads lines into a reused buffer, counting them, rejecting binary data.
+/// The longest line a text reader takes, newline excluded. A longer one is an error, so
+/// a file without line breaks (a binary file, `/dev/zero`) cannot fill memory.
+pub(crate) const MAX_LINE_BYTES: usize = 1 << 20;
+
+/// The byte-order mark some editors put at the start of UTF-8 text.
+const BOM: &[u8] = b"\xEF\xBB\xBF";
+
+/// Reads lines into a reused buffer, counting them, rejecting binary data and lines
+/// longer than [`MAX_LINE_BYTES`] (it never buffers more than that), dropping a UTF-8
+/// byte-order mark before the first line.
 pub(crate) struct Lines {
     read: Box<dyn BufRead + Send>,
     buf: Vec<u8>,
@@ -124,7 +152,11 @@ impl Lines {
     /// The next line (without its newline), or `None` at the end.
     pub(crate) fn next_line(&mut self, ctx: &Ctx) -> Result<Option<&[u8]>> {
         self.buf.clear();
-        let n = self.read.read_until(b'\n', &mut self.buf).map_err(|e| ctx.io(e))?;
+        // One byte past the cap tells a line of exactly the cap (then its newline) from
+        // a longer one, without reading further.
+        let n = Read::take(&mut *self.read, MAX_LINE_BYTES as u64 + 1)
+            .read_until(b'\n', &mut self.buf)
+            .map_err(|e| ctx.io(e))?;
         if n == 0 {
             return Ok(None);
         }
@@ -137,6 +169,16 @@ impl Lines {
         }
         if self.buf.last() == Some(&b'\n') {
             self.buf.pop();
+        } else if self.buf.len() > MAX_LINE_BYTES {
+            return Err(ctx.invalid(
+                Location::Line(self.line),
+                format!(
+                    "line longer than {MAX_LINE_BYTES} bytes (1 MiB; not a text file? see --input-format)"
+                ),
+            ));
+        }
+        if self.line == 1 && self.buf.starts_with(BOM) {
+            self.buf.drain(..BOM.len());
         }
         Ok(Some(&self.buf))
     }
@@ -191,6 +233,7 @@ impl Backend for XyzBackend {
                 }
                 break;
             };
+            let first = self.parser.is_none();
             let parser = match &self.parser {
                 Some(p) => p,
                 None => {
@@ -216,6 +259,12 @@ impl Backend for XyzBackend {
                     any = true;
                     self.seen_point = true;
                     chunk.push(p, &self.ctx, || Location::Line(n))?;
+                }
+                Line::Bad(why) if first => {
+                    let msg = format!(
+                        "{why}, and not a header either (a header holds only column names, like \"x y z\")"
+                    );
+                    return Err(self.ctx.invalid(Location::Line(n), msg));
                 }
                 Line::Bad(why) => return Err(self.ctx.invalid(Location::Line(n), why)),
             }

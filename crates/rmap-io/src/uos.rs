@@ -11,7 +11,6 @@
 //! `R = Rx(θx)·Ry(θy)·Rz(θz)` with the usual right-hand rotation matrices, angles read
 //! in degrees (src/scanio/helper.cc `readPoseHelper`).
 
-use std::io::Read;
 use std::path::Path;
 
 use rmap_geom::{Matrix3, Matrix4, Point3, Pose, Vector3, pose_from_matrix};
@@ -139,26 +138,45 @@ pub(crate) fn pose_from_3dtk(r: &Matrix3, t_cm: &Vector3) -> Option<Pose> {
     pose_from_matrix(&m)
 }
 
-/// Whitespace-separated numbers of a small text file, each with its 1-based line.
-pub(crate) fn read_numbers(path: &Path) -> Result<Vec<(f64, u64)>> {
+/// Which numbers of a pose file [`read_numbers`] keeps.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Keep {
+    /// The first `n` (the rest of the file is not read).
+    First(usize),
+    /// Those of the last line that holds any.
+    LastLine,
+}
+
+/// Whitespace-separated numbers of a small text file (a pose), each with its 1-based line.
+///
+/// Read line by line through the capped [`Lines`] reader, keeping only what `keep` asks
+/// for: a wrong file given as a pose (a scan, a binary file) costs no more than a line.
+pub(crate) fn read_numbers(path: &Path, keep: Keep) -> Result<Vec<(f64, u64)>> {
     let name = path.display().to_string();
-    let mut text = String::new();
-    // Pose files are a few dozen bytes; the cap keeps a wrong file from filling memory.
-    std::fs::File::open(path).and_then(|f| f.take(1 << 24).read_to_string(&mut text)).map_err(
-        |e| match e.kind() {
-            std::io::ErrorKind::InvalidData => {
-                Error::invalid(&name, Location::None, "not a text file (invalid UTF-8)")
-            }
-            _ => Error::io(&name, e),
-        },
-    )?;
+    let ctx = Ctx { name: name.clone(), strict: false, warnings: Default::default() };
+    let file = crate::reader::open(path, &ctx)?;
+    let mut lines = Lines::new(Box::new(std::io::BufReader::new(file)));
     let mut out = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let n = i as u64 + 1;
-        for tok in line.split_whitespace() {
-            let v = tok.parse::<f64>().map_err(|_| {
-                Error::invalid(&name, Location::Line(n), format!("{tok:?} is not a number"))
-            })?;
+    loop {
+        let n = lines.line + 1;
+        let Some(line) = lines.next_line(&ctx)? else { break };
+        let mut fresh = true;
+        for tok in line.split(|b| b.is_ascii_whitespace()).filter(|t| !t.is_empty()) {
+            let v = std::str::from_utf8(tok).ok().and_then(|t| t.parse::<f64>().ok());
+            let Some(v) = v else {
+                let tok = String::from_utf8_lossy(tok);
+                return Err(Error::invalid(
+                    &name,
+                    Location::Line(n),
+                    format!("{tok:?} is not a number"),
+                ));
+            };
+            match keep {
+                Keep::First(k) if out.len() >= k => return Ok(out),
+                Keep::LastLine if fresh => out.clear(),
+                _ => {}
+            }
+            fresh = false;
             out.push((v, n));
         }
     }
@@ -192,7 +210,7 @@ fn take_finite<const N: usize>(nums: &[(f64, u64)], name: &str, what: &str) -> R
 /// Read `scanNNN.pose`: `x y z` (cm), then `θx θy θz` (degrees), as 3DTK's readPoseHelper.
 pub(crate) fn read_pose(path: &Path) -> Result<Pose> {
     let name = path.display().to_string();
-    let nums = read_numbers(path)?;
+    let nums = read_numbers(path, Keep::First(6))?;
     let v: [f64; 6] = take_finite(&nums, &name, "pose (x y z in cm, then θx θy θz in degrees)")?;
     let r = euler_to_matrix3([v[3].to_radians(), v[4].to_radians(), v[5].to_radians()]);
     pose_from_3dtk(&r, &Vector3::new(v[0], v[1], v[2]))
@@ -203,7 +221,7 @@ pub(crate) fn read_pose(path: &Path) -> Result<Pose> {
 /// the last line wins, as in 3DTK's readPoseHelper.
 pub(crate) fn read_frames(path: &Path) -> Result<Pose> {
     let name = path.display().to_string();
-    let nums = read_numbers(path)?;
+    let nums = read_numbers(path, Keep::LastLine)?;
     let Some(&(_, last)) = nums.last() else {
         return Err(Error::invalid(&name, Location::None, "no frames (empty file)"));
     };
@@ -272,6 +290,8 @@ pub(crate) struct ScanFolder<T: ScanText> {
     pose_sources: Vec<&'static str>,
     next: usize,
     current: Option<Current>,
+    /// A folder: `ReadOptions::scans` picked its files (see [`Backend::applies_scan_range`]).
+    pub(crate) folder: bool,
 }
 
 impl<T: ScanText> ScanFolder<T> {
@@ -285,6 +305,7 @@ impl<T: ScanText> ScanFolder<T> {
             pose_sources: Vec::new(),
             next: 0,
             current: None,
+            folder: false,
         }
     }
 
@@ -345,6 +366,10 @@ impl<T: ScanText> Backend for ScanFolder<T> {
 
     fn scans(&self) -> &[ScanInfo] {
         &self.scans
+    }
+
+    fn applies_scan_range(&self) -> bool {
+        self.folder
     }
 
     fn details(&self) -> Details {
@@ -434,6 +459,7 @@ pub(crate) fn open_uos(input: Input, ctx: Ctx, opts: &ReadOptions) -> Result<Uos
     let mut b = ScanFolder::new(UosText::default(), &ctx);
     match input {
         Input::Path(path) if path.is_dir() => {
+            b.folder = true;
             for scan in list_scans(&path, "3d", opts.scans.as_ref())? {
                 let pose = find_pose(&scan)?.ok_or_else(|| missing_pose(&scan.sibling("pose")))?;
                 let name = scan.path.display().to_string();

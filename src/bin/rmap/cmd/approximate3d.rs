@@ -11,7 +11,7 @@ use rmap_geom::{Aabb3, Point3};
 use rmap_io::{AtomicFile, Chunk, Reader};
 use serde::Serialize;
 
-use super::common::{InputArgs, print_warnings, warn_skipped};
+use super::common::{InputArgs, end_of_input};
 use crate::usage;
 
 /// Arguments of `rmap approximate3d`.
@@ -80,8 +80,8 @@ pub(crate) fn read_points(inputs: &[PathBuf], input: &InputArgs) -> anyhow::Resu
         while reader.read_chunk(&mut chunk)? {
             points.extend_from_slice(&chunk.points);
         }
-        warn_skipped(reader.name(), reader.skipped());
-        print_warnings(reader.take_warnings());
+        let warnings = reader.take_warnings();
+        end_of_input(&reader, warnings)?;
     }
     Ok(points)
 }

@@ -3,7 +3,7 @@
 use std::ops::Range;
 
 use indicatif::{ProgressBar, ProgressStyle};
-use rmap_io::{Format, ReadOptions};
+use rmap_io::{Format, ReadOptions, Reader};
 
 /// How inputs are read (shared by every subcommand that takes point clouds).
 #[derive(Debug, Clone, clap::Args)]
@@ -12,7 +12,9 @@ pub struct InputArgs {
     /// riegl_txt, graph, log). Needed for `-` (stdin) unless it is plain XYZ text.
     #[arg(long, value_name = "FORMAT")]
     pub input_format: Option<Format>,
-    /// Make a non-finite point (NaN/Inf) an error instead of dropping and counting it.
+    /// Make a non-finite point (NaN/Inf) an error instead of dropping and counting it;
+    /// also make a header that declares fewer records than the file holds (PLY, PCD,
+    /// .graph) or a PCD whose POINTS differs from WIDTH x HEIGHT an error, not a warning.
     #[arg(long)]
     pub strict: bool,
     /// For scan folders: the range of scan numbers to read, `A..B` (B excluded) or `A..=B`.
@@ -90,6 +92,18 @@ pub fn warn_skipped(name: &str, skipped: u64) {
             "rmap: warning: {name}: dropped {skipped} non-finite points (NaN/Inf); --strict rejects them"
         );
     }
+}
+
+/// After an input is read to its end, for commands that build something from its points:
+/// its warnings, then an error when it gave no finite point (an empty map or cloud would
+/// look like a result), else the count of dropped points.
+pub fn end_of_input(reader: &Reader, warnings: Vec<String>) -> anyhow::Result<()> {
+    print_warnings(warnings);
+    if let Some(reason) = reader.no_points_reason() {
+        anyhow::bail!("{reason}");
+    }
+    warn_skipped(reader.name(), reader.skipped());
+    Ok(())
 }
 
 /// Print what a reader noticed (one `rmap: warning:` line each; the messages name the input).

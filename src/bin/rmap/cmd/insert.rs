@@ -10,9 +10,7 @@ use rmap_geom::{Grid, Point3, RayArith};
 use rmap_io::{AtomicFile, Column, ColumnType, Reader, TableWriter, Value, WriteFormat};
 use rmap_map::{InsertOptions, MapParams, OccupancyMap, RTreeAnchor, SensorModel, Structure};
 
-use super::common::{
-    InputArgs, parse_floats, parse_vec3, print_warnings, progress, warn_skipped,
-};
+use super::common::{InputArgs, end_of_input, parse_floats, parse_vec3, progress};
 use crate::usage;
 
 /// Arguments of `rmap insert`.
@@ -194,11 +192,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         let reader = Reader::from_path(path, &args.input.read_options())?;
         let name = reader.name().to_owned();
         let bar = progress(reader.scans().len() as u64, "insert");
-        let mut skipped = 0;
         let mut scan_iter = reader.scans_iter();
         for scan in scan_iter.by_ref() {
             let scan = scan?;
-            skipped += scan.skipped;
             let o = origin.unwrap_or(scan.info.origin);
             let t = Instant::now();
             pool.install(|| map.insert_scan(&o, &scan.points, &opts)).with_context(|| {
@@ -210,8 +206,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             bar.inc(1);
         }
         bar.finish_and_clear();
-        warn_skipped(&name, skipped);
-        print_warnings(scan_iter.take_warnings());
+        let warnings = scan_iter.take_warnings();
+        end_of_input(scan_iter.reader(), warnings)?;
     }
 
     if let Some(out) = &args.out {

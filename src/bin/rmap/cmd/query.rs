@@ -190,8 +190,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             while reader.read_chunk(&mut chunk)? {
                 pts.append(&mut chunk.points);
             }
-            super::common::warn_skipped(reader.name(), reader.skipped());
-            super::common::print_warnings(reader.take_warnings());
+            let warnings = reader.take_warnings();
+            super::common::end_of_input(&reader, warnings)?;
         }
         let mut rows = Vec::with_capacity(pts.len());
         for p in pts {

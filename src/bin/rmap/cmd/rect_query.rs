@@ -96,8 +96,8 @@ pub fn run_rect_query(q: RectQuery<'_>) -> anyhow::Result<ExitCode> {
             while reader.read_chunk(&mut chunk)? {
                 pts.extend_from_slice(&chunk.points);
             }
-            super::common::warn_skipped(reader.name(), reader.skipped());
-            super::common::print_warnings(reader.take_warnings());
+            let warnings = reader.take_warnings();
+            super::common::end_of_input(&reader, warnings)?;
         }
         let answers: Vec<Vec<usize>> = pts.iter().map(|p| set.containing(p)).collect();
         if q.json {

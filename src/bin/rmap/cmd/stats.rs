@@ -92,6 +92,10 @@ fn collect(path: &Path, input: &InputArgs) -> anyhow::Result<Stats> {
     let points = reader.points_read();
     warn_skipped(reader.name(), reader.skipped());
     print_warnings(reader.take_warnings());
+    // stats describes what is there, even nothing: a warning, and the row still printed.
+    if let Some(reason) = reader.no_points_reason() {
+        print_warnings(vec![reason]);
+    }
     let has = !bbox.is_empty();
     let volume = bbox.volume();
     let details: serde_json::Map<String, serde_json::Value> =
