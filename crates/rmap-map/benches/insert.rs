@@ -73,7 +73,7 @@ fn structures() -> Vec<Structure> {
 }
 
 const OPTS: InsertOptions =
-    InsertOptions { max_range: None, rays: true, arith: RayArith::OctoMapF32 };
+    InsertOptions { max_range: None, rays: true, arith: RayArith::OctoMapF32, discretize: false };
 
 fn build(s: Structure, res: f64, pts: &[Point3]) -> OccupancyMap {
     let mut m = OccupancyMap::new(MapParams::new(s, Grid::cubic(res).unwrap())).unwrap();

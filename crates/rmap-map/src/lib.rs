@@ -59,7 +59,7 @@ pub use octree::Octree;
 pub use rtree::{RTreeAnchor, RTreeStore};
 pub use scan::{
     BLOCK_CELLS, BLOCK_LEVEL, BlockMask, InsertOptions, ScanUpdate, UpdateBlock,
-    compute_scan_update, thread_pool,
+    compute_scan_update, discretize_points, thread_pool,
 };
 pub use store::{CoarseKey, OccupancyStore};
 pub use structure::{MapParams, Structure};

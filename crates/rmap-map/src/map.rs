@@ -109,6 +109,14 @@ impl OccupancyMap {
         let update = compute_scan_update(&self.params.grid, origin, points, opts)?;
         let (hit, miss) = (self.params.model.hit(), self.params.model.miss());
         if self.store.wants_hit_points() {
+            // The R-tree anchors cuboids at the points: discretized, at the cells' centres.
+            let discrete;
+            let points = if opts.discretize {
+                discrete = crate::scan::discretize_points(&self.params.grid, points, opts.arith);
+                &discrete[..]
+            } else {
+                points
+            };
             let hits: Vec<Point3> = points
                 .iter()
                 .filter(|p| opts.max_range.is_none_or(|r| (*p - origin).norm() <= r))

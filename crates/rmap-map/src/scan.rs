@@ -32,12 +32,60 @@ pub struct InsertOptions {
     pub rays: bool,
     /// Ray arithmetic (OctoMap's `f32` or full `f64`).
     pub arith: RayArith,
+    /// OctoMap's discretized insertion (`insertPointCloud(..., discretize = true)`,
+    /// graph2tree `-discretize`): the scan is first reduced to one point per distinct endpoint
+    /// cell, that cell's centre, and rays are cast to those (`--discretize`). See
+    /// [`discretize_points`].
+    pub discretize: bool,
 }
 
 impl Default for InsertOptions {
     fn default() -> Self {
-        InsertOptions { max_range: None, rays: true, arith: RayArith::F64 }
+        InsertOptions { max_range: None, rays: true, arith: RayArith::F64, discretize: false }
     }
+}
+
+/// OctoMap's `computeDiscreteUpdate`: one point per distinct cell of the scan, the cell's
+/// centre (`keyToCoord`), in the order the cells are first met.
+///
+/// OctoMap keys each point as it is stored (`f32`: with [`RayArith::OctoMapF32`] the point
+/// is rounded first) and stores the centre as an `f32` again, which the ray walk's own
+/// rounding reproduces. A point outside the grid's extent is kept as it is, so the update
+/// reports it (or clips it at `--max-range`) exactly as without discretization.
+pub fn discretize_points(grid: &Grid, points: &[Point3], arith: RayArith) -> Vec<Point3> {
+    discretize_indexed(grid, points, arith).0
+}
+
+/// [`discretize_points`], and for each point kept the index of the input point it came from
+/// (so that an error names the user's point, not the reduced list's).
+fn discretize_indexed(
+    grid: &Grid,
+    points: &[Point3],
+    arith: RayArith,
+) -> (Vec<Point3>, Vec<usize>) {
+    let mut seen: U64Map<()> = U64Map::default();
+    seen.reserve(points.len() / 4);
+    let mut out = Vec::with_capacity(points.len() / 4);
+    let mut from = Vec::with_capacity(points.len() / 4);
+    for (i, p) in points.iter().enumerate() {
+        let q = match arith {
+            RayArith::OctoMapF32 => round_f32(p),
+            _ => *p,
+        };
+        match grid.key(&q) {
+            Ok(k) => {
+                if seen.insert(k.morton(), ()).is_none() {
+                    out.push(grid.center(k));
+                    from.push(i);
+                }
+            }
+            Err(_) => {
+                out.push(*p);
+                from.push(i);
+            }
+        }
+    }
+    (out, from)
 }
 
 /// One 8³ block of a scan's update: which of its cells are free and which occupied.
@@ -378,6 +426,16 @@ pub fn compute_scan_update(
     points: &[Point3],
     opts: &InsertOptions,
 ) -> Result<ScanUpdate> {
+    if opts.discretize {
+        let (points, from) = discretize_indexed(grid, points, opts.arith);
+        let opts = InsertOptions { discretize: false, ..*opts };
+        return compute_scan_update(grid, origin, &points, &opts).map_err(|e| match e {
+            Error::PointOutOfExtent { index, source } => {
+                Error::PointOutOfExtent { index: from.get(index).copied().unwrap_or(index), source }
+            }
+            e => e,
+        });
+    }
     let o = match opts.arith {
         RayArith::OctoMapF32 => round_f32(origin),
         _ => *origin,

@@ -13,8 +13,17 @@ fn octomap_cells(
     res: f64,
     max_range: Option<f64>,
 ) -> BTreeMap<[i32; 3], f32> {
+    octomap_cells_with(scans, res, max_range, false)
+}
+
+fn octomap_cells_with(
+    scans: &[(Point3, Vec<Point3>)],
+    res: f64,
+    max_range: Option<f64>,
+    discretize: bool,
+) -> BTreeMap<[i32; 3], f32> {
     let mut o = rmap_octomap::OctoMap::new(res, &rmap_octomap::SensorModel::default()).unwrap();
-    let opts = rmap_octomap::InsertOptions { max_range, ..Default::default() };
+    let opts = rmap_octomap::InsertOptions { max_range, discretize, ..Default::default() };
     for (origin, pts) in scans {
         o.insert_point_cloud(pts, *origin, &opts).unwrap();
     }
@@ -27,8 +36,19 @@ fn rmap_cells(
     res: f64,
     max_range: Option<f64>,
 ) -> BTreeMap<[i32; 3], f32> {
+    rmap_cells_with(s, scans, res, max_range, false)
+}
+
+fn rmap_cells_with(
+    s: Structure,
+    scans: &[(Point3, Vec<Point3>)],
+    res: f64,
+    max_range: Option<f64>,
+    discretize: bool,
+) -> BTreeMap<[i32; 3], f32> {
     let mut m = OccupancyMap::new(MapParams::new(s, Grid::cubic(res).unwrap())).unwrap();
-    let opts = InsertOptions { max_range, arith: RayArith::OctoMapF32, ..Default::default() };
+    let opts =
+        InsertOptions { max_range, arith: RayArith::OctoMapF32, discretize, ..Default::default() };
     for (origin, pts) in scans {
         m.insert_scan(origin, pts, &opts).unwrap();
     }
@@ -81,6 +101,29 @@ fn uos_scans_with_poses_and_max_range_agree_with_octomap() {
     let want = octomap_cells(&scans, 0.2, Some(15.0));
     for s in [Structure::Octree, Structure::Hash] {
         assert_same(s.name(), &want, &rmap_cells(s, &scans, 0.2, Some(15.0)));
+    }
+}
+
+/// `--discretize` against OctoMap's `insertPointCloud(..., discretize = true)`: a KITTI frame,
+/// the posed 3DTK scans with a range limit, and a Kinect frame, each cell for cell. Each also
+/// differs from the plain insertion, so the flag cannot be a no-op.
+#[test]
+fn discretized_insertion_agrees_with_octomaps() {
+    let cases = [
+        ("lidar/kitti_velodyne_000000.bin", 0.1, None),
+        ("uos_3dtk", 0.2, Some(15.0)),
+        ("rgbd/pcl_pairwise_capture0001.pcd", 0.02, None),
+    ];
+    for (rel, res, max_range) in cases {
+        let Some(scans) = load(rel) else { return };
+        let want = octomap_cells_with(&scans, res, max_range, true);
+        assert!(want.len() > 10_000, "{rel}: {} cells", want.len());
+        for s in [Structure::Octree, Structure::Hash] {
+            let got = rmap_cells_with(s, &scans, res, max_range, true);
+            assert_same(&format!("{rel} {}", s.name()), &want, &got);
+        }
+        let plain = octomap_cells(&scans, res, max_range);
+        assert_ne!(plain, want, "{rel}: discretizing changed nothing");
     }
 }
 

@@ -58,6 +58,10 @@ pub struct Args {
     /// Walk rays in OctoMap's f32 arithmetic (its exact cells) instead of f64.
     #[arg(long)]
     pub octomap_arith: bool,
+    /// OctoMap's discretized insertion (graph2tree -discretize): one ray per distinct endpoint
+    /// cell, to the cell's centre. Faster on dense clouds; marks slightly different cells.
+    #[arg(long)]
+    pub discretize: bool,
     /// Worker threads for ray casting [default: all cores].
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
@@ -189,6 +193,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         max_range: args.max_range,
         rays: !args.no_rays,
         arith: if args.octomap_arith { RayArith::OctoMapF32 } else { RayArith::F64 },
+        discretize: args.discretize,
     };
     // Every output is opened (so checked) before the work and committed together after it.
     let mut outputs = Outputs::default();
