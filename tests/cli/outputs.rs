@@ -52,9 +52,11 @@ fn insert_replaces_no_output_when_a_later_one_cannot_be_written() {
     let dir = TestDir::new();
     let pts = points(&dir);
     let map = dir.create("m.rmap", "old map");
+    // A folder that does not exist (inside the test's own, so it surely does not).
+    let missing = dir.join("missing/c.csv");
     for flag in ["--dump", "--metrics"] {
-        let o = rmap(&["insert", &pts, "--out", s(&map), flag, "/missing/c.csv"]);
-        let err = fails(&o, 1, &["/missing/c.csv", "No such file"]);
+        let o = rmap(&["insert", &pts, "--out", s(&map), flag, s(&missing)]);
+        let err = fails(&o, 1, &["missing/c.csv", "No such file"]);
         assert_eq!(err.lines().count(), 1, "{err}");
         assert_eq!(std::fs::read_to_string(&map).unwrap(), "old map", "{flag}: --out replaced");
         assert!(temp_files(&dir).is_empty(), "{:?}", temp_files(&dir));
@@ -78,13 +80,25 @@ fn approximate3d_and_poly_replace_no_output_when_another_cannot_be_written() {
     }
     let cloud = dir.create("plane.xyz", plane);
     let rects = dir.create("r.csv", "old");
-    let o =
-        rmap(&["approximate3d", s(&cloud), "--out", s(&rects), "--undefined", "/missing/u.csv"]);
-    fails(&o, 1, &["/missing/u.csv"]);
+    let o = rmap(&[
+        "approximate3d",
+        s(&cloud),
+        "--out",
+        s(&rects),
+        "--undefined",
+        s(&dir.join("missing/u.csv")),
+    ]);
+    fails(&o, 1, &["missing/u.csv"]);
     assert_eq!(std::fs::read_to_string(&rects).unwrap(), "old");
-    let o =
-        rmap(&["approximate-poly", s(&cloud), "--out", s(&rects), "--hulls", "/missing/h.json"]);
-    fails(&o, 1, &["/missing/h.json"]);
+    let o = rmap(&[
+        "approximate-poly",
+        s(&cloud),
+        "--out",
+        s(&rects),
+        "--hulls",
+        s(&dir.join("missing/h.json")),
+    ]);
+    fails(&o, 1, &["missing/h.json"]);
     assert_eq!(std::fs::read_to_string(&rects).unwrap(), "old");
     assert!(temp_files(&dir).is_empty(), "{:?}", temp_files(&dir));
 }

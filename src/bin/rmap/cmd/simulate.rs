@@ -123,6 +123,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     };
     let base = UrbanSpec::preset("street")?;
     let spec = args.urban.spec(base)?;
+    // The folder is made (so checked) before the simulation, not after it.
+    std::fs::create_dir_all(&args.out)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", args.out.display()))?;
     let scans = spec.simulate()?;
     let files = write_scans(&args.out, &scans, format)?;
     let mut out = super::outputs::stdout();
