@@ -37,7 +37,8 @@ fn assert_four_way(args: &[&str], min_cells: usize) {
 #[test]
 fn four_structures_agree_on_octomap_scan_dat() {
     let p = need_data!("octomap/scan.dat");
-    assert_four_way(&["insert", &p, "--res", "0.2"], 100_000);
+    // The scan has no pose; OctoMap's own example inserts it from the origin.
+    assert_four_way(&["insert", &p, "--origin", "0,0,0", "--res", "0.2"], 100_000);
 }
 
 #[test]
@@ -203,6 +204,8 @@ fn a_point_outside_the_extent_fails_and_writes_nothing() {
     let o = rmap(&[
         "insert",
         scan.to_str().unwrap(),
+        "--origin",
+        "0,0,0",
         "--out",
         out.to_str().unwrap(),
         "--dump",
@@ -211,7 +214,8 @@ fn a_point_outside_the_extent_fails_and_writes_nothing() {
     fails(&o, 1, &["s.xyz", "scan point 2", "outside the grid extent"]);
     assert_eq!(dir.listing(), vec!["s.xyz"]);
     // At 1 m cells the extent is ±1048 km: the same point is fine.
-    ok(&rmap(&["insert", scan.to_str().unwrap(), "--res", "1", "--out", out.to_str().unwrap()]));
+    let s = scan.to_str().unwrap();
+    ok(&rmap(&["insert", s, "--origin", "0,0,0", "--res", "1", "--out", out.to_str().unwrap()]));
 }
 
 #[test]
@@ -221,14 +225,15 @@ fn corrupted_or_truncated_map_for_append_is_an_error_and_kept() {
     let s = scan.to_str().unwrap();
     let map = dir.join("m.rmap");
     let m = map.to_str().unwrap();
-    ok(&rmap(&["insert", s, "--out", m]));
+    ok(&rmap(&["insert", s, "--origin", "0,0,0", "--out", m]));
     let mut bytes = std::fs::read(&map).unwrap();
     let n = bytes.len();
     bytes[n - 10] ^= 0xff;
     std::fs::write(&map, &bytes).unwrap();
-    fails(&rmap(&["insert", s, "--append", "--out", m]), 1, &["m.rmap", "checksum mismatch"]);
+    let append = ["insert", s, "--origin", "0,0,0", "--append", "--out", m];
+    fails(&rmap(&append), 1, &["m.rmap", "checksum mismatch"]);
     assert_eq!(std::fs::read(&map).unwrap(), bytes, "the bad map is left as it was");
     std::fs::write(&map, &bytes[..n / 2]).unwrap();
-    fails(&rmap(&["insert", s, "--append", "--out", m]), 1, &["m.rmap", "byte 96", "truncated"]);
+    fails(&rmap(&append), 1, &["m.rmap", "byte 96", "truncated"]);
     assert_eq!(dir.listing(), vec!["m.rmap", "s.xyz"]);
 }

@@ -6,5 +6,6 @@ mod approximate3d;
 mod approximate_poly;
 mod compare;
 mod insert;
+mod origins;
 mod query;
 mod stats;

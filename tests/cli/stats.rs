@@ -129,13 +129,13 @@ fn usage_errors_are_one_line() {
 }
 
 #[test]
-fn las_density_is_per_file_unit_not_per_cubic_metre() {
+fn las_density_is_per_file_unit_with_keep_units() {
     let las = need_data!("las/autzen_trim.las");
     let dat = need_data!("octomap/scan.dat");
-    let rows = json_lines(&ok(&rmap(&["stats", "--format", "json", &las, &dat])));
+    let rows = json_lines(&ok(&rmap(&["stats", "--format", "json", "--keep-units", &las, &dat])));
     assert_eq!(rows[0]["points"], 110000);
     assert_eq!(rows[0]["units"], "file");
     assert_eq!(rows[1]["units"], "m");
-    let table = ok(&rmap(&["stats", &las]));
+    let table = ok(&rmap(&["stats", "--keep-units", &las]));
     assert!(table.contains("points per cubic file unit"), "{table}");
 }

@@ -15,10 +15,11 @@ use crate::lidar::SimScan;
 #[non_exhaustive]
 pub enum ScanFormat {
     /// One binary little-endian PLY per scan (`scanNNN.ply`), points in the
-    /// world frame (f64), the sensor origin in a `comment origin x y z` line.
+    /// world frame (f64), the sensor origin in a `comment sensor_origin x y z` line.
     Ply,
-    /// One binary PCD per scan (`scanNNN.pcd`), points in the sensor frame
-    /// (f32) and the sensor pose in the `VIEWPOINT` line, as PCL does.
+    /// One binary PCD per scan (`scanNNN.pcd`), points in the world frame (f64)
+    /// and the sensor pose in the `VIEWPOINT` line (PCL's convention: the
+    /// viewpoint says where the sensor stood, it does not move the points).
     Pcd,
     /// A 3DTK folder: `scanNNN.3d` (sensor frame, cm, 3DTK's left-handed
     /// x right, y up, z forward) and `scanNNN.pose` (cm, degrees).
@@ -101,7 +102,7 @@ fn write_ply(w: &mut dyn Write, s: &SimScan) -> std::io::Result<()> {
     write!(
         w,
         "ply\nformat binary_little_endian 1.0\ncomment rmap simulate scan {}\n\
-         comment origin {:.6} {:.6} {:.6}\nelement vertex {}\n\
+         comment sensor_origin {:.6} {:.6} {:.6}\nelement vertex {}\n\
          property double x\nproperty double y\nproperty double z\nend_header\n",
         s.index,
         o.x,
@@ -123,15 +124,13 @@ fn write_pcd(w: &mut dyn Write, s: &SimScan) -> std::io::Result<()> {
     let n = s.points.len();
     write!(
         w,
-        "# .PCD v0.7 - rmap simulate scan {}\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\n\
+        "# .PCD v0.7 - rmap simulate scan {}\nVERSION 0.7\nFIELDS x y z\nSIZE 8 8 8\nTYPE F F F\nCOUNT 1 1 1\n\
          WIDTH {n}\nHEIGHT 1\nVIEWPOINT {:.6} {:.6} {:.6} {:.9} {:.9} {:.9} {:.9}\nPOINTS {n}\nDATA binary\n",
         s.index, t.x, t.y, t.z, q.w, q.i, q.j, q.k
     )?;
-    let inv = s.pose.inverse();
     for p in &s.points {
-        let l = inv * p;
-        for v in [l.x, l.y, l.z] {
-            w.write_all(&(v as f32).to_le_bytes())?;
+        for v in [p.x, p.y, p.z] {
+            w.write_all(&v.to_le_bytes())?;
         }
     }
     Ok(())

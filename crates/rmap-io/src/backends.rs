@@ -9,12 +9,18 @@ pub(crate) fn open(
     ctx: Ctx,
     opts: &ReadOptions,
 ) -> Result<Box<dyn Backend>> {
+    if let Input::Path(dir) = &input
+        && dir.is_dir()
+        && matches!(format, Format::Pcd | Format::Ply | Format::Kitti)
+    {
+        return Ok(Box::new(crate::files::FilesBackend::open(&dir.clone(), format, ctx, opts)?));
+    }
     Ok(match format {
         Format::Xyz => Box::new(crate::text::XyzBackend::open(input, ctx)?),
-        Format::Kitti => Box::new(crate::kitti::KittiBackend::open(input, ctx)?),
+        Format::Kitti => Box::new(crate::kitti::KittiBackend::open(input, ctx, opts)?),
         Format::Ply => Box::new(crate::ply::PlyBackend::open(input, ctx)?),
         Format::Pcd => Box::new(crate::pcd::PcdBackend::open(input, ctx)?),
-        Format::Las => Box::new(crate::las::LasBackend::open(input, ctx, opts.chunk_size)?),
+        Format::Las => Box::new(crate::las::LasBackend::open(input, ctx, opts)?),
         Format::Uos => Box::new(crate::uos::open_uos(input, ctx, opts)?),
         Format::RieglTxt => Box::new(crate::riegl::open_riegl(input, ctx, opts)?),
         Format::Graph => Box::new(crate::graph::GraphBackend::open(input, ctx, opts)?),

@@ -64,7 +64,8 @@ impl Format {
     pub fn from_path(path: &Path) -> Result<Format> {
         let name = path.display().to_string();
         if path.is_dir() {
-            return crate::folder::detect(path);
+            // 3DTK folders first (scanNNN.3d, scanNNN.txt), then folders of .pcd/.ply/.bin.
+            return crate::folder::detect(path).or_else(|_| crate::files::detect(path));
         }
         let ext = path
             .extension()

@@ -184,6 +184,7 @@ impl GraphBackend {
                     name: format!("node {id}"),
                     origin: pose.translation.vector.into(),
                     pose: Some(pose),
+                    origin_known: true,
                 });
             }
         }
@@ -334,6 +335,7 @@ impl GraphLogBackend {
                 name: format!("node {position}"),
                 origin: pose.translation.vector.into(),
                 pose: Some(pose),
+                origin_known: true,
             });
         }
         Ok(())

@@ -1,35 +1,183 @@
-//! KITTI Velodyne `.bin`: little-endian float32 records `x y z reflectance`, no header.
+//! Raw binary point files `.bin`: little-endian float32 records, no header.
+//!
+//! KITTI Velodyne frames hold `x y z reflectance` (4 floats); nuScenes `*.pcd.bin` sweeps
+//! `x y z intensity ring` (5); mmdetection3d's ScanNet and SUN RGB-D `.bin` `x y z r g b`
+//! (6). Nothing in the file says which, so a wrong layout reads as plausible-looking
+//! garbage. The layout comes from [`ReadOptions::bin_layout`], else from the name
+//! (`*.pcd.bin` → 5 floats), else KITTI's 4 floats, which is then checked against the
+//! file: its size, the reflectance column's range, and whether another layout that fits
+//! the size reads as a much smoother sequence of points (a scanner's points, and their
+//! colours, change little from one record to the next; read with the wrong record size,
+//! every column jumps between unrelated fields). A guess that cannot be checked (a
+//! stream, a tiny file) is a warning.
 
 use std::io::BufRead;
+use std::path::Path;
 
 use rmap_geom::Point3;
 
 use crate::binio::read_full;
-use crate::reader::{Backend, Chunk, Ctx, Details, Input, ScanInfo};
-use crate::{Location, Result};
+use crate::reader::{Backend, BinLayout, Chunk, Ctx, Details, Input, ScanInfo};
+use crate::{Location, ReadOptions, Result};
 
-const RECORD: usize = 16;
+/// Bytes read from the start of a file to check a guessed layout (a multiple of 16, 20
+/// and 24, so every candidate layout sees whole records).
+const SAMPLE_BYTES: usize = 240 * 400;
+/// Fewer records than this cannot be judged.
+const MIN_SAMPLE_RECORDS: usize = 32;
+/// The flags that set the layout, for messages.
+const FLAGS: &str = "--bin-layout f32xN or --bin-fields x,y,z,...";
 
 pub(crate) struct KittiBackend {
     ctx: Ctx,
     read: Box<dyn BufRead + Send>,
     offset: u64,
+    layout: BinLayout,
+    /// How the layout was chosen, for `stats`.
+    source: &'static str,
     scans: Vec<ScanInfo>,
     buf: Vec<u8>,
     done: bool,
 }
 
 impl KittiBackend {
-    pub(crate) fn open(input: Input, ctx: Ctx) -> Result<KittiBackend> {
+    pub(crate) fn open(input: Input, ctx: Ctx, opts: &ReadOptions) -> Result<KittiBackend> {
+        let by_name = ctx.name.to_ascii_lowercase().ends_with(".pcd.bin");
+        let (layout, source) = match (opts.bin_layout, by_name) {
+            (Some(l), _) => (l, "given"),
+            (None, true) => {
+                (BinLayout::NUSCENES, "*.pcd.bin name (nuScenes: x y z intensity ring)")
+            }
+            (None, false) => match &input {
+                Input::Path(p) => {
+                    check_kitti_guess(p, &ctx)?;
+                    (BinLayout::KITTI, "guessed as KITTI's x y z reflectance, checked")
+                }
+                Input::Stream(_) => {
+                    ctx.warn(format!(
+                        "record layout not checked (a stream): read as KITTI's f32x4 (x y z reflectance); {FLAGS} sets it"
+                    ));
+                    (BinLayout::KITTI, "guessed as KITTI's x y z reflectance, not checked")
+                }
+            },
+        };
         let read = input.into_read(&ctx)?;
         let scans = vec![ScanInfo {
             index: 0,
             name: ctx.name.clone(),
             origin: Point3::origin(),
             pose: None,
+            // Raw sensor frames are in the sensor's own frame: it stands at the origin.
+            origin_known: true,
         }];
-        Ok(KittiBackend { ctx, read, offset: 0, scans, buf: Vec::new(), done: false })
+        Ok(KittiBackend {
+            ctx,
+            read,
+            offset: 0,
+            layout,
+            source,
+            scans,
+            buf: Vec::new(),
+            done: false,
+        })
     }
+}
+
+/// Check that a file read as KITTI's 4 floats is plausibly one; an error names the
+/// layouts that fit better, a warning says when the check could not tell.
+fn check_kitti_guess(path: &Path, ctx: &Ctx) -> Result<()> {
+    let len = std::fs::metadata(path).map_err(|e| ctx.io(e))?.len();
+    let fits: Vec<usize> = [4, 5, 6].into_iter().filter(|n| len % (4 * n) as u64 == 0).collect();
+    let others: Vec<usize> = fits.iter().copied().filter(|&n| n != 4).collect();
+    let names = |v: &[usize]| {
+        v.iter()
+            .map(|n| format!("f32x{n} ({} bytes a record)", 4 * n))
+            .collect::<Vec<_>>()
+            .join(" or ")
+    };
+    if len == 0 {
+        return Ok(()); // the reader reports the empty file
+    }
+    if !fits.contains(&4) {
+        if others.is_empty() {
+            return Ok(()); // the reader reports the partial record at its offset
+        }
+        return Err(ctx.invalid(
+            Location::Byte(len - len % 16),
+            format!(
+                "{len} bytes is not a whole number of KITTI's 16-byte records (x y z reflectance) but fits {}: set the layout with {FLAGS}",
+                names(&others)
+            ),
+        ));
+    }
+    let mut sample = vec![0u8; SAMPLE_BYTES.min(len as usize)];
+    let mut f = crate::reader::open(path, ctx)?;
+    let got = read_full(&mut f, &mut sample).map_err(|e| ctx.io(e))?;
+    sample.truncate(got);
+    let floats: Vec<f32> =
+        sample.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+    if floats.len() / 4 < MIN_SAMPLE_RECORDS {
+        ctx.warn(format!(
+            "record layout not checked ({} records are too few): read as KITTI's f32x4 (x y z reflectance); {FLAGS} sets it",
+            floats.len() / 4
+        ));
+        return Ok(());
+    }
+    let reflectance: Vec<f32> =
+        floats.chunks_exact(4).map(|r| r[3]).filter(|v| v.is_finite()).collect();
+    let in_range = reflectance.iter().filter(|v| (0.0..=255.0).contains(*v)).count();
+    let range_ok = in_range * 100 >= reflectance.len() * 99;
+    let own = roughness(&floats, 4);
+    let smoother: Vec<usize> =
+        others.iter().copied().filter(|&n| roughness(&floats, n) < 0.5 * own).collect();
+    if range_ok && smoother.is_empty() {
+        return Ok(());
+    }
+    let why = if range_ok {
+        format!(
+            "read as {} its points are much smoother than as KITTI's x y z reflectance",
+            names(&smoother)
+        )
+    } else {
+        format!(
+            "{} of {} reflectance values (4th float) lie outside 0..255",
+            reflectance.len() - in_range,
+            reflectance.len()
+        )
+    };
+    if others.is_empty() {
+        ctx.warn(format!(
+            "does not look like a KITTI x y z reflectance file ({why}); read as f32x4 anyway: {FLAGS} sets the layout"
+        ));
+        return Ok(());
+    }
+    Err(ctx.invalid(
+        Location::None,
+        format!(
+            "record layout unclear: {why}; the file size fits f32x4 (16 bytes a record) and {}: say which with {FLAGS}",
+            names(&others)
+        ),
+    ))
+}
+
+/// How much each column of `floats`, read as records of `n` values, jumps from one
+/// record to the next, relative to its spread (mean over the columns; about 1.1 for
+/// values in random order, near 0 for a smooth sequence).
+fn roughness(floats: &[f32], n: usize) -> f64 {
+    let records: Vec<&[f32]> =
+        floats.chunks_exact(n).filter(|r| r.iter().all(|v| v.is_finite())).collect();
+    if records.len() < 2 {
+        return f64::INFINITY;
+    }
+    let mut total = 0.0;
+    for c in 0..n {
+        let v: Vec<f64> = records.iter().map(|r| f64::from(r[c])).collect();
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        let spread = v.iter().map(|x| (x - mean).abs()).sum::<f64>() / v.len() as f64;
+        let step = v.windows(2).map(|w| (w[1] - w[0]).abs()).sum::<f64>() / (v.len() - 1) as f64;
+        total += if spread > 0.0 { step / spread } else { 0.0 };
+    }
+    total / n as f64
 }
 
 impl Backend for KittiBackend {
@@ -38,27 +186,29 @@ impl Backend for KittiBackend {
         if self.done {
             return Ok(false);
         }
-        let want = (max - chunk.points.len().min(max)).max(1) * RECORD;
+        let record = self.layout.record_bytes();
+        let want = (max - chunk.points.len().min(max)).max(1) * record;
         self.buf.resize(want, 0);
         let n = read_full(&mut self.read, &mut self.buf).map_err(|e| self.ctx.io(e))?;
         if n < want {
             self.done = true;
         }
-        if n % RECORD != 0 {
-            let at = self.offset + (n - n % RECORD) as u64;
+        if n % record != 0 {
+            let at = self.offset + (n - n % record) as u64;
             return Err(self.ctx.invalid(
                 Location::Byte(at),
-                format!("truncated record: {} of {RECORD} bytes", n % RECORD),
+                format!("truncated record: {} of {record} bytes", n % record),
             ));
         }
         if n == 0 && self.offset == 0 {
             return Err(self.ctx.invalid(Location::Byte(0), "empty file"));
         }
-        chunk.points.reserve(n / RECORD);
-        for (i, rec) in self.buf[..n].chunks_exact(RECORD).enumerate() {
+        let [ix, iy, iz] = self.layout.xyz.map(|i| i * 4);
+        chunk.points.reserve(n / record);
+        for (i, rec) in self.buf[..n].chunks_exact(record).enumerate() {
             let f = |k: usize| f32::from_le_bytes([rec[k], rec[k + 1], rec[k + 2], rec[k + 3]]);
-            let p = Point3::new(f(0) as f64, f(4) as f64, f(8) as f64);
-            let at = self.offset + (i * RECORD) as u64;
+            let p = Point3::new(f(ix) as f64, f(iy) as f64, f(iz) as f64);
+            let at = self.offset + (i * record) as u64;
             chunk.push(p, &self.ctx, || Location::Byte(at))?;
         }
         self.offset += n as u64;
@@ -70,9 +220,15 @@ impl Backend for KittiBackend {
     }
 
     fn details(&self) -> Details {
+        let fields = if self.layout == BinLayout::KITTI {
+            "x y z reflectance (float32 LE)".to_owned()
+        } else {
+            format!("{} (float32 LE)", self.layout)
+        };
         vec![
-            ("record_bytes".to_owned(), RECORD.to_string()),
-            ("fields".to_owned(), "x y z reflectance (float32 LE)".to_owned()),
+            ("record_bytes".to_owned(), self.layout.record_bytes().to_string()),
+            ("fields".to_owned(), fields),
+            ("layout".to_owned(), format!("{}: {}", self.layout, self.source)),
         ]
     }
 }

@@ -28,6 +28,7 @@ mod atomic;
 mod backends;
 mod binio;
 mod error;
+mod files;
 mod folder;
 mod format;
 mod graph;
@@ -44,5 +45,7 @@ mod write;
 pub use atomic::AtomicFile;
 pub use error::{Error, Location, Result};
 pub use format::Format;
-pub use reader::{Chunk, Details, ReadOptions, Reader, Scan, ScanInfo, ScanIter, read_all};
+pub use reader::{
+    BinLayout, Chunk, Details, ReadOptions, Reader, Scan, ScanInfo, ScanIter, read_all,
+};
 pub use write::{Column, ColumnType, PointWriter, TableWriter, Value, WriteFormat, write_points};

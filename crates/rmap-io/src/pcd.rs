@@ -12,7 +12,8 @@
 //! viewpoint; the viewpoint is the sensor's pose in that frame. So the scan's pose is
 //! the viewpoint (origin = its translation) and the points come out exactly as stored:
 //! they are already in the world frame, so the reader does not apply the pose to them.
-//! An identity viewpoint (or none) gives `pose: None`.
+//! An identity viewpoint (or none) gives `pose: None` and an unknown origin: PCL writes
+//! `VIEWPOINT 0 0 0 1 0 0 0` whether or not it knew where the sensor was.
 
 use std::io::BufRead;
 
@@ -154,6 +155,7 @@ impl PcdBackend {
             name: ctx.name.clone(),
             origin: pose.map_or(Point3::origin(), |p| p.translation.vector.into()),
             pose,
+            origin_known: pose.is_some(),
         }];
         let data = match meta.data {
             DataKind::Ascii => "ascii",

@@ -7,6 +7,10 @@
 //! records directly is a few lines. Elements before `vertex` are skipped on open, the
 //! ones after it (faces, range_grid...) at the end, so a file cut short anywhere is
 //! reported as truncated.
+//!
+//! The sensor origin: PLY has no field for it. rmap reads (and `rmap simulate` writes)
+//! a header line `comment sensor_origin X Y Z` (world frame, metres); `comment origin X Y
+//! Z` (what rmap simulate wrote before) is read too. Without one the origin is unknown.
 
 use std::io::BufRead;
 
@@ -109,7 +113,7 @@ impl Layout {
     }
 }
 
-/// The PLY backend: one scan (sensor at the origin), the `vertex` element's x, y, z.
+/// The PLY backend: one scan, the `vertex` element's x, y, z.
 pub(crate) struct PlyBackend {
     ctx: Ctx,
     read: Box<dyn BufRead + Send>,
@@ -160,12 +164,12 @@ impl PlyBackend {
             vertex.xyz[k] = i;
         }
         let details = describe(&header, vdef);
-        let scans = vec![ScanInfo {
-            index: 0,
-            name: ctx.name.clone(),
-            origin: Point3::origin(),
-            pose: None,
-        }];
+        let mut scan = ScanInfo::unknown_origin(&ctx.name);
+        if let Some(origin) = sensor_origin(&text, &ctx)? {
+            scan.origin = origin;
+            scan.origin_known = true;
+        }
+        let scans = vec![scan];
         let lines = match header.encoding {
             Encoding::Ascii => {
                 let mut lines = Lines::new(read);
@@ -385,6 +389,30 @@ impl PlyBackend {
         }
         Ok(())
     }
+}
+
+/// The sensor origin a header states in `comment sensor_origin X Y Z` (or `comment origin
+/// X Y Z`); a malformed one is an error naming its line, not a silent `(0,0,0)`.
+fn sensor_origin(text: &HeaderText, ctx: &Ctx) -> Result<Option<Point3>> {
+    for n in 1..=text.lines {
+        let Some(line) = text.line(n) else { break };
+        let mut words = line.split_whitespace();
+        if words.next() != Some("comment") {
+            continue;
+        }
+        let Some(key) = words.next().filter(|k| matches!(*k, "sensor_origin" | "origin")) else {
+            continue;
+        };
+        let v: Vec<f64> = words.map_while(|w| w.parse::<f64>().ok()).collect();
+        if v.len() != 3 || v.iter().any(|x| !x.is_finite()) {
+            return Err(ctx.invalid(
+                Location::Line(n),
+                format!("\"comment {key}\" needs three finite numbers X Y Z, got \"{line}\""),
+            ));
+        }
+        return Ok(Some(Point3::new(v[0], v[1], v[2])));
+    }
+    Ok(None)
 }
 
 /// Parse a line whose first three numbers are x, y, z: one pass with fast-float2,

@@ -19,13 +19,104 @@ pub struct ReadOptions {
     pub chunk_size: usize,
     /// For scan folders: read only the scans whose number lies in this range.
     pub scans: Option<Range<usize>>,
+    /// The record layout of raw `.bin` files; `None` guesses it (KITTI's 4 floats, or
+    /// nuScenes' 5 for `*.pcd.bin`) and checks the guess where it can.
+    pub bin_layout: Option<BinLayout>,
+    /// LAS: keep the file's units instead of converting feet to metres.
+    pub keep_units: bool,
 }
 
 impl Default for ReadOptions {
     fn default() -> Self {
-        ReadOptions { format: None, strict: false, chunk_size: 1 << 16, scans: None }
+        ReadOptions {
+            format: None,
+            strict: false,
+            chunk_size: 1 << 16,
+            scans: None,
+            bin_layout: None,
+            keep_units: false,
+        }
     }
 }
+
+/// The record layout of a raw binary point file: `floats` little-endian float32 values a
+/// point, x, y, z at the given positions (KITTI: 4 floats, x y z reflectance).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BinLayout {
+    /// Float32 values in one record.
+    pub floats: usize,
+    /// The positions of x, y and z in a record.
+    pub xyz: [usize; 3],
+}
+
+impl BinLayout {
+    /// KITTI Velodyne: x y z reflectance.
+    pub const KITTI: BinLayout = BinLayout { floats: 4, xyz: [0, 1, 2] };
+    /// nuScenes `*.pcd.bin`: x y z intensity ring.
+    pub const NUSCENES: BinLayout = BinLayout { floats: 5, xyz: [0, 1, 2] };
+    /// mmdetection3d ScanNet / SUN RGB-D: x y z r g b.
+    pub const XYZRGB: BinLayout = BinLayout { floats: 6, xyz: [0, 1, 2] };
+
+    /// `floats` values a record, x, y, z first.
+    pub fn leading_xyz(floats: usize) -> Option<BinLayout> {
+        (3..=MAX_BIN_FLOATS).contains(&floats).then_some(BinLayout { floats, xyz: [0, 1, 2] })
+    }
+
+    /// Bytes in one record.
+    pub fn record_bytes(self) -> usize {
+        self.floats * 4
+    }
+
+    /// Parse `f32xN` (x, y, z first), e.g. `f32x5`.
+    pub fn parse_layout(s: &str) -> std::result::Result<BinLayout, String> {
+        let n = s.trim().strip_prefix("f32x").and_then(|n| n.parse::<usize>().ok());
+        n.and_then(BinLayout::leading_xyz).ok_or_else(|| {
+            format!("{s:?} is not a layout: f32xN with N from 3 to {MAX_BIN_FLOATS}, e.g. f32x4 (KITTI), f32x5 (nuScenes), f32x6 (x y z r g b)")
+        })
+    }
+
+    /// Parse a field list such as `x,y,z,_,_` or `intensity,x,y,z`: one name per float32
+    /// of a record; x, y and z must each appear once, the other names are ignored.
+    pub fn parse_fields(s: &str) -> std::result::Result<BinLayout, String> {
+        let names: Vec<&str> = s.split(',').map(str::trim).collect();
+        if !(3..=MAX_BIN_FLOATS).contains(&names.len()) {
+            return Err(format!(
+                "{s:?}: a record holds 3 to {MAX_BIN_FLOATS} fields, not {}",
+                names.len()
+            ));
+        }
+        let mut xyz = [0; 3];
+        for (k, axis) in ["x", "y", "z"].into_iter().enumerate() {
+            let at: Vec<usize> = (0..names.len()).filter(|&i| names[i] == axis).collect();
+            match at[..] {
+                [i] => xyz[k] = i,
+                [] => return Err(format!("{s:?} has no field {axis:?}")),
+                _ => return Err(format!("{s:?} names {axis:?} twice")),
+            }
+        }
+        Ok(BinLayout { floats: names.len(), xyz })
+    }
+}
+
+impl std::fmt::Display for BinLayout {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.xyz == [0, 1, 2] {
+            return write!(f, "f32x{}", self.floats);
+        }
+        let names: Vec<&str> = (0..self.floats)
+            .map(|i| match self.xyz.iter().position(|&a| a == i) {
+                Some(0) => "x",
+                Some(1) => "y",
+                Some(2) => "z",
+                _ => "_",
+            })
+            .collect();
+        f.write_str(&names.join(","))
+    }
+}
+
+/// The most float32 values a raw binary record may hold.
+const MAX_BIN_FLOATS: usize = 64;
 
 /// Things a reader noticed that do not stop it (a header that under-declares its records, a
 /// unit converted, a layout guessed). The binary prints each as one `rmap: warning:` line.
@@ -53,10 +144,30 @@ pub struct ScanInfo {
     pub index: usize,
     /// The scan's name (file name, node id, ...).
     pub name: String,
-    /// The sensor origin in the world frame (metres).
+    /// The sensor origin in the world frame (metres); `(0,0,0)` when not
+    /// [`ScanInfo::origin_known`].
     pub origin: Point3,
     /// The sensor pose (sensor → world) when the format carries one.
     pub pose: Option<Pose>,
+    /// Whether `origin` is where the sensor really stood: stored in the file (PCD
+    /// VIEWPOINT, a PLY `comment sensor_origin`), given by a pose (3DTK, graphs), or fixed
+    /// by the format (KITTI and 3DTK scans are in the sensor's own frame). `false` for
+    /// LAS, plain XYZ text and PLY/PCD without one: casting rays from `(0,0,0)` would
+    /// then be a guess (`rmap insert` asks for `--origin` or `--no-rays`).
+    pub origin_known: bool,
+}
+
+impl ScanInfo {
+    /// One scan of a single-file input whose sensor origin the file does not give.
+    pub(crate) fn unknown_origin(name: &str) -> ScanInfo {
+        ScanInfo {
+            index: 0,
+            name: name.to_owned(),
+            origin: Point3::origin(),
+            pose: None,
+            origin_known: false,
+        }
+    }
 }
 
 /// A batch of points of one scan, in the world frame.
@@ -377,6 +488,7 @@ impl ScanIter {
             name: self.reader.name().to_owned(),
             origin: Point3::origin(),
             pose: None,
+            origin_known: false,
         });
         Scan { info, points: chunk.points, skipped: chunk.skipped }
     }

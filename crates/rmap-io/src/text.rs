@@ -157,12 +157,7 @@ pub(crate) struct XyzBackend {
 impl XyzBackend {
     pub(crate) fn open(input: Input, ctx: Ctx) -> Result<XyzBackend> {
         let lines = Lines::new(input.into_read(&ctx)?);
-        let scans = vec![ScanInfo {
-            index: 0,
-            name: ctx.name.clone(),
-            origin: Point3::origin(),
-            pose: None,
-        }];
+        let scans = vec![ScanInfo::unknown_origin(&ctx.name)];
         Ok(XyzBackend {
             ctx,
             lines,

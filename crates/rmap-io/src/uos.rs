@@ -297,7 +297,14 @@ impl<T: ScanText> ScanFolder<T> {
     ) {
         let index = self.scans.len();
         let origin = pose.map_or(Point3::origin(), |(p, _)| p.translation.vector.into());
-        self.scans.push(ScanInfo { index, name: scan_name, origin, pose: pose.map(|(p, _)| p) });
+        // 3DTK scans are in the scanner's frame: without a pose the sensor is at the origin.
+        self.scans.push(ScanInfo {
+            index,
+            name: scan_name,
+            origin,
+            pose: pose.map(|(p, _)| p),
+            origin_known: true,
+        });
         self.pose_sources.push(pose.map_or("none", |(_, s)| s));
         self.pending.push(Pending { input: Some(input), name });
     }

@@ -222,9 +222,10 @@ struct Summary {
     reader: Reader,
 }
 
-/// Stream a file in small chunks (so chunk boundaries are exercised) and summarise it.
+/// Stream a file in small chunks (so chunk boundaries are exercised) and summarise it,
+/// in the file's own units (the LAS figures are in feet).
 fn summarise(path: &Path, chunk_size: usize) -> Summary {
-    let opts = ReadOptions { chunk_size, ..ReadOptions::default() };
+    let opts = ReadOptions { chunk_size, keep_units: true, ..ReadOptions::default() };
     let mut reader = Reader::from_path(path, &opts).unwrap_or_else(|e| panic!("{e}"));
     let mut chunk = Chunk::default();
     let (mut min, mut max) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);

@@ -3,7 +3,7 @@
 use std::ops::Range;
 
 use indicatif::{ProgressBar, ProgressStyle};
-use rmap_io::{Format, ReadOptions};
+use rmap_io::{BinLayout, Format, ReadOptions};
 
 /// How inputs are read (shared by every subcommand that takes point clouds).
 #[derive(Debug, Clone, clap::Args)]
@@ -18,6 +18,18 @@ pub struct InputArgs {
     /// For scan folders: the range of scan numbers to read, `A..B` (B excluded) or `A..=B`.
     #[arg(long, value_name = "A..B", value_parser = parse_range)]
     pub scans: Option<Range<usize>>,
+    /// Raw `.bin` files: float32 values a record, x y z first: f32x4 (KITTI: x y z
+    /// reflectance), f32x5 (nuScenes: x y z intensity ring), f32x6 (x y z r g b).
+    /// Default: f32x5 for `*.pcd.bin`, else f32x4 checked against the file.
+    #[arg(long, value_name = "f32xN", value_parser = BinLayout::parse_layout, conflicts_with = "bin_fields")]
+    pub bin_layout: Option<BinLayout>,
+    /// Raw `.bin` files: one name per float32 of a record, e.g. `x,y,z,_,_` or
+    /// `intensity,x,y,z` (x, y, z once each; other names are skipped).
+    #[arg(long, value_name = "x,y,z,...", value_parser = BinLayout::parse_fields)]
+    pub bin_fields: Option<BinLayout>,
+    /// LAS: keep the file's unit (feet) instead of converting to metres.
+    #[arg(long)]
+    pub keep_units: bool,
 }
 
 impl InputArgs {
@@ -27,6 +39,8 @@ impl InputArgs {
             format: self.input_format,
             strict: self.strict,
             scans: self.scans.clone(),
+            bin_layout: self.bin_layout.or(self.bin_fields),
+            keep_units: self.keep_units,
             ..ReadOptions::default()
         }
     }

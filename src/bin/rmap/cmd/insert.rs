@@ -10,9 +10,7 @@ use rmap_geom::{Grid, Point3, RayArith};
 use rmap_io::{AtomicFile, Column, ColumnType, Reader, TableWriter, Value, WriteFormat};
 use rmap_map::{InsertOptions, MapParams, OccupancyMap, RTreeAnchor, SensorModel, Structure};
 
-use super::common::{
-    InputArgs, parse_floats, parse_vec3, print_warnings, progress, warn_skipped,
-};
+use super::common::{InputArgs, parse_floats, parse_vec3, print_warnings, progress, warn_skipped};
 use crate::usage;
 
 /// Arguments of `rmap insert`.
@@ -33,6 +31,8 @@ pub struct Args {
     #[arg(long, value_name = "X,Y,Z", value_parser = parse_vec3, allow_hyphen_values = true)]
     pub cell: Option<[f64; 3]>,
     /// Sensor origin `x,y,z` (world frame) for every scan, overriding the inputs' own.
+    /// Needed (or --no-rays) for inputs that do not give one: LAS, plain XYZ text, PLY
+    /// without `comment sensor_origin`, PCD with an identity VIEWPOINT.
     #[arg(long, value_name = "X,Y,Z", value_parser = parse_vec3, allow_hyphen_values = true)]
     pub origin: Option<[f64; 3]>,
     /// Rays longer than this clear space up to it and add no hit (metres).
@@ -199,6 +199,18 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         for scan in scan_iter.by_ref() {
             let scan = scan?;
             skipped += scan.skipped;
+            if origin.is_none() && opts.rays && !scan.info.origin_known {
+                // Rays from a made-up (0,0,0) are a silently wrong map (and, for a survey
+                // tile far from 0, a very long run): ask instead.
+                let which = if scan.info.name == name {
+                    String::new()
+                } else {
+                    format!(" scan {} ({})", scan.info.index, scan.info.name)
+                };
+                usage!(
+                    "{name}:{which} the input does not say where its sensor stood: give --origin X,Y,Z, or --no-rays to insert the points only"
+                );
+            }
             let o = origin.unwrap_or(scan.info.origin);
             let t = Instant::now();
             pool.install(|| map.insert_scan(&o, &scan.points, &opts)).with_context(|| {

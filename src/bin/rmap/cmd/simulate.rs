@@ -14,7 +14,7 @@ pub struct Args {
     /// Output folder (created if missing): one file per scan (and a pose file per scan for 3dtk).
     #[arg(long, short)]
     pub out: PathBuf,
-    /// Output format: ply (world frame, origin in a comment), pcd (sensor frame + VIEWPOINT),
+    /// Output format: ply (world frame, `comment sensor_origin`), pcd (world frame, pose in VIEWPOINT),
     /// or 3dtk (scanNNN.3d + scanNNN.pose, cm, 3DTK's frame).
     #[arg(long, default_value = "3dtk")]
     pub format: String,

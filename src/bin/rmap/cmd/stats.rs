@@ -48,7 +48,8 @@ struct Stats {
     extent: Option<[f64; 3]>,
     /// Points per cubic unit of the bounding box (`None` for a flat or empty box).
     density: Option<f64>,
-    /// `m`, or `file` when the format keeps its own units (LAS: see the `units` detail).
+    /// `m`, or `file` when the coordinates are in the file's own unit (LAS read with
+    /// `--keep-units`: see the `units` detail).
     units: &'static str,
     centroid: Option<[f64; 3]>,
     details: serde_json::Map<String, serde_json::Value>,
@@ -96,8 +97,10 @@ fn collect(path: &Path, input: &InputArgs) -> anyhow::Result<Stats> {
     let volume = bbox.volume();
     let details: serde_json::Map<String, serde_json::Value> =
         reader.details().into_iter().map(|(k, v)| (k, serde_json::Value::String(v))).collect();
-    // Only formats that keep their file's units report a `units` detail.
-    let units = if details.contains_key("units") { "file" } else { "m" };
+    // LAS says in `coordinates` whether it converted to metres; other formats are metres.
+    let in_file_unit =
+        details.get("coordinates").and_then(|v| v.as_str()).is_some_and(|c| c == "file unit");
+    let units = if in_file_unit { "file" } else { "m" };
     let scan_poses = reader
         .scans()
         .iter()
@@ -156,7 +159,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 }
 
 const CSV_HEADER: &str = "path,format,points,skipped,scans,min_x,min_y,min_z,max_x,max_y,max_z,\
-extent_x,extent_y,extent_z,density,centroid_x,centroid_y,centroid_z";
+extent_x,extent_y,extent_z,density,centroid_x,centroid_y,centroid_z,units";
 
 fn fmt3(v: Option<[f64; 3]>, sep: &str) -> String {
     match v {
@@ -175,7 +178,7 @@ fn csv_field(s: &str) -> String {
 
 fn csv_row(s: &Stats) -> String {
     format!(
-        "{},{},{},{},{},{},{},{},{},{}",
+        "{},{},{},{},{},{},{},{},{},{},{}",
         csv_field(&s.path),
         s.format,
         s.points,
@@ -186,6 +189,7 @@ fn csv_row(s: &Stats) -> String {
         fmt3(s.extent, ","),
         s.density.map(|d| format!("{d:.6}")).unwrap_or_default(),
         fmt3(s.centroid, ","),
+        s.units,
     )
 }
 
