@@ -266,3 +266,20 @@ fn text_input_has_no_known_origin() {
         Reader::new(Cursor::new("1 2 3\n"), "t.xyz", Format::Xyz, &ReadOptions::default()).unwrap();
     assert!(!r.scans()[0].origin_known);
 }
+
+#[test]
+fn las_strict_names_the_record_of_a_non_finite_point() {
+    let Some(dir) = data_dir() else { return };
+    let mut bytes = std::fs::read(dir.join("las/simple.las")).unwrap();
+    // A NaN x scale (header byte 131) makes every x non-finite.
+    bytes[131..139].copy_from_slice(&f64::NAN.to_le_bytes());
+    let start = u32::from_le_bytes(bytes[96..100].try_into().unwrap());
+    let d = tmp();
+    let path = d.path().join("nan.las");
+    std::fs::write(&path, &bytes).unwrap();
+    let (points, _) = read(&path, &ReadOptions::default()).unwrap();
+    assert!(points.is_empty());
+    let strict = ReadOptions { strict: true, chunk_size: 7, ..ReadOptions::default() };
+    let e = read(&path, &strict).unwrap_err().to_string();
+    assert!(e.contains("point record 0") && e.contains(&format!("byte {start}")), "{e}");
+}
