@@ -126,6 +126,7 @@ fn a_las_tile_needs_an_origin_and_is_read_in_metres() {
     let ft: f64 = field(&kept, "extent_x").parse().unwrap();
     assert!((ft * 0.3048 - m).abs() < 1e-4, "{ft} ft vs {m} m");
     let o = rmap(&["stats", &autzen]);
+    assert!(stdout(&o).contains("origin     unknown for 1 of 1 scans"), "{}", stdout(&o));
     let err = stderr(&o);
     assert!(err.contains("converted to metres") && err.contains("--keep-units"), "{err}");
 }

@@ -67,8 +67,10 @@ impl KittiBackend {
             name: ctx.name.clone(),
             origin: Point3::origin(),
             pose: None,
-            // Raw sensor frames are in the sensor's own frame: it stands at the origin.
-            origin_known: true,
+            // KITTI and nuScenes sweeps are in the lidar's own frame: it stands at the
+            // origin. Other layouts (ScanNet / SUN RGB-D x y z r g b) are reconstructions in a
+            // scene frame, with no sensor position.
+            origin_known: layout == BinLayout::KITTI || layout == BinLayout::NUSCENES,
         }];
         Ok(KittiBackend {
             ctx,

@@ -88,6 +88,8 @@ fn a_six_float_xyzrgb_bin_guessed_as_kitti_is_an_error_naming_the_layout() {
     assert!(e.contains("scene0000_00.bin") && e.contains("f32x6"), "{e}");
     let opts = ReadOptions { bin_layout: Some(BinLayout::XYZRGB), ..ReadOptions::default() };
     assert_eq!(read(&path, &opts).unwrap().0, points);
+    // A scene reconstruction, not a sweep: no sensor origin.
+    assert!(!Reader::from_path(&path, &opts).unwrap().scans()[0].origin_known);
     // The same through a field list, and x, y, z elsewhere in the record.
     let fields = BinLayout::parse_fields("x,y,z,r,g,b").unwrap();
     assert_eq!(fields, BinLayout::XYZRGB);

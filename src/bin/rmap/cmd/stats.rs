@@ -61,6 +61,8 @@ struct ScanPose {
     index: usize,
     name: String,
     origin: [f64; 3],
+    /// Whether the input says where the sensor stood (else `origin` is a placeholder 0,0,0).
+    origin_known: bool,
     /// Rotation as a unit quaternion `w, x, y, z` (identity when the format has no pose).
     quaternion: [f64; 4],
     /// The same rotation as roll, pitch, yaw in degrees (R = Rz(yaw)·Ry(pitch)·Rx(roll)).
@@ -111,6 +113,7 @@ fn collect(path: &Path, input: &InputArgs) -> anyhow::Result<Stats> {
                 index: s.index,
                 name: s.name.clone(),
                 origin: arr(&s.origin),
+                origin_known: s.origin_known,
                 quaternion: [rot.w, rot.i, rot.j, rot.k],
                 // `+ 0.0` turns -0 into 0, so identical poses print identically.
                 rpy_deg: [r.to_degrees() + 0.0, p.to_degrees() + 0.0, y.to_degrees() + 0.0],
@@ -210,6 +213,15 @@ fn write_table(out: &mut impl Write, s: &Stats) -> std::io::Result<()> {
     for (k, v) in &s.details {
         let v = v.as_str().map(str::to_owned).unwrap_or_else(|| v.to_string());
         writeln!(out, "{:<10} {k}: {v}", "detail")?;
+    }
+    let unknown = s.scan_poses.iter().filter(|p| !p.origin_known).count();
+    if unknown > 0 {
+        writeln!(
+            out,
+            "{:<10} unknown for {unknown} of {} scans (rmap insert needs --origin X,Y,Z or --no-rays)",
+            "origin",
+            s.scan_poses.len()
+        )?;
     }
     if s.scan_poses.iter().any(|p| p.quaternion != [1.0, 0.0, 0.0, 0.0] || p.origin != [0.0; 3]) {
         for p in &s.scan_poses {
