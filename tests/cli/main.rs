@@ -6,6 +6,7 @@ mod approximate3d;
 mod approximate_poly;
 mod compare;
 mod insert;
+mod origins;
 mod outputs;
 mod query;
 mod stats;

@@ -242,6 +242,7 @@ impl GraphBackend {
                     name: format!("node {id}"),
                     origin: pose.translation.vector.into(),
                     pose: Some(pose),
+                    origin_known: true,
                 });
             }
         }
@@ -421,6 +422,7 @@ impl GraphLogBackend {
                 name: format!("node {position}"),
                 origin: pose.translation.vector.into(),
                 pose: Some(pose),
+                origin_known: true,
             });
         }
         Ok(())

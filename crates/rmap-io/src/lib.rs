@@ -29,6 +29,7 @@ mod atomic;
 mod backends;
 mod binio;
 mod error;
+mod files;
 mod folder;
 mod format;
 mod graph;
@@ -45,5 +46,7 @@ mod write;
 pub use atomic::{AtomicFile, commit_all, output_key, remove_temp_files, resolve_output};
 pub use error::{Error, Location, Result};
 pub use format::Format;
-pub use reader::{Chunk, Details, ReadOptions, Reader, Scan, ScanInfo, ScanIter, read_all};
+pub use reader::{
+    BinLayout, Chunk, Details, ReadOptions, Reader, Scan, ScanInfo, ScanIter, read_all,
+};
 pub use write::{Column, ColumnType, PointWriter, TableWriter, Value, WriteFormat, write_points};

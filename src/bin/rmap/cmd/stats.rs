@@ -47,7 +47,8 @@ struct Stats {
     extent: Option<[f64; 3]>,
     /// Points per cubic unit of the bounding box (`None` for a flat or empty box).
     density: Option<f64>,
-    /// `m`, or `file` when the format keeps its own units (LAS: see the `units` detail).
+    /// `m`, or `file` when the coordinates are in the file's own unit (LAS read with
+    /// `--keep-units`: see the `units` detail).
     units: &'static str,
     centroid: Option<[f64; 3]>,
     details: serde_json::Map<String, serde_json::Value>,
@@ -59,6 +60,8 @@ struct ScanPose {
     index: usize,
     name: String,
     origin: [f64; 3],
+    /// Whether the input says where the sensor stood (else `origin` is a placeholder 0,0,0).
+    origin_known: bool,
     /// Rotation as a unit quaternion `w, x, y, z` (identity when the format has no pose).
     quaternion: [f64; 4],
     /// The same rotation as roll, pitch, yaw in degrees (R = Rz(yaw)·Ry(pitch)·Rx(roll)).
@@ -99,8 +102,10 @@ fn collect(path: &Path, input: &InputArgs) -> anyhow::Result<Stats> {
     let volume = bbox.volume();
     let details: serde_json::Map<String, serde_json::Value> =
         reader.details().into_iter().map(|(k, v)| (k, serde_json::Value::String(v))).collect();
-    // Only formats that keep their file's units report a `units` detail.
-    let units = if details.contains_key("units") { "file" } else { "m" };
+    // LAS says in `coordinates` whether it converted to metres; other formats are metres.
+    let in_file_unit =
+        details.get("coordinates").and_then(|v| v.as_str()).is_some_and(|c| c == "file unit");
+    let units = if in_file_unit { "file" } else { "m" };
     let scan_poses = reader
         .scans()
         .iter()
@@ -111,6 +116,7 @@ fn collect(path: &Path, input: &InputArgs) -> anyhow::Result<Stats> {
                 index: s.index,
                 name: s.name.clone(),
                 origin: arr(&s.origin),
+                origin_known: s.origin_known,
                 quaternion: [rot.w, rot.i, rot.j, rot.k],
                 // `+ 0.0` turns -0 into 0, so identical poses print identically.
                 rpy_deg: [r.to_degrees() + 0.0, p.to_degrees() + 0.0, y.to_degrees() + 0.0],
@@ -160,7 +166,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 }
 
 const CSV_HEADER: &str = "path,format,points,skipped,scans,min_x,min_y,min_z,max_x,max_y,max_z,\
-extent_x,extent_y,extent_z,density,centroid_x,centroid_y,centroid_z";
+extent_x,extent_y,extent_z,density,centroid_x,centroid_y,centroid_z,units";
 
 fn fmt3(v: Option<[f64; 3]>, sep: &str) -> String {
     match v {
@@ -179,7 +185,7 @@ fn csv_field(s: &str) -> String {
 
 fn csv_row(s: &Stats) -> String {
     format!(
-        "{},{},{},{},{},{},{},{},{},{}",
+        "{},{},{},{},{},{},{},{},{},{},{}",
         csv_field(&s.path),
         s.format,
         s.points,
@@ -190,6 +196,7 @@ fn csv_row(s: &Stats) -> String {
         fmt3(s.extent, ","),
         s.density.map(|d| format!("{d:.6}")).unwrap_or_default(),
         fmt3(s.centroid, ","),
+        s.units,
     )
 }
 
@@ -210,6 +217,15 @@ fn write_table(out: &mut impl Write, s: &Stats) -> std::io::Result<()> {
     for (k, v) in &s.details {
         let v = v.as_str().map(str::to_owned).unwrap_or_else(|| v.to_string());
         writeln!(out, "{:<10} {k}: {v}", "detail")?;
+    }
+    let unknown = s.scan_poses.iter().filter(|p| !p.origin_known).count();
+    if unknown > 0 {
+        writeln!(
+            out,
+            "{:<10} unknown for {unknown} of {} scans (rmap insert needs --origin X,Y,Z or --no-rays)",
+            "origin",
+            s.scan_poses.len()
+        )?;
     }
     if s.scan_poses.iter().any(|p| p.quaternion != [1.0, 0.0, 0.0, 0.0] || p.origin != [0.0; 3]) {
         for p in &s.scan_poses {
