@@ -208,3 +208,137 @@ fn bad_polygons_and_parameters_are_one_line_errors() {
         "no output (or temp file) is left behind"
     );
 }
+
+/// A right triangle with 10 km legs on z = 0, as a polygon JSON file.
+fn big_triangle(dir: &TestDir) -> String {
+    let json = r#"[{"vertices": [[0, 0, 0], [10000, 0, 0], [0, 10000, 0]]}]"#;
+    dir.create("triangle.json", json).to_string_lossy().into_owned()
+}
+
+#[test]
+fn polygon_mode_stops_at_max_rects() {
+    let dir = TestDir::new();
+    let tri = big_triangle(&dir);
+    let out = dir.join("r.csv");
+    let o = out.to_str().unwrap();
+    let err = fails(
+        &rmap(&["approximate-poly", "--polygons", &tri, "--max-rects", "1000", "--out", o]),
+        1,
+        &["triangle.json: polygon 0", "--max-rects 1000"],
+    );
+    // The bound area/γ is named: 5e7 m² over the default γ of 1e-5 m².
+    assert!(err.contains("5.000e12"), "{err}");
+    assert_eq!(dir.listing(), vec!["triangle.json"], "no half-written output");
+    // The default bound holds the default γ too (it used to write a 238 MB CSV).
+    fails(
+        &rmap(&["approximate-poly", "--polygons", &tri, "--out", o]),
+        1,
+        &["--max-rects 1000000"],
+    );
+    assert!(!out.exists());
+    // A coarser γ fits; the count is checked against the limit it had to meet.
+    let s = summary(&rmap(&[
+        "approximate-poly",
+        "--polygons",
+        &tri,
+        "--gamma",
+        "10000",
+        "--max-rects",
+        "1000",
+        "--format",
+        "json",
+    ]));
+    let n = s["rectangles"].as_u64().unwrap();
+    assert!(n > 10 && n <= 1000, "{n}");
+    let exact = summary(&rmap(&[
+        "approximate-poly",
+        "--polygons",
+        &tri,
+        "--gamma",
+        "10000",
+        "--max-rects",
+        &n.to_string(),
+        "--format",
+        "json",
+    ]));
+    assert_eq!(exact["rectangles"].as_u64(), Some(n), "exactly at the limit is fine");
+    fails(
+        &rmap(&[
+            "approximate-poly",
+            "--polygons",
+            &tri,
+            "--gamma",
+            "10000",
+            "--max-rects",
+            &(n - 1).to_string(),
+        ]),
+        1,
+        &["--max-rects"],
+    );
+    fails(
+        &rmap(&["approximate-poly", "--polygons", &tri, "--max-rects", "0"]),
+        2,
+        &["--max-rects"],
+    );
+}
+
+/// Points on a curved surface: a bowl `z = 0.01·(x² + y²)` on a 0.5 m grid, 60 m across.
+/// A plane within 5 cm of it holds a thin ring (or a small disk at the bottom).
+fn bowl(dir: &TestDir) -> String {
+    let mut xyz = String::new();
+    for i in 0..=120 {
+        for j in 0..=120 {
+            let (x, y) = (i as f64 * 0.5 - 30.0, j as f64 * 0.5 - 30.0);
+            xyz += &format!("{x} {y} {}\n", 0.01 * (x * x + y * y));
+        }
+    }
+    dir.create("bowl.xyz", xyz).to_string_lossy().into_owned()
+}
+
+#[test]
+fn a_segment_that_is_no_planar_patch_is_warned_about() {
+    let dir = TestDir::new();
+    let curved = bowl(&dir);
+    let o = rmap(&[
+        "approximate-poly",
+        &curved,
+        "--distance",
+        "0.05",
+        "--max-segments",
+        "3",
+        "--min-points",
+        "50",
+    ]);
+    ok(&o);
+    let err = stderr(&o);
+    let warned: Vec<&str> = err.lines().filter(|l| l.contains("convex hull")).collect();
+    assert_eq!(warned.len(), 3, "every ring is warned about: {err}");
+    for w in &warned {
+        assert!(w.starts_with("rmap: warning: ") && w.contains("bowl.xyz: segment "), "{w}");
+    }
+    // A flat wall with a door covers 80 % of its hull: no warning.
+    let wall = wall_with_door(&dir);
+    let o = rmap(&["approximate-poly", &wall, "--zeta", "0.9"]);
+    ok(&o);
+    assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
+}
+
+#[test]
+fn the_isprs_hillside_segments_are_warned_about() {
+    let p = need_data!("terrain_isprs/samp11-utm.pcd");
+    let o = rmap(&["approximate-poly", &p, "--format", "json"]);
+    let s: serde_json::Value = serde_json::from_str(&ok(&o)).unwrap();
+    let err = stderr(&o);
+    let warned = err.lines().filter(|l| l.contains("convex hull")).count();
+    // Every segment of the hillside is a band of it (coverage 5–34 %).
+    assert_eq!(Some(warned as u64), s["shapes"].as_u64(), "{err}");
+    assert!(s["hull_area_m2"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn distance_zero_is_a_usage_error() {
+    let dir = TestDir::new();
+    let wall = wall_with_door(&dir);
+    fails(&rmap(&["approximate-poly", &wall, "--distance", "0"]), 2, &["--distance 0"]);
+    fails(&rmap(&["approximate-poly", &wall, "--distance=-1"]), 2, &["--distance"]);
+}

@@ -208,7 +208,8 @@ fn a_point_outside_the_extent_fails_and_writes_nothing() {
         "--dump",
         dump.to_str().unwrap(),
     ]);
-    fails(&o, 1, &["s.xyz", "scan point 2", "outside the grid extent"]);
+    let err = fails(&o, 1, &["s.xyz: line 3: point (0, 150000, 0)", "outside the grid extent"]);
+    assert!(err.contains("--offset auto"), "{err}");
     assert_eq!(dir.listing(), vec!["s.xyz"]);
     // At 1 m cells the extent is ±1048 km: the same point is fine.
     ok(&rmap(&["insert", scan.to_str().unwrap(), "--res", "1", "--out", out.to_str().unwrap()]));
@@ -229,6 +230,182 @@ fn corrupted_or_truncated_map_for_append_is_an_error_and_kept() {
     fails(&rmap(&["insert", s, "--append", "--out", m]), 1, &["m.rmap", "checksum mismatch"]);
     assert_eq!(std::fs::read(&map).unwrap(), bytes, "the bad map is left as it was");
     std::fs::write(&map, &bytes[..n / 2]).unwrap();
-    fails(&rmap(&["insert", s, "--append", "--out", m]), 1, &["m.rmap", "byte 96", "truncated"]);
+    fails(&rmap(&["insert", s, "--append", "--out", m]), 1, &["m.rmap", "byte 120", "truncated"]);
     assert_eq!(dir.listing(), vec!["m.rmap", "s.xyz"]);
+}
+
+#[test]
+fn threads_are_capped() {
+    let dir = TestDir::new();
+    let scan = dir.create("s.xyz", "1 1 1\n");
+    let s = scan.to_str().unwrap();
+    fails(&rmap(&["insert", s, "--threads", "100000"]), 2, &["--threads 100000", "at most 1024"]);
+    fails(&rmap(&["insert", s, "--threads", "1025"]), 2, &["at most 1024"]);
+    ok(&rmap(&["insert", s, "--threads", "3"]));
+}
+
+#[test]
+fn an_origin_outside_the_extent_is_named_as_the_origin() {
+    let dir = TestDir::new();
+    let scan = dir.create("s.xyz", "1 1 1\n");
+    let s = scan.to_str().unwrap();
+    let err = fails(&rmap(&["insert", s, "--origin", "0,0,1e9"]), 1, &["s.xyz", "sensor origin"]);
+    assert!(!err.contains("18446744073709551615"), "{err}");
+    // Without rays the origin needs no key.
+    ok(&rmap(&["insert", s, "--origin", "0,0,1e9", "--no-rays"]));
+}
+
+#[test]
+fn dumped_centres_are_short_decimals() {
+    let dir = TestDir::new();
+    // Cell -511 at 0.1 m: (−511 + 0.5) · 0.1 is −51.050000000000004 in f64.
+    let scan = dir.create("s.xyz", "-51.04 0.01 0.01\n");
+    let dump = dir.join("d.csv");
+    ok(&rmap(&["insert", scan.to_str().unwrap(), "--no-rays", "--dump", dump.to_str().unwrap()]));
+    let text = std::fs::read_to_string(&dump).unwrap();
+    let row = text.lines().nth(1).unwrap();
+    assert!(row.starts_with("-51.05,0.05,0.05,0.1,0.1,0.1,"), "{row}");
+}
+
+/// `xyz` text of a small wall of points at `base` + local coordinates.
+fn wall_text(base: [f64; 3]) -> String {
+    let mut t = String::new();
+    for i in 0..40 {
+        for j in 0..6 {
+            // 5 mm off every cell boundary, so the shift by the offset cannot move a key.
+            let (x, y, z) = (12.315 + i as f64 * 0.07, 40.025, 1.015 + j as f64 * 0.13);
+            t.push_str(&format!("{} {} {}\n", base[0] + x, base[1] + y, base[2] + z));
+        }
+    }
+    t
+}
+
+fn dump_rows(path: &std::path::Path) -> Vec<Vec<f64>> {
+    let text = std::fs::read_to_string(path).unwrap();
+    text.lines()
+        .skip(1)
+        .map(|l| l.split(',').take(7).map(|f| f.parse().unwrap()).collect())
+        .collect()
+}
+
+#[test]
+fn a_far_away_cloud_needs_an_offset_and_keeps_world_coordinates() {
+    let dir = TestDir::new();
+    let base = [731_200.0, 4_512_600.0, 300.0];
+    let near = dir.create("near.xyz", wall_text([0.0; 3]));
+    let far = dir.create("far.xyz", wall_text(base));
+    let (near_dump, far_dump) = (dir.join("near.csv"), dir.join("far.csv"));
+    let far_map = dir.join("far.rmap");
+    let f = far.to_str().unwrap();
+    // Beyond the key range: one line naming the file, the line and the fix.
+    let err =
+        fails(&rmap(&["insert", f, "--no-rays"]), 1, &["far.xyz: line 1: point (731212.315,"]);
+    assert!(err.contains("--offset auto") && err.lines().count() == 1, "{err}");
+    ok(&rmap(&[
+        "insert",
+        near.to_str().unwrap(),
+        "--origin",
+        "10,30,1",
+        "--dump-free",
+        "--dump",
+        near_dump.to_str().unwrap(),
+    ]));
+    // auto: the first point (731212.315, 4512640.025, 301.015) rounded to 100 m is `base`.
+    ok(&rmap(&[
+        "insert",
+        f,
+        "--offset",
+        "auto",
+        "--origin",
+        "731210,4512630,301",
+        "--dump-free",
+        "--dump",
+        far_dump.to_str().unwrap(),
+        "--out",
+        far_map.to_str().unwrap(),
+    ]));
+    // The same cells, in world coordinates: the near dump moved by `base`.
+    let (a, b) = (dump_rows(&near_dump), dump_rows(&far_dump));
+    assert!(a.len() > 100 && a.len() == b.len(), "{} vs {} cells", a.len(), b.len());
+    for (ra, rb) in a.iter().zip(&b) {
+        for k in 0..3 {
+            assert!((ra[k] + base[k] - rb[k]).abs() < 1e-6, "{ra:?} vs {rb:?}");
+        }
+        assert_eq!(ra[3..], rb[3..]);
+    }
+    // An explicit offset gives the same bytes.
+    let explicit = dir.join("explicit.csv");
+    ok(&rmap(&[
+        "insert",
+        f,
+        "--offset",
+        "731200,4512600,300",
+        "--origin",
+        "731210,4512630,301",
+        "--dump-free",
+        "--dump",
+        explicit.to_str().unwrap(),
+    ]));
+    assert_eq!(std::fs::read(&explicit).unwrap(), std::fs::read(&far_dump).unwrap());
+    // Queries take and give world coordinates.
+    let m = far_map.to_str().unwrap();
+    let q = ok(&rmap(&["query", m, "--at", "731212.315,4512640.025,301.015"]));
+    assert!(q.lines().nth(1).unwrap().contains(",occupied,"), "{q}");
+    let q = ok(&rmap(&["query", m, "--ray", "731210,4512630,301.05,0.3,1,0", "--ignore-unknown"]));
+    let row: Vec<&str> = q.lines().nth(1).unwrap().split(',').collect();
+    assert_eq!(row[0], "occupied", "{q}");
+    let y: f64 = row[2].parse().unwrap();
+    assert!((y - 4_512_640.05).abs() < 1e-6, "{q}");
+    let q = ok(&rmap(&["query", m, "--box", "731212,4512640,301,731213,4512640.1,301.2"]));
+    assert!(q.lines().skip(1).all(|l| l.starts_with("7312")), "{q}");
+    assert!(q.lines().count() > 3, "{q}");
+    // --append keeps the map's offset; a different one is a usage error.
+    ok(&rmap(&["insert", f, "--append", "--out", m, "--origin", "731210,4512630,301"]));
+    ok(&rmap(&["insert", f, "--append", "--out", m, "--offset", "auto", "--no-rays"]));
+    fails(
+        &rmap(&["insert", f, "--append", "--out", m, "--offset", "0,0,0"]),
+        2,
+        &["--append", "offset is 731200,4512600,300"],
+    );
+    fails(&rmap(&["insert", f, "--offset", "1,2"]), 2, &["--offset"]);
+}
+
+#[test]
+fn the_isprs_utm_cloud_with_an_automatic_offset() {
+    let p = need_data!("terrain_isprs/samp11-utm.pcd");
+    let dir = TestDir::new();
+    // Without an offset: the file and the point, and the fix.
+    let err = fails(&rmap(&["insert", &p, "--no-rays", "--res", "0.5"]), 1, &["samp11-utm.pcd"]);
+    assert!(err.contains("point 0") && err.contains("--offset auto"), "{err}");
+    let dump = dir.join("d.csv");
+    let map = dir.join("m.rmap");
+    ok(&rmap(&[
+        "insert",
+        &p,
+        "--no-rays",
+        "--res",
+        "0.5",
+        "--offset",
+        "auto",
+        "--dump",
+        dump.to_str().unwrap(),
+        "--out",
+        map.to_str().unwrap(),
+    ]));
+    // Every occupied centre lies within half a cell of the cloud's own bounds (from stats).
+    let stats = ok(&rmap(&["stats", "--format", "json", &p]));
+    let v: serde_json::Value = serde_json::from_str(stats.lines().next().unwrap()).unwrap();
+    let lo: Vec<f64> = (0..3).map(|k| v["bbox_min"][k].as_f64().unwrap()).collect();
+    let hi: Vec<f64> = (0..3).map(|k| v["bbox_max"][k].as_f64().unwrap()).collect();
+    let rows = dump_rows(&dump);
+    assert!(rows.len() > 10_000, "{} cells", rows.len());
+    for r in &rows {
+        for k in 0..3 {
+            assert!(r[k] >= lo[k] - 0.25 && r[k] <= hi[k] + 0.25, "{r:?} outside {lo:?}..{hi:?}");
+        }
+    }
+    // The dump's first cell is occupied when queried back by its world centre.
+    let at = format!("{},{},{}", rows[0][0], rows[0][1], rows[0][2]);
+    let q = ok(&rmap(&["query", map.to_str().unwrap(), "--at", &at]));
+    assert!(q.lines().nth(1).unwrap().contains(",occupied,"), "{q}");
 }

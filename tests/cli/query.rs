@@ -98,6 +98,8 @@ fn coarse_depths_aggregate_occupied_cells() {
     let m = wall_map(&dir);
     let finest = ok(&rmap(&["query", &m, "--depth", "21"]));
     assert_eq!(finest.lines().count() - 1, 50);
+    // Finest cells print as short decimals (the wall's x centre is 2.05).
+    assert!(finest.lines().skip(1).all(|l| l.starts_with("2.05,")), "{finest}");
     let coarse = ok(&rmap(&["query", &m, "--depth", "19"]));
     let n = coarse.lines().count() - 1;
     assert!(n > 0 && n < 50, "{coarse}");
@@ -128,6 +130,13 @@ fn bad_maps_and_flags() {
     let cut = dir.create("cut.rmap", &bytes[..bytes.len() - 3]);
     fails(&rmap(&["query", cut.to_str().unwrap(), "--at", "0,0,0"]), 1, &["cut.rmap", "truncated"]);
     fails(&rmap(&["query", &m, "--at", "0,0,1e9"]), 1, &["outside the grid extent"]);
+    // A point file: the file and the line of the point.
+    let far = dir.create("far.xyz", "# x y z\n1 1 1\n\n0 0 1e9\n");
+    fails(
+        &rmap(&["query", &m, "--points", far.to_str().unwrap()]),
+        1,
+        &["far.xyz: line 4: query point", "outside the grid extent"],
+    );
     // --out is written whole or not at all.
     let out = dir.join("q.csv");
     fails(

@@ -31,6 +31,19 @@ pub enum Error {
         /// What is wrong with it.
         reason: String,
     },
+    /// Polygon splitting would store more rectangles than allowed (`--max-rects`).
+    #[error(
+        "polygon {index}: more than {max} rectangles (its area over γ allows up to {bound:.3e}); \
+         raise --gamma or --max-rects, or lower --zeta"
+    )]
+    TooManyRects {
+        /// Index of the polygon or segment.
+        index: usize,
+        /// The limit.
+        max: usize,
+        /// area / γ, the upper bound on the count.
+        bound: f64,
+    },
     /// A file could not be parsed.
     #[error("{}: line {line}: {reason}", path.display())]
     Parse {

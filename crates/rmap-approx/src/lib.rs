@@ -53,9 +53,9 @@ pub use output::{
     write_cuboids, write_planar_rects, write_points,
 };
 pub use planar::{
-    PlanarApproximation, PlanarPolygon, PlanarRect, approximate_planar_points, approximate_polygon,
-    check_zeta_gamma,
+    DEFAULT_MAX_RECTS, PlanarApproximation, PlanarPolygon, PlanarRect, approximate_planar_points,
+    approximate_polygon, approximate_polygon_bounded, check_zeta_gamma,
 };
 pub use plane::{Plane, Projection};
 pub use rectset::RectSet;
-pub use segment::{Segment, SegmentParams, segment_planes};
+pub use segment::{HULL_COVERAGE_WARN, Segment, SegmentParams, hull_coverage, segment_planes};

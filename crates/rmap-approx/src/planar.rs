@@ -194,6 +194,23 @@ pub fn approximate_polygon(
     zeta: f64,
     gamma: f64,
 ) -> Result<PlanarApproximation> {
+    approximate_polygon_bounded(poly, zeta, gamma, usize::MAX)
+}
+
+/// The most rectangles `rmap approximate-poly` makes by default (`--max-rects`): about
+/// 200 MB of rectangles in memory and 150 MB of CSV.
+pub const DEFAULT_MAX_RECTS: usize = 1_000_000;
+
+/// [`approximate_polygon`] that stops with [`Error::TooManyRects`] as soon as it would
+/// store more than `max_rects` rectangles, so memory stays bounded by `max_rects`
+/// whatever the polygon's area over γ. (Stored pieces are disjoint and each at least γ,
+/// so area(p)/γ bounds the count: below `max_rects` the bound cannot be hit.)
+pub fn approximate_polygon_bounded(
+    poly: &PlanarPolygon,
+    zeta: f64,
+    gamma: f64,
+    max_rects: usize,
+) -> Result<PlanarApproximation> {
     check_zeta_gamma(zeta, gamma)?;
     let proj = &poly.projection;
     let scale = proj.area_scale();
@@ -217,6 +234,13 @@ pub fn approximate_polygon(
         let c = [lo[0] + (hi[0] - lo[0]) * 0.5, lo[1] + (hi[1] - lo[1]) * 0.5];
         let cannot_halve = (0..2).any(|k| c[k] <= lo[k] || c[k] >= hi[k]);
         if area / rect_area >= zeta || cannot_halve {
+            if out.rects.len() >= max_rects {
+                return Err(Error::TooManyRects {
+                    index: poly.index,
+                    max: max_rects,
+                    bound: poly.area / gamma,
+                });
+            }
             let r = rect_on_plane(proj, lo, hi, poly.index, 0);
             out.rect_area += r.area;
             out.rects.push(r);

@@ -169,3 +169,77 @@ pub fn segment_planes(points: &[Point3], params: &SegmentParams) -> Result<Vec<S
     }
     Ok(segments)
 }
+
+/// Below this [`hull_coverage`] a segment is reported as no planar patch (`rmap
+/// approximate-poly` warns).
+pub const HULL_COVERAGE_WARN: f64 = 0.5;
+
+/// The fraction of a segment's convex hull its points cover. The points are projected onto
+/// the plane and binned in square cells of twice their median nearest-neighbour distance
+/// (about four points a cell where they are evenly spread); the occupied cells' area over
+/// the hull's, at most 1. A filled patch scores near 1 (a wall with a door cut out about
+/// 0.8); the inliers of a plane cutting a hillside — bands along the contour lines, the
+/// hull spanning the hill between them — score a few per cent, and so polygon mode's
+/// rectangles, made from the hull, cover surface that is not there. (The points' distance to
+/// the plane cannot show this: RANSAC keeps only inliers within `--distance`.)
+pub fn hull_coverage(segment: &Segment) -> f64 {
+    let n = segment.points.len();
+    if n < 2 || segment.area.is_nan() || segment.area <= 0.0 {
+        return 1.0;
+    }
+    let proj = Projection::new(segment.plane);
+    let scale = proj.area_scale();
+    let pts: Vec<[f64; 2]> = segment.points.iter().map(|p| proj.project(p)).collect();
+    let tree = rstar::RTree::bulk_load(pts.clone());
+    let mut nn: Vec<f64> = pts
+        .iter()
+        .map(|p| {
+            // The nearest other point (duplicates count as distance 0).
+            tree.nearest_neighbor_iter_with_distance_2(*p).nth(1).map_or(0.0, |(_, d2)| d2.sqrt())
+        })
+        .collect();
+    nn.sort_unstable_by(f64::total_cmp);
+    let cell = 2.0 * nn[n / 2];
+    if !(cell.is_finite() && cell > 0.0) {
+        return 1.0;
+    }
+    let mut cells: Vec<(i64, i64)> =
+        pts.iter().map(|q| ((q[0] / cell).floor() as i64, (q[1] / cell).floor() as i64)).collect();
+    cells.sort_unstable();
+    cells.dedup();
+    (cells.len() as f64 * cell * cell * scale / segment.area).min(1.0)
+}
+
+#[cfg(test)]
+mod coverage_tests {
+    use super::*;
+
+    fn segment_of(points: Vec<Point3>) -> Segment {
+        let plane = Plane::from_point_normal(&points[0], &Vector3::z()).unwrap();
+        let proj = Projection::new(plane);
+        let projected: Vec<_> = points.iter().map(|p| proj.project(p)).collect();
+        let hull2 = geom2::convex_hull(&projected);
+        let area = geom2::signed_area(&hull2).abs() * proj.area_scale();
+        Segment { plane, hull: hull2.iter().map(|&q| proj.lift(q)).collect(), points, area }
+    }
+
+    #[test]
+    fn a_filled_square_covers_its_hull_and_two_thin_bands_do_not() {
+        // 100 × 100 points on a 10 m square.
+        let square: Vec<Point3> = (0..10_000)
+            .map(|i| Point3::new((i % 100) as f64 * 0.1, (i / 100) as f64 * 0.1, 2.0))
+            .collect();
+        let c = hull_coverage(&segment_of(square.clone()));
+        assert!(c > 0.95, "{c}");
+        // Two bands 10 m apart (a plane cutting a ridge twice): the hull spans the gap,
+        // about 6 m² of cells over a 98 m² hull.
+        let bands: Vec<Point3> =
+            square.iter().filter(|p| p.y < 0.25 || p.y > 9.75).copied().collect();
+        let c = hull_coverage(&segment_of(bands));
+        assert!(c < 0.1, "{c}");
+        // RANSAC on the square finds it whole, and it covers its hull.
+        let seg = &segment_planes(&square, &SegmentParams::default()).unwrap()[0];
+        assert_eq!(seg.points.len(), square.len());
+        assert!(hull_coverage(seg) > 0.95);
+    }
+}

@@ -44,5 +44,7 @@ mod write;
 pub use atomic::AtomicFile;
 pub use error::{Error, Location, Result};
 pub use format::Format;
-pub use reader::{Chunk, Details, ReadOptions, Reader, Scan, ScanInfo, ScanIter, read_all};
+pub use reader::{
+    Chunk, Details, ReadOptions, Reader, Scan, ScanInfo, ScanIter, locate_point, read_all,
+};
 pub use write::{Column, ColumnType, PointWriter, TableWriter, Value, WriteFormat, write_points};

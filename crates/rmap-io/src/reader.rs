@@ -19,11 +19,14 @@ pub struct ReadOptions {
     pub chunk_size: usize,
     /// For scan folders: read only the scans whose number lies in this range.
     pub scans: Option<Range<usize>>,
+    /// Keep each point's line or byte offset in [`Chunk::locations`]. Off by default: the
+    /// callers that report a point by its place re-read the input with it on the error path.
+    pub locate: bool,
 }
 
 impl Default for ReadOptions {
     fn default() -> Self {
-        ReadOptions { format: None, strict: false, chunk_size: 1 << 16, scans: None }
+        ReadOptions { format: None, strict: false, chunk_size: 1 << 16, scans: None, locate: false }
     }
 }
 
@@ -68,6 +71,9 @@ pub struct Chunk {
     pub points: Vec<Point3>,
     /// Points dropped from this batch as non-finite.
     pub skipped: u64,
+    /// With [`ReadOptions::locate`]: where each of `points` is in the input, in order
+    /// ([`Location::None`] where the backend cannot tell, e.g. a compressed body).
+    pub locations: Option<Vec<Location>>,
 }
 
 impl Chunk {
@@ -81,6 +87,9 @@ impl Chunk {
     ) -> Result<()> {
         if p.x.is_finite() && p.y.is_finite() && p.z.is_finite() {
             self.points.push(p);
+            if let Some(l) = &mut self.locations {
+                l.push(at());
+            }
         } else if ctx.strict {
             return Err(
                 ctx.invalid(at(), "non-finite coordinate (NaN or Inf) rejected by --strict")
@@ -192,6 +201,7 @@ pub struct Reader {
     skipped: u64,
     points: u64,
     warnings: Warnings,
+    locate: bool,
 }
 
 impl Reader {
@@ -239,6 +249,7 @@ impl Reader {
             skipped: 0,
             points: 0,
             warnings,
+            locate: opts.locate,
         })
     }
 
@@ -284,6 +295,11 @@ impl Reader {
     pub fn read_chunk(&mut self, chunk: &mut Chunk) -> Result<bool> {
         chunk.points.clear();
         chunk.skipped = 0;
+        match (&mut chunk.locations, self.locate) {
+            (Some(l), true) => l.clear(),
+            (l, true) => *l = Some(Vec::new()),
+            (l, false) => *l = None,
+        }
         loop {
             let before = chunk.skipped;
             if !self.backend.read_chunk(chunk, self.chunk_size)? {
@@ -382,7 +398,62 @@ impl ScanIter {
     }
 }
 
+/// Where point `index` (0-based, among the finite points) of scan `scan` (an index into
+/// [`Reader::scans`]) lies in the input: the input is read again with
+/// [`ReadOptions::locate`], so this costs a second read and belongs on error paths.
+/// `None` for stdin (it cannot be read twice), past the end, or where the backend cannot tell.
+pub fn locate_point(
+    path: impl AsRef<Path>,
+    opts: &ReadOptions,
+    scan: usize,
+    index: usize,
+) -> Result<Option<Location>> {
+    let path = path.as_ref();
+    if path == Path::new("-") {
+        return Ok(None);
+    }
+    let opts = ReadOptions { locate: true, ..opts.clone() };
+    let mut reader = Reader::from_path(path, &opts)?;
+    let mut chunk = Chunk::default();
+    let mut seen = 0usize;
+    while reader.read_chunk(&mut chunk)? {
+        if chunk.scan != scan {
+            continue;
+        }
+        let n = chunk.points.len();
+        if index < seen + n {
+            let at = chunk.locations.as_ref().and_then(|l| l.get(index - seen).copied());
+            return Ok(at.filter(|l| *l != Location::None));
+        }
+        seen += n;
+    }
+    Ok(None)
+}
+
 /// Read a whole input into memory as scans (a convenience for small inputs and tests).
 pub fn read_all(path: impl AsRef<Path>, opts: &ReadOptions) -> Result<Vec<Scan>> {
     Reader::from_path(path, opts)?.scans_iter().collect()
+}
+
+#[cfg(test)]
+mod locate_tests {
+    use super::*;
+
+    #[test]
+    fn points_are_located_by_line_after_skipped_ones() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.xyz");
+        std::fs::write(&p, "# header\n1 2 3\nnan 0 0\n\n4 5 6\n7 8 9\n").unwrap();
+        let opts = ReadOptions { chunk_size: 1, ..ReadOptions::default() };
+        let at = |i| locate_point(&p, &opts, 0, i).unwrap();
+        assert_eq!(at(0), Some(Location::Line(2)));
+        assert_eq!(at(1), Some(Location::Line(5)));
+        assert_eq!(at(2), Some(Location::Line(6)));
+        assert_eq!(at(3), None);
+        // Off by default: no locations kept.
+        let mut r = Reader::from_path(&p, &ReadOptions::default()).unwrap();
+        let mut c = Chunk::default();
+        assert!(r.read_chunk(&mut c).unwrap());
+        assert!(c.locations.is_none());
+    }
 }

@@ -19,11 +19,18 @@ pub enum Error {
     /// A grid could not be built (bad cell size).
     #[error(transparent)]
     Grid(#[from] GridError),
-    /// A scan point (or the sensor origin) lies outside the grid extent or is not finite.
+    /// A scan point lies outside the grid extent or is not finite.
     #[error("scan point {index}: {source}")]
     PointOutOfExtent {
-        /// Index of the point within its scan (`usize::MAX` for the sensor origin).
+        /// Index of the point within its scan.
         index: usize,
+        /// The grid's error.
+        #[source]
+        source: GridError,
+    },
+    /// A scan's sensor origin lies outside the grid extent or is not finite.
+    #[error("sensor origin: {source}")]
+    OriginOutOfExtent {
         /// The grid's error.
         #[source]
         source: GridError,

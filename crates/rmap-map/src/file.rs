@@ -4,7 +4,7 @@
 //! ```text
 //! offset  size  field
 //!      0     8  magic "RMAPOCC\0"
-//!      8     4  version (u32) = 1
+//!      8     4  version (u32) = 2
 //!     12     1  structure code (1 octree, 2 hash, 3 kdtree, 4 rtree)
 //!     13     1  R-tree anchor (0 grid, 1 point)
 //!     14     2  reserved (0)
@@ -12,15 +12,21 @@
 //!     40    40  p_hit, p_miss, clamp_min, clamp_max, occupied_threshold (f64)
 //!     80     8  scans integrated (u64)
 //!     88     8  points integrated (u64)
-//!     96     8  cell count n (u64)
-//!    104  16·n  cells sorted by key (z, y, x): x, y, z (i32), log-odds (f32)
-//! 104+16n    4  CRC-32 (IEEE) of all preceding bytes
+//!     96    24  world offset x, y, z (f64): a cell's world position is its grid position
+//!               plus this (`rmap insert --offset`)
+//!    120     8  cell count n (u64)
+//!    128  16·n  cells sorted by key (z, y, x): x, y, z (i32), log-odds (f32)
+//! 128+16n    4  CRC-32 (IEEE) of all preceding bytes
 //! ```
+//!
+//! Version 1 files (no offset: the cell count at 96, the cells at 104) still load, with
+//! offset 0. The byte layout ([`OccupancyMap::to_bytes`], [`OccupancyMap::from_bytes`]) is
+//! kept apart from the file I/O ([`OccupancyMap::save`], [`OccupancyMap::load`]).
 
 use std::io::Write;
 use std::path::Path;
 
-use rmap_geom::{CellKey, Grid};
+use rmap_geom::{CellKey, Grid, Vector3};
 
 use crate::map::OccupancyMap;
 use crate::model::SensorModel;
@@ -28,8 +34,10 @@ use crate::structure::{MapParams, RTreeAnchor, Structure};
 use crate::{Error, Result};
 
 const MAGIC: &[u8; 8] = b"RMAPOCC\0";
-const VERSION: u32 = 1;
-const HEADER: usize = 104;
+const VERSION: u32 = 2;
+/// Header bytes of version 2 (the one written) and of version 1 (read only).
+const HEADER: usize = 128;
+const HEADER_V1: usize = 104;
 const CELL: usize = 16;
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
@@ -59,6 +67,9 @@ impl OccupancyMap {
         }
         b.extend_from_slice(&self.scans().to_le_bytes());
         b.extend_from_slice(&self.points().to_le_bytes());
+        for o in self.offset().iter() {
+            b.extend_from_slice(&o.to_le_bytes());
+        }
         b.extend_from_slice(&(cells.len() as u64).to_le_bytes());
         for (k, v) in &cells {
             for c in k.to_array() {
@@ -102,11 +113,8 @@ impl OccupancyMap {
         if b.len() < MAGIC.len() || &b[..MAGIC.len()] != MAGIC {
             return Err(bad(0, "not an rmap map file (bad magic)".into()));
         }
-        if b.len() < HEADER + 4 {
-            return Err(bad(
-                b.len(),
-                format!("truncated: {} bytes, the header needs {}", b.len(), HEADER + 4),
-            ));
+        if b.len() < MAGIC.len() + 4 {
+            return Err(bad(b.len(), format!("truncated: {} bytes, no version", b.len())));
         }
         let u32_at = |o: usize| u32::from_le_bytes([b[o], b[o + 1], b[o + 2], b[o + 3]]);
         let u64_at = |o: usize| {
@@ -116,17 +124,27 @@ impl OccupancyMap {
         };
         let f64_at = |o: usize| f64::from_bits(u64_at(o));
         let version = u32_at(8);
-        if version != VERSION {
+        let (header, count_at) = match version {
+            1 => (HEADER_V1, 96),
+            VERSION => (HEADER, 120),
+            _ => {
+                return Err(bad(
+                    8,
+                    format!("unsupported version {version} (this build reads 1 and {VERSION})"),
+                ));
+            }
+        };
+        if b.len() < header + 4 {
             return Err(bad(
-                8,
-                format!("unsupported version {version} (this build reads {VERSION})"),
+                b.len(),
+                format!("truncated: {} bytes, the header needs {}", b.len(), header + 4),
             ));
         }
-        let n = u64_at(96);
-        let want = (n as u128) * CELL as u128 + HEADER as u128 + 4;
+        let n = u64_at(count_at);
+        let want = (n as u128) * CELL as u128 + header as u128 + 4;
         if want != b.len() as u128 {
             return Err(bad(
-                96,
+                count_at,
                 format!(
                     "{n} cells need {want} bytes but the file has {} (truncated or corrupt)",
                     b.len()
@@ -162,11 +180,20 @@ impl OccupancyMap {
         };
         model.validate().map_err(|e| bad(40, e.to_string()))?;
         let (scans, points) = (u64_at(80), u64_at(88));
+        let offset = if version == 1 {
+            Vector3::zeros()
+        } else {
+            let o = Vector3::new(f64_at(96), f64_at(104), f64_at(112));
+            if !o.iter().all(|c| c.is_finite()) {
+                return Err(bad(96, format!("offset {:?} is not finite", [o.x, o.y, o.z])));
+            }
+            o
+        };
         let params = MapParams { structure, grid, model, rtree_anchor };
         let mut cells = Vec::with_capacity(n as usize);
         let mut prev: Option<CellKey> = None;
-        for (i, c) in b[HEADER..body].chunks_exact(CELL).enumerate() {
-            let off = HEADER + i * CELL;
+        for (i, c) in b[header..body].chunks_exact(CELL).enumerate() {
+            let off = header + i * CELL;
             let k = CellKey::new(
                 i32::from_le_bytes([c[0], c[1], c[2], c[3]]),
                 i32::from_le_bytes([c[4], c[5], c[6], c[7]]),
@@ -190,7 +217,7 @@ impl OccupancyMap {
         }
         let mut store = structure.create(&params)?;
         store.set_cells(&cells);
-        Ok(OccupancyMap::from_parts(params, store, scans, points))
+        Ok(OccupancyMap::from_parts(params, store, scans, points, offset))
     }
 }
 
@@ -253,11 +280,96 @@ mod tests {
         flipped[HEADER + 20] ^= 0x10;
         let e = OccupancyMap::from_bytes(&flipped, p).unwrap_err().to_string();
         assert!(e.contains("checksum mismatch") && e.contains("m.rmap"), "{e}");
-        let mut v2 = b.clone();
-        v2[8] = 2;
-        let e = OccupancyMap::from_bytes(&v2, p).unwrap_err().to_string();
-        assert!(e.contains("byte 8") && e.contains("version 2"), "{e}");
+        let mut v3 = b.clone();
+        v3[8] = 3;
+        let e = OccupancyMap::from_bytes(&v3, p).unwrap_err().to_string();
+        assert!(e.contains("byte 8") && e.contains("version 3"), "{e}");
         let e = OccupancyMap::from_bytes(b"PLY\n not a map", p).unwrap_err().to_string();
         assert!(e.contains("bad magic"), "{e}");
+    }
+
+    /// A version-1 file: the version-2 bytes without the offset, checksummed again.
+    fn as_v1(v2: &[u8]) -> Vec<u8> {
+        let mut b = v2[..96].to_vec();
+        b[8..12].copy_from_slice(&1u32.to_le_bytes());
+        b.extend_from_slice(&v2[120..v2.len() - 4]);
+        let crc = crc32fast::hash(&b);
+        b.extend_from_slice(&crc.to_le_bytes());
+        b
+    }
+
+    #[test]
+    fn version_1_files_load_with_offset_zero() {
+        let m = sample(Structure::Octree);
+        let v1 = as_v1(&m.to_bytes());
+        assert_eq!(v1.len(), HEADER_V1 + CELL * m.cells_sorted().len() + 4);
+        let back = OccupancyMap::from_bytes(&v1, Path::new("old.rmap")).unwrap();
+        assert_eq!(back.offset(), Vector3::zeros());
+        assert_eq!(back.cells_sorted(), m.cells_sorted());
+        assert_eq!((back.scans(), back.points()), (2, 400));
+        // Saved again it is a version-2 file with the same cells.
+        assert_eq!(back.to_bytes(), m.to_bytes());
+        let e = OccupancyMap::from_bytes(&v1[..HEADER_V1], Path::new("old.rmap")).unwrap_err();
+        assert!(e.to_string().contains("truncated"), "{e}");
+    }
+
+    #[test]
+    fn the_offset_is_stored_and_applied() {
+        let offset = Vector3::new(512_300.0, 5_403_100.0, 200.0);
+        let grid = Grid::cubic(0.1).unwrap();
+        let mut m = OccupancyMap::new(MapParams::new(Structure::Hash, grid)).unwrap();
+        m.set_offset(offset).unwrap();
+        let far: Vec<Point3> = (0..50)
+            .map(|i| Point3::new(512_345.05 + i as f64 * 0.1, 5_403_178.25, 231.5))
+            .collect();
+        let origin = Point3::new(512_340.0, 5_403_170.0, 232.0);
+        // Without the offset these coordinates are outside the 21-bit key range.
+        assert!(grid.key(&far[0]).is_err());
+        m.insert_scan(&origin, &far, &InsertOptions::default()).unwrap();
+        let back = OccupancyMap::from_bytes(&m.to_bytes(), Path::new("o.rmap")).unwrap();
+        assert_eq!(back.offset(), offset);
+        assert_eq!(back.cells_sorted(), m.cells_sorted());
+        let (state, _) = back.state_at(&far[7]).unwrap();
+        assert_eq!(state, crate::CellState::Occupied);
+        // Centres come back in world coordinates, short: the cell of 512345.75 spans
+        // [512345.7, 512345.8) in the world.
+        let c = back.world_center(back.key(&Point3::new(512_345.75, 5_403_178.25, 231.5)).unwrap());
+        assert_eq!(c.x.to_string(), "512345.75");
+        assert_eq!(c.y.to_string(), "5403178.25");
+        assert_eq!(c.z.to_string(), "231.55");
+        // A map that holds cells keeps its offset.
+        assert!(m.set_offset(Vector3::zeros()).is_err());
+        assert!(m.set_offset(offset).is_ok());
+        let mut bad = m.to_bytes();
+        bad[96..104].copy_from_slice(&f64::NAN.to_le_bytes());
+        let n = bad.len() - 4;
+        let crc = crc32fast::hash(&bad[..n]);
+        bad[n..].copy_from_slice(&crc.to_le_bytes());
+        let e = OccupancyMap::from_bytes(&bad, Path::new("o.rmap")).unwrap_err().to_string();
+        assert!(e.contains("byte 96") && e.contains("offset"), "{e}");
+    }
+
+    #[test]
+    fn centres_print_as_short_decimals_that_key_back() {
+        for (res, key, want) in [
+            (0.1, -511, "-51.05"),
+            (0.1, 3, "0.35"),
+            (0.05, -1021, "-51.025"),
+            (0.3, 7, "2.25"),
+            (2.0, -3, "-5"),
+        ] {
+            let grid = Grid::cubic(res).unwrap();
+            let m = OccupancyMap::new(MapParams::new(Structure::Hash, grid)).unwrap();
+            let k = CellKey::new(key, key, key);
+            let c = m.world_center(k);
+            assert_eq!(c.x.to_string(), want, "res {res} key {key} (exact {})", grid.center(k).x);
+            assert_eq!(m.key(&c).unwrap(), k);
+        }
+        // A resolution whose centres have no short decimal keeps the f64 centre's digits.
+        let grid = Grid::cubic(1.0 / 3.0).unwrap();
+        let m = OccupancyMap::new(MapParams::new(Structure::Hash, grid)).unwrap();
+        let k = CellKey::new(5, 0, -2);
+        assert_eq!(m.key(&m.world_center(k)).unwrap(), k);
+        assert!((m.world_center(k).x - grid.center(k).x).abs() < 1e-14);
     }
 }

@@ -1,7 +1,7 @@
 //! [`OccupancyMap`]: a store with its parameters, scan integration and queries.
 
 use rayon::prelude::*;
-use rmap_geom::{Aabb3, CellKey, Point3, RayArith, Vector3, try_for_each_ray_cell};
+use rmap_geom::{Aabb3, CellKey, GridError, Point3, RayArith, Vector3, try_for_each_ray_cell};
 
 use crate::model::CellState;
 use crate::scan::{InsertOptions, compute_scan_update};
@@ -54,6 +54,8 @@ pub struct OccupancyMap {
     store: Box<dyn OccupancyStore>,
     scans: u64,
     points: u64,
+    /// World coordinates minus this are the grid's (map-frame) coordinates.
+    offset: Vector3,
 }
 
 impl OccupancyMap {
@@ -61,7 +63,7 @@ impl OccupancyMap {
     pub fn new(params: MapParams) -> Result<Self> {
         params.model.validate()?;
         let store = params.structure.create(&params)?;
-        Ok(OccupancyMap { params, store, scans: 0, points: 0 })
+        Ok(OccupancyMap { params, store, scans: 0, points: 0, offset: Vector3::zeros() })
     }
 
     /// A map from its parts (the file loader).
@@ -70,8 +72,79 @@ impl OccupancyMap {
         store: Box<dyn OccupancyStore>,
         scans: u64,
         points: u64,
+        offset: Vector3,
     ) -> Self {
-        OccupancyMap { params, store, scans, points }
+        OccupancyMap { params, store, scans, points, offset }
+    }
+
+    /// The world offset: a world point `w` is stored in the grid at `w − offset`
+    /// (georeferenced clouds, whose coordinates exceed the 21-bit key range). Zero by default.
+    pub fn offset(&self) -> Vector3 {
+        self.offset
+    }
+
+    /// Set the world offset. Only an empty map can take one: its cells would move otherwise.
+    pub fn set_offset(&mut self, offset: Vector3) -> Result<()> {
+        if !offset.iter().all(|c| c.is_finite()) {
+            return Err(Error::InvalidParameter {
+                name: "offset",
+                reason: "must be three finite numbers".into(),
+            });
+        }
+        if offset != self.offset && (self.scans > 0 || !self.store.is_empty()) {
+            return Err(Error::InvalidParameter {
+                name: "offset",
+                reason: "a map that holds cells keeps its offset".into(),
+            });
+        }
+        self.offset = offset;
+        Ok(())
+    }
+
+    /// A world point in the grid's frame (`w − offset`, in f64: exact for the whole-metre
+    /// offsets `--offset auto` picks, as long as `w` has no more than 52 bits above its ulp).
+    #[inline]
+    pub fn to_local(&self, w: &Point3) -> Point3 {
+        w - self.offset
+    }
+
+    /// A grid-frame point in the world frame.
+    #[inline]
+    pub fn to_world(&self, p: &Point3) -> Point3 {
+        p + self.offset
+    }
+
+    /// The centre of a cell in world coordinates, as the shortest decimal that stays
+    /// within a few ulps of the exact centre and keys back to the same cell (`-51.05`,
+    /// not `-51.050000000000004`): what dumps and query answers print.
+    pub fn world_center(&self, k: CellKey) -> Point3 {
+        let g = &self.params.grid;
+        let c = g.center(k);
+        let mut out = Point3::origin();
+        for a in 0..3 {
+            let o = self.offset[a];
+            out[a] = short_decimal(c[a], o, |v| g.coord_to_index(a, v - o) == Some(k.axis(a)));
+        }
+        out
+    }
+
+    /// The centre of a block of `2^level` cells per axis whose lowest cell is `min`, in
+    /// world coordinates, as [`OccupancyMap::world_center`] prints cell centres.
+    pub fn world_block_center(&self, min: CellKey, level: u32) -> Point3 {
+        let g = &self.params.grid;
+        let size = g.cell_size();
+        let n = (1u64 << level) as f64;
+        let mut out = Point3::origin();
+        for a in 0..3 {
+            let o = self.offset[a];
+            let local = (min.axis(a) as f64 + n / 2.0) * size[a];
+            let lo = min.axis(a) as i64;
+            let hi = lo + (1i64 << level);
+            out[a] = short_decimal(local, o, |v| {
+                g.coord_to_index(a, v - o).is_some_and(|i| (lo..hi).contains(&(i as i64)))
+            });
+        }
+        out
     }
 
     /// The parameters.
@@ -99,8 +172,24 @@ impl OccupancyMap {
         self.points
     }
 
-    /// Integrate one scan: `points` in the map frame, rays from `origin`.
+    /// Integrate one scan: `points` in the world frame, rays from `origin` (world frame);
+    /// the offset is subtracted first (in a copy when it is not zero).
     pub fn insert_scan(
+        &mut self,
+        origin: &Point3,
+        points: &[Point3],
+        opts: &InsertOptions,
+    ) -> Result<ScanStats> {
+        if self.offset == Vector3::zeros() {
+            return self.insert_scan_local(origin, points, opts);
+        }
+        let local: Vec<Point3> = points.iter().map(|p| self.to_local(p)).collect();
+        self.insert_scan_local(&self.to_local(origin), &local, opts)
+    }
+
+    /// Integrate one scan whose points and origin are already in the grid's frame
+    /// (world minus [`OccupancyMap::offset`]; see [`OccupancyMap::to_local`]).
+    pub fn insert_scan_local(
         &mut self,
         origin: &Point3,
         points: &[Point3],
@@ -127,12 +216,30 @@ impl OccupancyMap {
         })
     }
 
-    /// The key of the cell holding `p`.
+    /// The key of the cell holding the world point `p`.
     pub fn key(&self, p: &Point3) -> Result<CellKey> {
-        self.params.grid.key(p).map_err(Error::from)
+        self.params.grid.key(&self.to_local(p)).map_err(|_| Error::from(self.out_of_extent(p)))
     }
 
-    /// The log-odds of the cell holding `p` (`None` = unknown).
+    /// The error for a world point outside the map's extent: the point and the extent in
+    /// world coordinates (the grid's extent moved by the offset).
+    pub fn out_of_extent(&self, p: &Point3) -> GridError {
+        let e = self.params.grid.extent();
+        let o = self.offset;
+        GridError::OutOfExtent {
+            x: p.x,
+            y: p.y,
+            z: p.z,
+            min_x: e.min.x + o.x,
+            max_x: e.max.x + o.x,
+            min_y: e.min.y + o.y,
+            max_y: e.max.y + o.y,
+            min_z: e.min.z + o.z,
+            max_z: e.max.z + o.z,
+        }
+    }
+
+    /// The log-odds of the cell holding the world point `p` (`None` = unknown).
     pub fn log_odds_at(&self, p: &Point3) -> Result<Option<f32>> {
         Ok(self.store.get(self.key(p)?))
     }
@@ -181,11 +288,10 @@ impl OccupancyMap {
         CellCounts { occupied, free }
     }
 
-    /// The known cells whose box intersects `b`, sorted by key `(z, y, x)`.
+    /// The known cells whose box intersects the world box `b`, sorted by key `(z, y, x)`.
     pub fn cells_in_box(&self, b: &Aabb3) -> Result<Vec<(CellKey, f32)>> {
-        let g = &self.params.grid;
-        let lo = g.key(&b.min)?;
-        let hi = g.key(&b.max)?;
+        let lo = self.key(&b.min)?;
+        let hi = self.key(&b.max)?;
         let mut v = Vec::new();
         self.store.for_each_in_box(lo, hi, &mut |k, l| v.push((k, l)));
         v.sort_unstable_by_key(|c| c.0);
@@ -204,6 +310,7 @@ impl OccupancyMap {
     /// Cast a ray from `origin` along `direction` (OctoMap's `castRay`): the first occupied
     /// cell, starting with the origin's own. Unknown cells stop the ray unless
     /// `ignore_unknown`. Without `max_range` the ray runs to the edge of the grid extent.
+    /// `origin` is in the world frame.
     pub fn cast_ray(
         &self,
         origin: &Point3,
@@ -212,7 +319,8 @@ impl OccupancyMap {
         ignore_unknown: bool,
     ) -> Result<RayCast> {
         let g = &self.params.grid;
-        g.key(origin)?;
+        self.key(origin)?;
+        let origin = &self.to_local(origin);
         let n = direction.norm();
         if !(n.is_finite() && n > 0.0) {
             return Err(Error::InvalidParameter {
@@ -261,4 +369,22 @@ impl OccupancyMap {
     pub fn memory_bytes(&self) -> usize {
         self.store.memory_bytes()
     }
+}
+
+/// The shortest decimal (fewest digits after the point) within a few ulps of
+/// `local + offset` that `accept`s, as the f64 nearest it; `local + offset` itself when
+/// none does. "A few ulps" covers the rounding of `(k + 0.5)·size` and of the sum.
+fn short_decimal(local: f64, offset: f64, accept: impl Fn(f64) -> bool) -> f64 {
+    let exact = local + offset;
+    let tol = (local.abs().max(exact.abs()) * f64::EPSILON * 4.0).max(f64::MIN_POSITIVE);
+    for digits in 0..=17 {
+        let v: f64 = match format!("{exact:.digits$}").parse() {
+            Ok(v) => v,
+            Err(_) => break,
+        };
+        if (v - exact).abs() <= tol && accept(v) {
+            return v;
+        }
+    }
+    exact
 }

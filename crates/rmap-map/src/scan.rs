@@ -382,7 +382,10 @@ pub fn compute_scan_update(
         RayArith::OctoMapF32 => round_f32(origin),
         _ => *origin,
     };
-    grid.key(&o).map_err(|source| Error::PointOutOfExtent { index: usize::MAX, source })?;
+    // Without rays the origin only measures `max_range` (in f64): it need not have a key.
+    if opts.rays {
+        grid.key(&o).map_err(|source| Error::OriginOutOfExtent { source })?;
+    }
     let threads = rayon::current_num_threads().max(1);
     // A few chunks per thread for balance; big enough that merging stays cheap.
     let chunk = points.len().div_ceil(threads * 4).max(4096);

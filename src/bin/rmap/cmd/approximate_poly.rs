@@ -6,8 +6,9 @@ use std::time::Instant;
 
 use anyhow::Context;
 use rmap_approx::{
-    PlanarApproximation, PlanarPolygon, RectSet, SegmentParams, approximate_planar_points,
-    approximate_polygon, check_epsilon_omega, check_zeta_gamma, load_polygons, segment_planes,
+    DEFAULT_MAX_RECTS, HULL_COVERAGE_WARN, PlanarApproximation, PlanarPolygon, RectSet,
+    SegmentParams, approximate_planar_points, approximate_polygon_bounded, check_epsilon_omega,
+    check_zeta_gamma, hull_coverage, load_polygons, segment_planes,
 };
 use serde::Serialize;
 
@@ -39,6 +40,10 @@ pub struct Args {
     /// Polygon mode: minimum piece area γ in m² (> 0); smaller pieces are dropped.
     #[arg(long, default_value_t = 1e-5, allow_negative_numbers = true)]
     pub gamma: f64,
+    /// Polygon mode: stop with an error past this many rectangles in all (memory and
+    /// output stay bounded: about 200 bytes in memory and 150 of CSV per rectangle).
+    #[arg(long, value_name = "N", default_value_t = DEFAULT_MAX_RECTS)]
+    pub max_rects: usize,
     /// Density mode: threshold ε in [0, 1), β = initial density / (1 − ε). A segment filling
     /// a fraction f of its bounding rectangle needs ε < 1 − f to store its full rectangles.
     #[arg(long, default_value_t = 0.1, allow_negative_numbers = true)]
@@ -113,6 +118,22 @@ struct HullJson {
     points: usize,
 }
 
+/// The error of a polygon that hit the rectangle limit, naming the input and the flag.
+fn too_many(e: rmap_approx::Error, input: &str, args: &Args) -> anyhow::Error {
+    match e {
+        rmap_approx::Error::TooManyRects { index, bound, .. } => {
+            let what = if args.polygons.is_some() { "polygon" } else { "segment" };
+            anyhow::anyhow!(
+                "{input}: {what} {index}: more than --max-rects {} rectangles in all \
+                 (stopped before storing more; its area over γ allows up to {bound:.3e}): \
+                 raise --gamma or --max-rects, or lower --zeta",
+                args.max_rects
+            )
+        }
+        e => anyhow::Error::new(e).context(input.to_owned()),
+    }
+}
+
 /// Run `rmap approximate-poly`.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     match args.mode {
@@ -134,6 +155,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     if args.mode == Mode::Polygon && args.undefined.is_some() {
         usage!("--undefined is for --mode density");
+    }
+    if args.max_rects == 0 {
+        usage!("--max-rects 0: need at least one rectangle");
+    }
+    if args.polygons.is_none() && !(args.distance.is_finite() && args.distance > 0.0) {
+        usage!("--distance {}: the RANSAC inlier distance must be > 0 m", args.distance);
     }
     if !(args.planarity_tol.is_finite() && args.planarity_tol >= 0.0) {
         usage!("--planarity-tol {} must be finite and ≥ 0", args.planarity_tol);
@@ -162,7 +189,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         for (i, v) in polys.iter().enumerate() {
             let poly = PlanarPolygon::new(i, v, args.planarity_tol)
                 .with_context(|| path.display().to_string())?;
-            result.append(approximate_polygon(&poly, args.zeta, args.gamma)?);
+            let budget = args.max_rects - result.rects.len();
+            let a = approximate_polygon_bounded(&poly, args.zeta, args.gamma, budget);
+            result.append(a.map_err(|e| too_many(e, &path.display().to_string(), &args))?);
         }
         (path.display().to_string(), polys.len(), 0, Vec::new())
     } else {
@@ -187,12 +216,31 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 args.distance
             );
         }
+        let name = names.join(", ");
         for (i, s) in segments.iter().enumerate() {
+            // Polygon mode and --hulls stand a segment for its convex hull.
+            if args.mode == Mode::Polygon || args.hulls.is_some() {
+                let c = hull_coverage(s);
+                if c < HULL_COVERAGE_WARN {
+                    eprintln!(
+                        "rmap: warning: {name}: segment {i}: its {} points cover {:.0} % of its \
+                         convex hull ({:.1} m²; warned below {:.0} %): not one planar patch but \
+                         bands of a curved or tilted surface, so the hull and its rectangles \
+                         cover surface that is not there; --mode density follows the points",
+                        s.points.len(),
+                        c * 100.0,
+                        s.area,
+                        HULL_COVERAGE_WARN * 100.0
+                    );
+                }
+            }
             match args.mode {
                 Mode::Polygon => {
                     let poly = PlanarPolygon::new(i, &s.hull, args.planarity_tol.max(1e-9))
                         .with_context(|| format!("segment {i}"))?;
-                    result.append(approximate_polygon(&poly, args.zeta, args.gamma)?);
+                    let budget = args.max_rects - result.rects.len();
+                    let a = approximate_polygon_bounded(&poly, args.zeta, args.gamma, budget);
+                    result.append(a.map_err(|e| too_many(e, &name, &args))?);
                 }
                 Mode::Density => result.append(approximate_planar_points(
                     &s.points,

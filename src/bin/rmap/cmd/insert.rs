@@ -6,13 +6,11 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::Context;
-use rmap_geom::{Grid, Point3, RayArith};
+use rmap_geom::{Grid, Point3, RayArith, Vector3};
 use rmap_io::{AtomicFile, Column, ColumnType, Reader, TableWriter, Value, WriteFormat};
 use rmap_map::{InsertOptions, MapParams, OccupancyMap, RTreeAnchor, SensorModel, Structure};
 
-use super::common::{
-    InputArgs, parse_floats, parse_vec3, print_warnings, progress, warn_skipped,
-};
+use super::common::{InputArgs, parse_floats, parse_vec3, print_warnings, progress, warn_skipped};
 use crate::usage;
 
 /// Arguments of `rmap insert`.
@@ -59,9 +57,14 @@ pub struct Args {
     /// Walk rays in OctoMap's f32 arithmetic (its exact cells) instead of f64.
     #[arg(long)]
     pub octomap_arith: bool,
-    /// Worker threads for ray casting [default: all cores].
+    /// Worker threads for ray casting [default: all cores; at most 1024].
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
+    /// Subtract this world point before keying (`x,y,z`), or `auto`: the first point of the
+    /// first scan rounded to whole 100 m. For georeferenced clouds (UTM, state plane) beyond
+    /// the key range. Stored in the map; outputs and queries stay in world coordinates.
+    #[arg(long, value_name = "X,Y,Z|auto", value_parser = parse_offset, allow_hyphen_values = true)]
+    pub offset: Option<OffsetArg>,
     /// Write the map here (binary `.rmap`, atomically).
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
@@ -77,6 +80,36 @@ pub struct Args {
     /// Write a metrics row (CSV) here; appended when the file already has the same header.
     #[arg(long, value_name = "FILE")]
     pub metrics: Option<PathBuf>,
+}
+
+/// The most worker threads `--threads` takes: far above any core count rmap is run on,
+/// low enough that a typo (`--threads 100000`) is an error rather than a thread storm.
+pub const MAX_THREADS: usize = 1024;
+
+/// What `--offset` asks for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum OffsetArg {
+    /// The first point of the first scan, rounded to [`AUTO_OFFSET_STEP`].
+    Auto,
+    /// This world point.
+    Fixed([f64; 3]),
+}
+
+/// `--offset auto` rounds each coordinate of the first point to a multiple of this (metres):
+/// whole numbers keep `world − offset` exact in f64, and the first point lands within 50 m
+/// of the grid's origin on each axis.
+pub const AUTO_OFFSET_STEP: f64 = 100.0;
+
+fn parse_offset(s: &str) -> Result<OffsetArg, String> {
+    if s.trim() == "auto" {
+        return Ok(OffsetArg::Auto);
+    }
+    parse_vec3(s).map(OffsetArg::Fixed).map_err(|e| format!("{e} (or `auto`)"))
+}
+
+/// The `--offset auto` offset for a scan whose first point is `p`.
+fn auto_offset(p: &Point3) -> Vector3 {
+    p.coords.map(|c| (c / AUTO_OFFSET_STEP).round() * AUTO_OFFSET_STEP)
 }
 
 fn parse_structure(s: &str) -> Result<Structure, String> {
@@ -125,6 +158,11 @@ fn params_from_flags(args: &Args, base: Option<&MapParams>) -> anyhow::Result<Ma
     }
     if args.threads == Some(0) {
         usage!("--threads 0: need at least one thread");
+    }
+    if let Some(n) = args.threads
+        && n > MAX_THREADS
+    {
+        usage!("--threads {n}: at most {MAX_THREADS}");
     }
     match base {
         None => Ok(MapParams {
@@ -175,11 +213,31 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         if params.model != map.params().model {
             usage!("--append: sensor-model flags differ from the map's; the map keeps its own");
         }
+        if let Some(OffsetArg::Fixed(o)) = args.offset
+            && Vector3::from(o) != map.offset()
+        {
+            let m = map.offset();
+            usage!(
+                "--append: the map's offset is {},{},{}, not {},{},{} (omit --offset or use `auto` to keep it)",
+                m.x,
+                m.y,
+                m.z,
+                o[0],
+                o[1],
+                o[2]
+            );
+        }
         map
     } else {
         let params = params_from_flags(&args, None)?;
-        OccupancyMap::new(params)?
+        let mut map = OccupancyMap::new(params)?;
+        if let Some(OffsetArg::Fixed(o)) = args.offset {
+            map.set_offset(Vector3::from(o))?;
+        }
+        map
     };
+    // `auto` on a new map: set from the first point read.
+    let mut offset_pending = !args.append && args.offset == Some(OffsetArg::Auto);
     let opts = InsertOptions {
         max_range: args.max_range,
         rays: !args.no_rays,
@@ -197,13 +255,23 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         let mut skipped = 0;
         let mut scan_iter = reader.scans_iter();
         for scan in scan_iter.by_ref() {
-            let scan = scan?;
+            let mut scan = scan?;
             skipped += scan.skipped;
-            let o = origin.unwrap_or(scan.info.origin);
+            if offset_pending && let Some(p) = scan.points.first() {
+                map.set_offset(auto_offset(p))?;
+                offset_pending = false;
+            }
+            let o = map.to_local(&origin.unwrap_or(scan.info.origin));
+            // Shift in place (no copy of the scan), exact for whole-metre offsets.
+            let offset = map.offset();
+            if offset != Vector3::zeros() {
+                scan.points.iter_mut().for_each(|p| *p -= offset);
+            }
             let t = Instant::now();
-            pool.install(|| map.insert_scan(&o, &scan.points, &opts)).with_context(|| {
-                format!("{name}: scan {} ({})", scan.info.index, scan.info.name)
-            })?;
+            let inserted = pool.install(|| map.insert_scan_local(&o, &scan.points, &opts));
+            if let Err(e) = inserted {
+                return Err(out_of_extent_error(e, &map, path, &args, &scan, &o));
+            }
             insert_secs += t.elapsed().as_secs_f64();
             scans += 1;
             points += scan.points.len() as u64;
@@ -250,6 +318,57 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// A one-line error for a scan that failed to insert: a point or the origin outside the key
+/// range is named by its file and line or byte (the input is read a second time to find
+/// it), in world coordinates, with the flag that fixes it.
+fn out_of_extent_error(
+    e: rmap_map::Error,
+    map: &OccupancyMap,
+    path: &Path,
+    args: &Args,
+    scan: &rmap_io::Scan,
+    local_origin: &Point3,
+) -> anyhow::Error {
+    let name = path.display();
+    let scan_name = format!("scan {} ({})", scan.info.index, scan.info.name);
+    // The grid's message, in world coordinates, at the cell size it applies to.
+    let extent = |local: &Point3| {
+        let what = map.out_of_extent(&map.to_world(local)).to_string();
+        let what = what.strip_prefix("point ").unwrap_or(&what).to_owned();
+        format!("{what} at {:?} m cells", map.params().grid.cell_size())
+    };
+    let hint = if map.offset() == Vector3::zeros() {
+        "; georeferenced coordinates (UTM, state plane) need --offset auto"
+    } else {
+        "; the cloud is wider than the key range at this resolution (a coarser --res?)"
+    };
+    match e {
+        rmap_map::Error::PointOutOfExtent { index, .. } => {
+            let at =
+                rmap_io::locate_point(path, &args.input.read_options(), scan.info.index, index)
+                    .ok()
+                    .flatten();
+            // In a scan folder the line or byte is in the scan's own file.
+            let at = match at {
+                Some(l) if path.is_dir() => format!(": {scan_name}{l}"),
+                Some(l) => l.to_string(),
+                None => format!(": {scan_name}, point {index}"),
+            };
+            let p = scan.points.get(index).copied().unwrap_or_else(Point3::origin);
+            anyhow::anyhow!("{name}{at}: point {}{hint}", extent(&p))
+        }
+        rmap_map::Error::OriginOutOfExtent { .. } => {
+            let hint = if map.offset() == Vector3::zeros() {
+                hint
+            } else {
+                "; with an offset, give the sensor's world position with --origin, or --no-rays"
+            };
+            anyhow::anyhow!("{name}: {scan_name}: sensor origin {}{hint}", extent(local_origin))
+        }
+        e => anyhow::Error::new(e).context(format!("{name}: {scan_name}")),
+    }
+}
+
 /// The finest-level cells, sorted by key (z, y, x), as CSV or binary PLY.
 fn write_dump(map: &OccupancyMap, path: &Path, fmt: WriteFormat, free: bool) -> anyhow::Result<()> {
     let grid = map.params().grid;
@@ -270,7 +389,7 @@ fn write_dump(map: &OccupancyMap, path: &Path, fmt: WriteFormat, free: bool) -> 
     });
     let mut w = TableWriter::create(path, fmt, cols, Some(cells.len() as u64))?;
     for (k, l) in cells {
-        let c = grid.center(k);
+        let c = map.world_center(k);
         let state = map.state(Some(l));
         let last =
             if ply { Value::U8(u8::from(l >= threshold)) } else { Value::Text(state.as_str()) };

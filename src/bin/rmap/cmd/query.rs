@@ -143,7 +143,7 @@ fn state_fields(map: &OccupancyMap, l: Option<f32>) -> [String; 3] {
 }
 
 fn cell_row(map: &OccupancyMap, k: CellKey, l: Option<f32>) -> Vec<String> {
-    let c = map.params().grid.center(k);
+    let c = map.world_center(k);
     let mut r = vec![c.x.to_string(), c.y.to_string(), c.z.to_string()];
     r.extend(state_fields(map, l));
     r
@@ -184,18 +184,38 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let map = OccupancyMap::load(&args.map)?;
     let table = if !args.at.is_empty() || args.points.is_some() {
         let mut pts: Vec<Point3> = args.at.iter().map(|&p| Point3::from(p)).collect();
+        // (scan, index within it) of each point read from --points, for error messages.
+        let mut origin_of: Vec<(usize, usize)> = Vec::new();
         if let Some(path) = &args.points {
             let mut reader = Reader::from_path(path, &args.input.read_options())?;
             let mut chunk = rmap_io::Chunk::default();
+            let mut per_scan = std::collections::BTreeMap::<usize, usize>::new();
             while reader.read_chunk(&mut chunk)? {
+                let seen = per_scan.entry(chunk.scan).or_default();
+                origin_of.extend((0..chunk.points.len()).map(|i| (chunk.scan, *seen + i)));
+                *seen += chunk.points.len();
                 pts.append(&mut chunk.points);
             }
             super::common::warn_skipped(reader.name(), reader.skipped());
             super::common::print_warnings(reader.take_warnings());
         }
         let mut rows = Vec::with_capacity(pts.len());
-        for p in pts {
-            let l = map.log_odds_at(&p).context("query point")?;
+        for (i, p) in pts.into_iter().enumerate() {
+            let l = match map.log_odds_at(&p) {
+                Ok(l) => l,
+                Err(e) => {
+                    let Some(&(scan, index)) = i.checked_sub(args.at.len()).map(|j| &origin_of[j])
+                    else {
+                        anyhow::bail!("--at {},{},{}: {e}", p.x, p.y, p.z);
+                    };
+                    let path = args.points.as_deref().unwrap_or(std::path::Path::new("-"));
+                    let at = rmap_io::locate_point(path, &args.input.read_options(), scan, index)
+                        .ok()
+                        .flatten()
+                        .map_or_else(|| format!(": scan {scan}, point {index}"), |l| l.to_string());
+                    anyhow::bail!("{}{at}: query point: {e}", path.display());
+                }
+            };
             let mut r = vec![p.x.to_string(), p.y.to_string(), p.z.to_string()];
             r.extend(state_fields(&map, l));
             rows.push(r);
@@ -224,7 +244,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         let row = match hit {
             RayCast::Occupied(k, dist) | RayCast::Unknown(k, dist) => {
                 let l = map.store().get(k);
-                let c = map.params().grid.center(k);
+                let c = map.world_center(k);
                 let what =
                     if matches!(hit, RayCast::Occupied(..)) { "occupied" } else { "unknown" };
                 let mut r =
@@ -253,9 +273,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 // Centre (k + n/2)·size and edge n·size: the finest level's formulas.
                 let n = (1u64 << level) as f64;
                 let size = grid.cell_size();
-                let mut r: Vec<String> = (0..3)
-                    .map(|a| ((k.min.axis(a) as f64 + n / 2.0) * size[a]).to_string())
-                    .collect();
+                let c = map.world_block_center(k.min, level);
+                let mut r: Vec<String> = (0..3).map(|a| c[a].to_string()).collect();
                 r.extend((0..3).map(|a| (n * size[a]).to_string()));
                 r.extend([probability(l).to_string(), l.to_string()]);
                 r
