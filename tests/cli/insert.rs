@@ -409,3 +409,35 @@ fn the_isprs_utm_cloud_with_an_automatic_offset() {
     let q = ok(&rmap(&["query", map.to_str().unwrap(), "--at", &at]));
     assert!(q.lines().nth(1).unwrap().contains(",occupied,"), "{q}");
 }
+
+#[test]
+fn a_state_plane_las_file_with_an_automatic_offset() {
+    let p = need_data!("las/simple.las");
+    let dir = TestDir::new();
+    // LAS records carry no location here: the point is named by its scan and index.
+    let err =
+        fails(&rmap(&["insert", &p, "--no-rays"]), 1, &["simple.las: scan 0, point 0: point ("]);
+    assert!(err.contains("--offset auto"), "{err}");
+    let dump = dir.join("d.csv");
+    let out = ok(&rmap(&[
+        "insert",
+        &p,
+        "--no-rays",
+        "--offset",
+        "auto",
+        "--dump",
+        dump.to_str().unwrap(),
+    ]));
+    // One occupied cell per point at most, and every centre inside the file's bounds.
+    let points: u64 = out.lines().nth(1).unwrap().split(',').nth(3).unwrap().parse().unwrap();
+    let rows = dump_rows(&dump);
+    assert!(!rows.is_empty() && rows.len() as u64 <= points);
+    let stats = ok(&rmap(&["stats", "--format", "json", &p]));
+    let v: serde_json::Value = serde_json::from_str(stats.lines().next().unwrap()).unwrap();
+    for r in &rows {
+        for k in 0..3 {
+            let (lo, hi) = (v["bbox_min"][k].as_f64().unwrap(), v["bbox_max"][k].as_f64().unwrap());
+            assert!(r[k] >= lo - 0.05 && r[k] <= hi + 0.05, "{r:?}");
+        }
+    }
+}

@@ -330,7 +330,11 @@ fn out_of_extent_error(
     local_origin: &Point3,
 ) -> anyhow::Error {
     let name = path.display();
-    let scan_name = format!("scan {} ({})", scan.info.index, scan.info.name);
+    let scan_name = if scan.info.name == name.to_string() {
+        format!("scan {}", scan.info.index)
+    } else {
+        format!("scan {} ({})", scan.info.index, scan.info.name)
+    };
     // The grid's message, in world coordinates, at the cell size it applies to.
     let extent = |local: &Point3| {
         let what = map.out_of_extent(&map.to_world(local)).to_string();
