@@ -123,7 +123,9 @@ impl OccupancyMap {
         let mut out = Point3::origin();
         for a in 0..3 {
             let o = self.offset[a];
-            out[a] = short_decimal(c[a], o, |v| g.coord_to_index(a, v - o) == Some(k.axis(a)));
+            let start = first_digits(g.cell_size()[a]);
+            out[a] =
+                short_decimal(c[a], o, start, |v| g.coord_to_index(a, v - o) == Some(k.axis(a)));
         }
         out
     }
@@ -140,7 +142,7 @@ impl OccupancyMap {
             let local = (min.axis(a) as f64 + n / 2.0) * size[a];
             let lo = min.axis(a) as i64;
             let hi = lo + (1i64 << level);
-            out[a] = short_decimal(local, o, |v| {
+            out[a] = short_decimal(local, o, first_digits(size[a]), |v| {
                 g.coord_to_index(a, v - o).is_some_and(|i| (lo..hi).contains(&(i as i64)))
             });
         }
@@ -371,13 +373,20 @@ impl OccupancyMap {
     }
 }
 
-/// The shortest decimal (fewest digits after the point) within a few ulps of
-/// `local + offset` that `accept`s, as the f64 nearest it; `local + offset` itself when
-/// none does. "A few ulps" covers the rounding of `(k + 0.5)·size` and of the sum.
-fn short_decimal(local: f64, offset: f64, accept: impl Fn(f64) -> bool) -> f64 {
+/// Digits after the point to try first for centres of cells of edge `size`: one more than
+/// the edge needs (0.1 m cells have centres at 0.05 m). Fewer could only print the same
+/// value: a decimal with fewer digits that passes also passes padded with zeros.
+fn first_digits(size: f64) -> usize {
+    ((-size.log10()).ceil() + 1.0).clamp(0.0, 17.0) as usize
+}
+
+/// The shortest decimal (fewest digits after the point, trying from `start`) within a few
+/// ulps of `local + offset` that `accept`s, as the f64 nearest it; `local + offset` itself
+/// when none does. "A few ulps" covers the rounding of `(k + 0.5)·size` and of the sum.
+fn short_decimal(local: f64, offset: f64, start: usize, accept: impl Fn(f64) -> bool) -> f64 {
     let exact = local + offset;
     let tol = (local.abs().max(exact.abs()) * f64::EPSILON * 4.0).max(f64::MIN_POSITIVE);
-    for digits in 0..=17 {
+    for digits in start..=17 {
         let v: f64 = match format!("{exact:.digits$}").parse() {
             Ok(v) => v,
             Err(_) => break,
