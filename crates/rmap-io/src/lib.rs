@@ -47,6 +47,7 @@ pub use atomic::{AtomicFile, commit_all, output_key, remove_temp_files, resolve_
 pub use error::{Error, Location, Result};
 pub use format::Format;
 pub use reader::{
-    BinLayout, Chunk, Details, ReadOptions, Reader, Scan, ScanInfo, ScanIter, read_all,
+    BinLayout, Chunk, Details, ReadOptions, Reader, Scan, ScanInfo, ScanIter, locate_point,
+    read_all,
 };
 pub use write::{Column, ColumnType, PointWriter, TableWriter, Value, WriteFormat, write_points};
