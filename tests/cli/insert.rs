@@ -244,9 +244,13 @@ fn threads_are_capped() {
     let dir = TestDir::new();
     let scan = dir.create("s.xyz", "1 1 1\n");
     let s = scan.to_str().unwrap();
-    fails(&rmap(&["insert", s, "--threads", "100000"]), 2, &["--threads 100000", "at most 1024"]);
-    fails(&rmap(&["insert", s, "--threads", "1025"]), 2, &["at most 1024"]);
-    ok(&rmap(&["insert", s, "--threads", "3"]));
+    fails(
+        &rmap(&["insert", "--origin", "0,0,0", s, "--threads", "100000"]),
+        2,
+        &["--threads 100000", "at most 1024"],
+    );
+    fails(&rmap(&["insert", "--origin", "0,0,0", s, "--threads", "1025"]), 2, &["at most 1024"]);
+    ok(&rmap(&["insert", "--origin", "0,0,0", s, "--threads", "3"]));
 }
 
 #[test]

@@ -55,7 +55,7 @@ fn insert_replaces_no_output_when_a_later_one_cannot_be_written() {
     // A folder that does not exist (inside the test's own, so it surely does not).
     let missing = dir.join("missing/c.csv");
     for flag in ["--dump", "--metrics"] {
-        let o = rmap(&["insert", &pts, "--out", s(&map), flag, s(&missing)]);
+        let o = rmap(&["insert", "--origin", "0,0,0", &pts, "--out", s(&map), flag, s(&missing)]);
         let err = fails(&o, 1, &["missing/c.csv", "No such file"]);
         assert_eq!(err.lines().count(), 1, "{err}");
         assert_eq!(std::fs::read_to_string(&map).unwrap(), "old map", "{flag}: --out replaced");
@@ -63,7 +63,16 @@ fn insert_replaces_no_output_when_a_later_one_cannot_be_written() {
     }
     // A folder where a file should go is refused before the work, too.
     std::fs::create_dir(dir.join("d.csv")).unwrap();
-    let o = rmap(&["insert", &pts, "--out", s(&map), "--dump", s(&dir.join("d.csv"))]);
+    let o = rmap(&[
+        "insert",
+        "--origin",
+        "0,0,0",
+        &pts,
+        "--out",
+        s(&map),
+        "--dump",
+        s(&dir.join("d.csv")),
+    ]);
     fails(&o, 1, &["d.csv", "is a folder"]);
     assert_eq!(std::fs::read_to_string(&map).unwrap(), "old map");
 }
@@ -109,7 +118,7 @@ fn one_path_named_by_two_outputs_is_a_usage_error() {
     let pts = points(&dir);
     let o = rmap_cmd()
         .current_dir(dir.path())
-        .args(["insert", "pts.xyz", "--dump", "d.csv", "--metrics", "./d.csv"])
+        .args(["insert", "--origin", "0,0,0", "pts.xyz", "--dump", "d.csv", "--metrics", "./d.csv"])
         .output()
         .unwrap();
     fails(&o, 2, &["--dump", "--metrics"]);
@@ -118,7 +127,7 @@ fn one_path_named_by_two_outputs_is_a_usage_error() {
     let real = dir.create("real.csv", "old");
     let link = dir.join("link.csv");
     std::os::unix::fs::symlink(&real, &link).unwrap();
-    let o = rmap(&["insert", &pts, "--dump", s(&link), "--metrics", s(&real)]);
+    let o = rmap(&["insert", "--origin", "0,0,0", &pts, "--dump", s(&link), "--metrics", s(&real)]);
     fails(&o, 2, &["--dump", "--metrics"]);
     assert_eq!(std::fs::read_to_string(&real).unwrap(), "old");
     let o = rmap(&["approximate3d", &pts, "--out", "-", "--undefined", "-"]);
@@ -129,10 +138,10 @@ fn one_path_named_by_two_outputs_is_a_usage_error() {
 fn dev_null_stays_a_device_and_dev_full_is_one_error_line() {
     let dir = TestDir::new();
     let pts = points(&dir);
-    ok(&rmap(&["insert", &pts, "--out", "/dev/null"]));
+    ok(&rmap(&["insert", "--origin", "0,0,0", &pts, "--out", "/dev/null"]));
     let m = std::fs::metadata("/dev/null").unwrap();
     assert!(m.file_type().is_char_device(), "/dev/null was replaced");
-    let o = rmap(&["insert", &pts, "--out", "/dev/full"]);
+    let o = rmap(&["insert", "--origin", "0,0,0", &pts, "--out", "/dev/full"]);
     let err = fails(&o, 1, &["/dev/full", "No space left"]);
     assert_eq!(err.lines().count(), 1, "{err}");
     assert!(std::fs::metadata("/dev/full").unwrap().file_type().is_char_device());
@@ -144,7 +153,7 @@ fn dash_and_dev_stdout_write_to_stdout() {
     points(&dir);
     let o = rmap_cmd()
         .current_dir(dir.path())
-        .args(["insert", "pts.xyz", "--out", "-"])
+        .args(["insert", "--origin", "0,0,0", "pts.xyz", "--out", "-"])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
@@ -167,7 +176,7 @@ fn a_link_stays_a_link_and_its_target_gets_the_content() {
     let real = dir.create("real.rmap", "old");
     let link = dir.join("link.rmap");
     std::os::unix::fs::symlink("real.rmap", &link).unwrap();
-    ok(&rmap(&["insert", &pts, "--out", s(&link)]));
+    ok(&rmap(&["insert", "--origin", "0,0,0", &pts, "--out", s(&link)]));
     assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink());
     assert!(std::fs::read(&real).unwrap().starts_with(b"RMAPOCC\0"));
 }
@@ -199,12 +208,20 @@ fn new_files_honour_the_umask_and_replaced_ones_keep_their_mode() {
     points(&dir);
     for (mask, want) in [("022", 0o644), ("077", 0o600), ("027", 0o640)] {
         let name = format!("new{mask}.rmap");
-        ok(&rmap_with_umask(mask, dir.path(), &["insert", "pts.xyz", "--out", &name]));
+        ok(&rmap_with_umask(
+            mask,
+            dir.path(),
+            &["insert", "--origin", "0,0,0", "pts.xyz", "--out", &name],
+        ));
         assert_eq!(mode(&dir.join(&name)), want, "umask {mask}");
     }
     let old = dir.create("old.rmap", "old");
     std::fs::set_permissions(&old, std::fs::Permissions::from_mode(0o664)).unwrap();
-    ok(&rmap_with_umask("077", dir.path(), &["insert", "pts.xyz", "--out", "old.rmap"]));
+    ok(&rmap_with_umask(
+        "077",
+        dir.path(),
+        &["insert", "--origin", "0,0,0", "pts.xyz", "--out", "old.rmap"],
+    ));
     assert_eq!(mode(&old), 0o664);
     assert!(std::fs::read(&old).unwrap().starts_with(b"RMAPOCC\0"));
 }
@@ -215,7 +232,7 @@ fn sigterm_leaves_no_temp_file_and_the_old_target() {
     let map = dir.create("m.rmap", "old map");
     // stdin held open: the run waits for more points until it is killed.
     let mut child = Command::new(env!("CARGO_BIN_EXE_rmap"))
-        .args(["insert", "-", "--input-format", "xyz", "--out", s(&map)])
+        .args(["insert", "--origin", "0,0,0", "-", "--input-format", "xyz", "--out", s(&map)])
         .stdin(Stdio::piped())
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -245,7 +262,7 @@ fn the_next_run_removes_stale_temp_files_only() {
     // Linux pids stay below 2^22: this one cannot be running.
     let dead = dir.create(".m.rmap.rmap-tmp-4194999-abcdef", "left by a kill");
     let live = dir.create(&format!(".m.rmap.rmap-tmp-{}-abcdef", std::process::id()), "busy");
-    ok(&rmap(&["insert", &pts, "--out", s(&dir.join("m.rmap"))]));
+    ok(&rmap(&["insert", "--origin", "0,0,0", &pts, "--out", s(&dir.join("m.rmap"))]));
     assert!(!dead.exists(), "stale temp file kept");
     assert!(live.exists(), "a running process's temp file removed");
 }
@@ -269,7 +286,7 @@ fn a_closed_stdout_pipe_ends_quietly() {
     let dir = TestDir::new();
     let pts = points(&dir);
     let map = dir.join("m.rmap");
-    ok(&rmap(&["insert", &pts, "--out", s(&map)]));
+    ok(&rmap(&["insert", "--origin", "0,0,0", &pts, "--out", s(&map)]));
     for args in [
         vec!["stats", &pts, &pts, &pts],
         vec!["query", s(&map), "--depth", "21"],
