@@ -222,6 +222,11 @@ impl Backend for FilesBackend {
     fn points_in_world_frame(&self) -> bool {
         true
     }
+
+    // `--scans` picks files by the numbers in their names, when listing them.
+    fn applies_scan_range(&self) -> bool {
+        true
+    }
 }
 
 #[cfg(test)]
