@@ -7,6 +7,8 @@ Point-cloud input and output for rmap.
   never sits in memory whole. Points come out in metres, right-handed, z up, in the world
   frame (each scan's pose applied), and each scan keeps its sensor origin ([`ScanInfo`]).
 * [`read_all`] collects an input into whole [`Scan`]s.
+* [`read_octomap`] and [`OctomapTree`] read and write OctoMap's own `.bt` and `.ot` map
+  files byte for byte.
 * [`AtomicFile`] is an output that appears whole or not at all.
 * [`Error`] names the input and the line or byte offset of every problem.
 
@@ -33,6 +35,7 @@ mod format;
 mod graph;
 mod kitti;
 mod las;
+mod octomap_file;
 mod pcd;
 mod ply;
 mod reader;
@@ -44,5 +47,10 @@ mod write;
 pub use atomic::AtomicFile;
 pub use error::{Error, Location, Result};
 pub use format::Format;
+pub use octomap_file::{
+    BT_HEADER, OCTOMAP_DEPTH, OCTOMAP_KEY_OFFSET, OT_HEADER, OctomapCounts, OctomapFormat,
+    OctomapLeaf, OctomapNode, OctomapTree, OctomapTreeId, cpp_double, default_clamping,
+    read_octomap,
+};
 pub use reader::{Chunk, Details, ReadOptions, Reader, Scan, ScanInfo, ScanIter, read_all};
 pub use write::{Column, ColumnType, PointWriter, TableWriter, Value, WriteFormat, write_points};

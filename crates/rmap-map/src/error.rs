@@ -50,6 +50,12 @@ pub enum Error {
         /// What is wrong.
         reason: String,
     },
+    /// An OctoMap file could not be read or written.
+    #[error(transparent)]
+    OctomapFile(#[from] rmap_io::Error),
+    /// The map cannot become an OctoMap tree (cells beyond its key range, cuboid cells).
+    #[error("{0}")]
+    NotOctomap(String),
 }
 
 /// Result alias of this crate.

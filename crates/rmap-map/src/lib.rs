@@ -42,6 +42,7 @@ mod hashing;
 mod kdtree;
 mod map;
 mod model;
+mod octomap;
 mod octree;
 mod par;
 mod rtree;
@@ -55,6 +56,7 @@ pub use hash::{BlockHash, PlainHash};
 pub use kdtree::KdTreeStore;
 pub use map::{CellCounts, OccupancyMap, RayCast, ScanStats};
 pub use model::{CellState, SensorModel, Update, logodds, probability};
+pub use octomap::octomap_bytes;
 pub use octree::Octree;
 pub use rtree::{RTreeAnchor, RTreeStore};
 pub use scan::{

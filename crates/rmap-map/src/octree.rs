@@ -472,6 +472,27 @@ impl Octree {
         self.node(r).known()
     }
 
+    /// Every known childless node below `r` (at `depth`, Morton prefix `p`), in Morton order.
+    fn visit_leaves(
+        &self,
+        r: NodeRef,
+        depth: usize,
+        p: u64,
+        visit: &mut dyn FnMut(CoarseKey, f32),
+    ) {
+        let n = self.node(r);
+        if n.children == NONE {
+            if let Some(v) = n.known() {
+                let level = (DEPTH - depth) as u32;
+                visit(CoarseKey { min: CellKey::from_morton(p << (3 * level)), level }, v);
+            }
+            return;
+        }
+        for c in 0..8u32 {
+            self.visit_leaves(Self::child(r, n, depth, c), depth + 1, p << 3 | c as u64, visit);
+        }
+    }
+
     fn visit_nodes(&self, r: NodeRef, depth: usize, f: &mut dyn FnMut(&Node, usize)) {
         let n = self.node(r);
         f(&n, depth);
@@ -822,6 +843,10 @@ impl OccupancyStore for Octree {
 
     fn for_each_cell(&self, visit: &mut dyn FnMut(CellKey, f32)) {
         self.cells_rec(&self.top.nodes, 0, 0, 0, visit);
+    }
+
+    fn for_each_leaf(&self, visit: &mut dyn FnMut(CoarseKey, f32)) {
+        self.visit_leaves(ROOT, 0, 0, visit);
     }
 
     fn len(&self) -> usize {

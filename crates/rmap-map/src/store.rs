@@ -116,6 +116,12 @@ pub trait OccupancyStore: Send + Sync + std::fmt::Debug {
         });
     }
 
+    /// Every known leaf: a block of `2^level` cells per axis of one value (a pruned octree
+    /// node), or a single cell (`level` 0) for the structures that keep cells.
+    fn for_each_leaf(&self, visit: &mut dyn FnMut(CoarseKey, f32)) {
+        self.for_each_cell(&mut |k, v| visit(CoarseKey { min: k, level: 0 }, v));
+    }
+
     /// Visit the known blocks at `level` (see [`CoarseKey`]) with the maximum log-odds of
     /// their known cells — the octree's inner-node value. Any order. The default aggregates
     /// [`OccupancyStore::for_each_cell`]; the octree answers from its inner nodes.

@@ -6,13 +6,13 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::Context;
-use rmap_geom::{Grid, Point3, RayArith};
-use rmap_io::{AtomicFile, Column, ColumnType, Reader, TableWriter, Value, WriteFormat};
+use rmap_geom::{Aabb3, Grid, Point3, RayArith};
+use rmap_io::{
+    AtomicFile, Column, ColumnType, OctomapFormat, Reader, TableWriter, Value, WriteFormat,
+};
 use rmap_map::{InsertOptions, MapParams, OccupancyMap, RTreeAnchor, SensorModel, Structure};
 
-use super::common::{
-    InputArgs, parse_floats, parse_vec3, print_warnings, progress, warn_skipped,
-};
+use super::common::{InputArgs, parse_floats, parse_vec3, print_warnings, progress, warn_skipped};
 use crate::usage;
 
 /// Arguments of `rmap insert`.
@@ -62,9 +62,13 @@ pub struct Args {
     /// Worker threads for ray casting [default: all cores].
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
-    /// Write the map here (binary `.rmap`, atomically).
+    /// Write the map here, atomically: `.rmap` (rmap's own), or OctoMap's `.bt` (as
+    /// `writeBinary`: maximum likelihood, pruned) or `.ot` (as `write`: log-odds).
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
+    /// With a `.bt`/`.ot` output: keep only the cells inside this box (metres).
+    #[arg(long, value_name = "X0,Y0,Z0,X1,Y1,Z1", requires = "out", allow_hyphen_values = true)]
+    pub crop: Option<String>,
     /// Load the map at `--out` first and keep integrating into it.
     #[arg(long, requires = "out")]
     pub append: bool,
@@ -158,6 +162,17 @@ fn params_from_flags(args: &Args, base: Option<&MapParams>) -> anyhow::Result<Ma
     }
 }
 
+/// `X0,Y0,Z0,X1,Y1,Z1` in metres.
+pub fn parse_crop(c: &str) -> anyhow::Result<Aabb3> {
+    match parse_floats(c, 6) {
+        Ok(v) if (0..3).all(|a| v[a] < v[a + 3]) => {
+            Ok(Aabb3::new(Point3::new(v[0], v[1], v[2]), Point3::new(v[3], v[4], v[5])))
+        }
+        Ok(_) => usage!("--crop {c:?}: each minimum must be below its maximum"),
+        Err(e) => usage!("--crop {c:?}: {e}"),
+    }
+}
+
 fn dump_format(path: &Path) -> anyhow::Result<WriteFormat> {
     match WriteFormat::from_path(path) {
         Some(f @ (WriteFormat::Csv | WriteFormat::PlyBinary)) => Ok(f),
@@ -168,6 +183,15 @@ fn dump_format(path: &Path) -> anyhow::Result<WriteFormat> {
 /// Run `rmap insert`.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let dump_fmt = args.dump.as_deref().map(dump_format).transpose()?;
+    let octomap_out = args.out.as_deref().is_some_and(|p| OctomapFormat::from_path(p).is_some());
+    if args.append && octomap_out {
+        usage!("--append: the map to extend must be a .rmap file");
+    }
+    let crop = match &args.crop {
+        Some(_) if !octomap_out => usage!("--crop: only an OctoMap output (.bt, .ot) is cropped"),
+        Some(c) => Some(parse_crop(c)?),
+        None => None,
+    };
     let mut map = if args.append {
         let out = args.out.as_deref().unwrap_or(Path::new(""));
         let map = OccupancyMap::load(out).context("--append")?;
@@ -215,7 +239,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
 
     if let Some(out) = &args.out {
-        map.save(out)?;
+        if octomap_out {
+            map.save_octomap(out, crop.as_ref())?;
+        } else {
+            map.save(out)?;
+        }
     }
     if let (Some(path), Some(fmt)) = (&args.dump, dump_fmt) {
         write_dump(&map, path, fmt, args.dump_free)?;

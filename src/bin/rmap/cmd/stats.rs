@@ -138,7 +138,29 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.format == OutFormat::Csv {
         writeln!(out, "{}", CSV_HEADER)?;
     }
+    let mut map_csv_header = false;
     for (i, path) in args.paths.iter().enumerate() {
+        if is_octomap_file(path) {
+            let stats = collect_octomap(path)?;
+            match args.format {
+                OutFormat::Json => writeln!(out, "{}", serde_json::to_string(&stats)?)?,
+                OutFormat::Csv => {
+                    if !map_csv_header {
+                        writeln!(out, "{MAP_CSV_HEADER}")?;
+                        map_csv_header = true;
+                    }
+                    writeln!(out, "{}", map_csv_row(&stats))?
+                }
+                OutFormat::Table => {
+                    if i > 0 {
+                        writeln!(out)?;
+                    }
+                    write_map_table(&mut out, &stats)?;
+                }
+            }
+            out.flush().context("writing stdout")?;
+            continue;
+        }
         let stats = collect(path, &args.input)?;
         match args.format {
             OutFormat::Json => writeln!(out, "{}", serde_json::to_string(&stats)?)?,
@@ -219,5 +241,104 @@ fn write_table(out: &mut impl Write, s: &Stats) -> std::io::Result<()> {
             )?;
         }
     }
+    Ok(())
+}
+
+/// A `.bt`/`.ot` name, or a file that starts as OctoMap's do.
+fn is_octomap_file(path: &Path) -> bool {
+    if rmap_io::OctomapFormat::from_path(path).is_some() {
+        return true;
+    }
+    let mut head = [0u8; 9];
+    std::fs::File::open(path)
+        .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))
+        .is_ok_and(|()| &head == b"# Octomap")
+}
+
+/// The statistics of an OctoMap map file.
+#[derive(Debug, Serialize)]
+struct MapStats {
+    path: String,
+    format: &'static str,
+    id: &'static str,
+    resolution: f64,
+    nodes: usize,
+    inner_nodes: usize,
+    leaves: usize,
+    occupied_leaves: usize,
+    free_leaves: usize,
+    depth: u32,
+    bbox_min: Option<[f64; 3]>,
+    bbox_max: Option<[f64; 3]>,
+    memory_bytes: usize,
+}
+
+fn collect_octomap(path: &Path) -> anyhow::Result<MapStats> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).with_context(|| name.clone())?;
+    let (tree, format) = rmap_io::read_octomap(&bytes, &name)?;
+    drop(bytes);
+    // OctoMap's default occupancy threshold (p = 0.5).
+    let c = tree.counts(0.0);
+    let res = tree.resolution;
+    let coord = |k: u32| (k as i64 - rmap_io::OCTOMAP_KEY_OFFSET as i64) as f64 * res;
+    Ok(MapStats {
+        path: name,
+        format: match format {
+            rmap_io::OctomapFormat::Binary => "octomap-bt",
+            rmap_io::OctomapFormat::Full => "octomap-ot",
+        },
+        id: tree.id.as_str(),
+        resolution: res,
+        nodes: c.nodes,
+        inner_nodes: c.inner,
+        leaves: c.occupied_leaves + c.free_leaves,
+        occupied_leaves: c.occupied_leaves,
+        free_leaves: c.free_leaves,
+        depth: c.depth,
+        bbox_min: c.key_bounds.map(|(lo, _)| lo.map(coord)),
+        bbox_max: c.key_bounds.map(|(_, hi)| hi.map(|k| coord(k + 1))),
+        memory_bytes: tree.nodes.capacity() * std::mem::size_of::<rmap_io::OctomapNode>()
+            + tree.colors.capacity() * 3,
+    })
+}
+
+const MAP_CSV_HEADER: &str = "path,format,id,resolution,nodes,inner_nodes,leaves,occupied_leaves,\
+free_leaves,depth,min_x,min_y,min_z,max_x,max_y,max_z,memory_bytes";
+
+fn map_csv_row(s: &MapStats) -> String {
+    format!(
+        "{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        csv_field(&s.path),
+        s.format,
+        s.id,
+        s.resolution,
+        s.nodes,
+        s.inner_nodes,
+        s.leaves,
+        s.occupied_leaves,
+        s.free_leaves,
+        s.depth,
+        fmt3(s.bbox_min, ","),
+        fmt3(s.bbox_max, ","),
+        s.memory_bytes
+    )
+}
+
+fn write_map_table(out: &mut impl Write, s: &MapStats) -> std::io::Result<()> {
+    let dash = |v: String| if v.trim().is_empty() { "-".to_owned() } else { v };
+    writeln!(out, "{:<16} {}", "path", s.path)?;
+    writeln!(out, "{:<16} {}", "format", s.format)?;
+    writeln!(out, "{:<16} {}", "id", s.id)?;
+    writeln!(out, "{:<16} {}", "resolution", s.resolution)?;
+    writeln!(out, "{:<16} {}", "nodes", s.nodes)?;
+    writeln!(out, "{:<16} {}", "inner_nodes", s.inner_nodes)?;
+    writeln!(out, "{:<16} {}", "leaves", s.leaves)?;
+    writeln!(out, "{:<16} {}", "occupied_leaves", s.occupied_leaves)?;
+    writeln!(out, "{:<16} {}", "free_leaves", s.free_leaves)?;
+    writeln!(out, "{:<16} {}", "depth", s.depth)?;
+    writeln!(out, "{:<16} {}", "bbox_min", dash(fmt3(s.bbox_min, " ")))?;
+    writeln!(out, "{:<16} {}", "bbox_max", dash(fmt3(s.bbox_max, " ")))?;
+    writeln!(out, "{:<16} {}", "memory_bytes", s.memory_bytes)?;
     Ok(())
 }
