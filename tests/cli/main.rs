@@ -6,5 +6,6 @@ mod approximate3d;
 mod approximate_poly;
 mod compare;
 mod insert;
+mod octomap;
 mod query;
 mod stats;

@@ -54,10 +54,18 @@ fn collect_leaves(
     let mut outside: Option<KeyBox> = None;
     let (crop_lo, crop_hi) = match crop {
         Some((a, b)) => (a.to_array().map(i64::from), b.to_array().map(i64::from)),
-        None => ([OCTO_MIN; 3], [OCTO_MAX; 3]),
+        // No crop: everything is kept, and what OctoMap cannot hold is reported.
+        None => ([i64::MIN; 3], [i64::MAX; 3]),
     };
     let mut stack: Vec<CoarseKey> = Vec::new();
+    let mut all: Option<KeyBox> = None;
     map.store().for_each_leaf(&mut |k, v| {
+        let lo = k.min.to_array().map(i64::from);
+        let e = all.get_or_insert((lo, lo));
+        for a in 0..3 {
+            e.0[a] = e.0[a].min(lo[a]);
+            e.1[a] = e.1[a].max(lo[a] + (1i64 << k.level) - 1);
+        }
         stack.push(k);
         while let Some(b) = stack.pop() {
             let lo = b.min.to_array().map(i64::from);
@@ -92,7 +100,8 @@ fn collect_leaves(
             }
         }
     });
-    (leaves, outside)
+    // What is reported is the whole map's extent.
+    (leaves, outside.and(all))
 }
 
 /// Append the canonical (pruned) subtree of `leaves` (sorted by code, all below one node at
@@ -159,7 +168,7 @@ impl OccupancyMap {
                 .map(|a| (-m(lo[a]) / 32768.0).max(m(hi[a] + 1) / 32768.0))
                 .fold(0.0f64, f64::max);
             return Err(Error::NotOctomap(format!(
-                "the map reaches x {}..{}, y {}..{}, z {}..{} m, beyond OctoMap's ±32768 cells \
+                "the map reaches x {:.3}..{:.3}, y {:.3}..{:.3}, z {:.3}..{:.3} m, beyond OctoMap's ±32768 cells \
                  per axis ({} m at res {res}); a resolution of {} m or coarser would fit, or \
                  --crop X0,Y0,Z0,X1,Y1,Z1 keeps a part",
                 m(lo[0]),
@@ -195,7 +204,10 @@ impl OccupancyMap {
         let format = OctomapFormat::from_path(path).ok_or_else(|| {
             Error::NotOctomap(format!("{}: an OctoMap file ends in .bt or .ot", path.display()))
         })?;
-        let bytes = self.to_octomap_bytes(format, crop)?;
+        let bytes = self.to_octomap_bytes(format, crop).map_err(|e| match e {
+            Error::NotOctomap(m) => Error::NotOctomap(format!("{}: {m}", path.display())),
+            e => e,
+        })?;
         let io = |source| Error::Io { path: path.to_path_buf(), source };
         let mut f = rmap_io::AtomicFile::create(path)?;
         f.write_all(&bytes).map_err(io)?;

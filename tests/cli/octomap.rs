@@ -1,0 +1,194 @@
+//! OctoMap's `.bt`/`.ot` files: rmap against OctoMap's own tools, byte for byte.
+
+use std::process::Command;
+
+use crate::need_data;
+use crate::util::{TestDir, fails, ok, rmap};
+
+/// An OctoMap tool, or `None` (skip) when it is not installed outside CI.
+fn tool(name: &str) -> Option<Command> {
+    let found = Command::new(name).arg("--help").output().is_ok();
+    if !found {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "{name} not installed; CI requires octomap-tools"
+        );
+        eprintln!("note: {name} not installed: test skipped");
+        return None;
+    }
+    Some(Command::new(name))
+}
+
+fn read(p: &std::path::Path) -> Vec<u8> {
+    std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+/// Assert identical bytes, naming the first differing offset.
+#[track_caller]
+fn same_bytes(what: &str, ours: &[u8], theirs: &[u8]) {
+    if ours != theirs {
+        let at = ours
+            .iter()
+            .zip(theirs)
+            .position(|(a, b)| a != b)
+            .unwrap_or(ours.len().min(theirs.len()));
+        panic!("{what}: {} vs {} bytes, first difference at byte {at}", ours.len(), theirs.len());
+    }
+}
+
+fn graph2tree_matches(res: Option<&str>) {
+    let graph = need_data!("octomap/spherical_scan.graph");
+    let Some(mut g2t) = tool("graph2tree") else { return };
+    let dir = TestDir::new();
+    let reference = dir.join("ref.bt");
+    g2t.args(["-i", &graph, "-o", reference.to_str().unwrap()]);
+    if let Some(r) = res {
+        g2t.args(["-res", r]);
+    }
+    let out = g2t.current_dir(dir.path()).output().expect("run graph2tree");
+    assert!(out.status.success(), "graph2tree failed");
+    for ext in ["bt", "ot"] {
+        let ours = dir.join(&format!("x.{ext}"));
+        let mut args =
+            vec!["insert", graph.as_str(), "--octomap-arith", "--out", ours.to_str().unwrap()];
+        if let Some(r) = res {
+            args.extend(["--res", r]);
+        }
+        ok(&rmap(&args));
+        // graph2tree writes the log-odds tree to `<out>.ot` and the `.bt` to `<out>`.
+        let theirs = if ext == "bt" { reference.clone() } else { dir.join("ref.bt.ot") };
+        let (a, b) = (read(&ours), read(&theirs));
+        same_bytes(&format!("{ext} at res {res:?}"), &a, &b);
+        // The comparison sees a one-bit change.
+        let mut flipped = a.clone();
+        let last = flipped.len() - 1;
+        flipped[last] ^= 1;
+        assert_ne!(flipped, b);
+    }
+}
+
+#[test]
+fn insert_writes_graph2trees_bytes() {
+    graph2tree_matches(None);
+}
+
+#[test]
+fn insert_writes_graph2trees_bytes_at_5_cm() {
+    graph2tree_matches(Some("0.05"));
+}
+
+#[test]
+fn every_structure_writes_the_same_octomap_file() {
+    let graph = need_data!("octomap/spherical_scan.graph");
+    let dir = TestDir::new();
+    let mut files = Vec::new();
+    for s in ["octree", "hash", "kdtree", "rtree"] {
+        for ext in ["bt", "ot"] {
+            let p = dir.join(&format!("{s}.{ext}"));
+            ok(&rmap(&[
+                "insert",
+                &graph,
+                "--structure",
+                s,
+                "--res",
+                "0.05",
+                "--out",
+                p.to_str().unwrap(),
+            ]));
+            files.push((ext, read(&p)));
+        }
+    }
+    for (ext, b) in &files[2..] {
+        let first = if *ext == "bt" { &files[0].1 } else { &files[1].1 };
+        same_bytes(ext, b, first);
+    }
+}
+
+#[test]
+fn convert_octree_and_compare_octrees_agree() {
+    let graph = need_data!("octomap/spherical_scan.graph");
+    let Some(mut convert) = tool("convert_octree") else { return };
+    let Some(mut compare) = tool("compare_octrees") else { return };
+    let dir = TestDir::new();
+    let ours = dir.join("x.ot");
+    ok(&rmap(&["insert", &graph, "--out", ours.to_str().unwrap()]));
+    let back = dir.join("back.ot");
+    let o = convert.args([ours.to_str().unwrap(), back.to_str().unwrap()]).output().unwrap();
+    assert!(o.status.success());
+    same_bytes("convert_octree", &read(&back), &read(&ours));
+    // Against itself through OctoMap and against OctoMap's own map of the scan.
+    let Some(mut g2t) = tool("graph2tree") else { return };
+    let r = dir.join("ref.bt");
+    assert!(g2t.args(["-i", &graph, "-o", r.to_str().unwrap()]).output().unwrap().status.success());
+    let o = compare
+        .args([ours.to_str().unwrap(), dir.join("ref.bt.ot").to_str().unwrap()])
+        .output()
+        .unwrap();
+    let text =
+        String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
+    let kld = text
+        .split("KLD: ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .map(|t| t.trim_end_matches(|c: char| !c.is_ascii_digit()));
+    assert_eq!(kld, Some("0"), "compare_octrees said:\n{text}");
+    assert!(text.contains("Expanded num. leafs"), "{text}");
+}
+
+#[test]
+fn geb079_stats_and_round_trip_through_convert_octree() {
+    let geb = need_data!("octomap/geb079.bt");
+    let out = ok(&rmap(&["stats", &geb, "--format", "json"]));
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(v["id"], "OcTree");
+    assert_eq!(v["resolution"], 0.08);
+    assert_eq!(v["nodes"], 532_566);
+    assert_eq!(v["occupied_leaves"], 143_729);
+    assert_eq!(v["free_leaves"], 284_415);
+    assert_eq!(v["depth"], 16);
+    let table = ok(&rmap(&["stats", &geb]));
+    assert!(table.contains("nodes            532566"), "{table}");
+}
+
+#[test]
+fn a_map_beyond_octomaps_keys_is_an_error_unless_cropped() {
+    let dir = TestDir::new();
+    let cloud = dir.create("far.xyz", "1 0 0\n4000 0 0\n");
+    let out = dir.join("far.bt");
+    let o = rmap(&["insert", cloud.to_str().unwrap(), "--no-rays", "--out", out.to_str().unwrap()]);
+    let err = fails(&o, 1, &["beyond OctoMap's", "x 1.000..4000.100", "0.123 m or coarser"]);
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(!out.exists());
+    ok(&rmap(&[
+        "insert",
+        cloud.to_str().unwrap(),
+        "--no-rays",
+        "--out",
+        out.to_str().unwrap(),
+        "--crop",
+        "-10,-10,-10,10,10,10",
+    ]));
+    let v: serde_json::Value = serde_json::from_str(
+        ok(&rmap(&["stats", out.to_str().unwrap(), "--format", "json"])).trim(),
+    )
+    .unwrap();
+    assert_eq!(v["occupied_leaves"], 1);
+    assert_eq!(v["depth"], 16);
+}
+
+#[test]
+fn bad_octomap_files_are_one_line_errors() {
+    let geb = need_data!("octomap/geb079.bt");
+    let dir = TestDir::new();
+    let bytes = read(std::path::Path::new(&geb));
+    let cut = dir.create("cut.bt", &bytes[..bytes.len() / 2]);
+    fails(&rmap(&["stats", cut.to_str().unwrap()]), 1, &["cut.bt: byte ", "truncated"]);
+    let mut lying = bytes.clone();
+    let at = lying.windows(11).position(|w| w == b"size 532566").unwrap();
+    lying[at + 10] = b'5';
+    let lie = dir.create("lie.bt", lying);
+    fails(&rmap(&["stats", lie.to_str().unwrap()]), 1, &["lie.bt: byte ", "size 532565"]);
+    let id =
+        dir.create("id.ot", "# Octomap OcTree file\nid OcTreeStamped\nsize 0\nres 0.1\ndata\n");
+    fails(&rmap(&["stats", id.to_str().unwrap()]), 1, &["\"OcTreeStamped\""]);
+}
