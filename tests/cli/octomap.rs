@@ -192,3 +192,55 @@ fn bad_octomap_files_are_one_line_errors() {
         dir.create("id.ot", "# Octomap OcTree file\nid OcTreeStamped\nsize 0\nres 0.1\ndata\n");
     fails(&rmap(&["stats", id.to_str().unwrap()]), 1, &["\"OcTreeStamped\""]);
 }
+
+#[test]
+fn convert_geb079_both_ways_and_through_rmap() {
+    let geb = need_data!("octomap/geb079.bt");
+    let dir = TestDir::new();
+    let p = |n: &str| dir.join(n).to_string_lossy().into_owned();
+    ok(&rmap(&["convert", &geb, &p("g.ot")]));
+    ok(&rmap(&["convert", &p("g.ot"), &p("g.bt")]));
+    same_bytes(
+        ".bt → .ot → .bt",
+        &read(dir.join("g.bt").as_path()),
+        &read(std::path::Path::new(&geb)),
+    );
+    ok(&rmap(&["convert", &geb, &p("g.rmap"), "--structure", "hash"]));
+    ok(&rmap(&["convert", &p("g.rmap"), &p("r.bt")]));
+    same_bytes(
+        ".bt → .rmap → .bt",
+        &read(dir.join("r.bt").as_path()),
+        &read(std::path::Path::new(&geb)),
+    );
+    // OctoMap's own .bt → .ot.
+    if let Some(mut convert) = tool("convert_octree") {
+        assert!(convert.args([geb.as_str(), &p("ref.ot")]).output().unwrap().status.success());
+        same_bytes(
+            "convert_octree .bt → .ot",
+            &read(dir.join("g.ot").as_path()),
+            &read(dir.join("ref.ot").as_path()),
+        );
+    }
+    fails(&rmap(&["convert", &geb, &p("x.txt")]), 2, &["x.txt", ".rmap, .bt or .ot"]);
+    assert!(!dir.join("x.txt").exists());
+}
+
+#[test]
+fn query_answers_the_same_from_rmap_and_ot() {
+    let graph = need_data!("octomap/spherical_scan.graph");
+    let dir = TestDir::new();
+    let p = |n: &str| dir.join(n).to_string_lossy().into_owned();
+    ok(&rmap(&["insert", &graph, "--res", "0.05", "--out", &p("m.rmap")]));
+    ok(&rmap(&["convert", &p("m.rmap"), &p("m.ot")]));
+    for q in [
+        vec!["--box", "-1,-1,-1,1,1,1"],
+        vec!["--depth", "18"],
+        vec!["--depth", "21"],
+        vec!["--at", "0.5,0.2,0.1", "--at", "3,3,3"],
+    ] {
+        let a = ok(&rmap(&[&["query", &p("m.rmap")], q.as_slice()].concat()));
+        let b = ok(&rmap(&[&["query", &p("m.ot")], q.as_slice()].concat()));
+        assert!(a.lines().count() > 1, "{q:?}: {a}");
+        assert_eq!(a, b, "{q:?}");
+    }
+}

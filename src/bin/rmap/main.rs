@@ -41,6 +41,8 @@ enum Command {
     Compare(cmd::compare::Args),
     /// Write the simulated urban LiDAR scene as scan files.
     Simulate(cmd::simulate::Args),
+    /// Convert a map between .rmap and OctoMap's .bt and .ot.
+    Convert(cmd::convert::Args),
 }
 
 fn main() -> ExitCode {
@@ -69,6 +71,7 @@ fn main() -> ExitCode {
         Command::ApproximatePoly(a) => cmd::approximate_poly::run(a),
         Command::Compare(a) => cmd::compare::run(a),
         Command::Simulate(a) => cmd::simulate::run(a),
+        Command::Convert(a) => cmd::convert::run(a),
     };
     match result {
         Ok(code) => code,

@@ -4,6 +4,7 @@ pub mod approximate3d;
 pub mod approximate_poly;
 pub mod common;
 pub mod compare;
+pub mod convert;
 pub mod insert;
 pub mod query;
 pub mod rect_query;

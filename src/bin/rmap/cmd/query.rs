@@ -27,7 +27,7 @@ pub enum OutFormat {
 #[command(group(clap::ArgGroup::new("what").required(true).multiple(false)
     .args(["at", "points", "box_", "ray", "depth"])))]
 pub struct Args {
-    /// The map file (`rmap insert --out`).
+    /// The map file: `.rmap` (`rmap insert --out`), or OctoMap's `.bt`/`.ot`.
     #[arg(value_name = "MAP")]
     pub map: PathBuf,
     /// Points `x,y,z` to look up (repeatable): state and probability of each one's cell.
@@ -181,7 +181,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     {
         usage!("--max-range {r}: must be a positive finite number of metres");
     }
-    let map = OccupancyMap::load(&args.map)?;
+    // `.rmap`, or OctoMap's `.bt`/`.ot` (as an octree).
+    let map = super::convert::read_map_file(&args.map)?.into_map(rmap_map::Structure::Octree)?;
     let table = if !args.at.is_empty() || args.points.is_some() {
         let mut pts: Vec<Point3> = args.at.iter().map(|&p| Point3::from(p)).collect();
         if let Some(path) = &args.points {
