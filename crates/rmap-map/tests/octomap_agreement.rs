@@ -122,3 +122,33 @@ fn octree_prunes_like_octomap() {
     };
     assert_eq!(cells(&three), cells(&one));
 }
+
+/// The KITTI frame at 0.1 m: rmap's `.bt` and `.ot` bytes are OctoMap's `writeBinary` and
+/// `write` of its own map of the frame.
+#[test]
+fn kitti_frame_octomap_files_are_octomaps_bytes() {
+    let Some(scans) = load("lidar/kitti_velodyne_000000.bin") else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let mut o = rmap_octomap::OctoMap::new(0.1, &rmap_octomap::SensorModel::default()).unwrap();
+    for (origin, pts) in &scans {
+        o.insert_point_cloud(pts, *origin, &Default::default()).unwrap();
+    }
+    let (ot, bt) = (dir.path().join("peer.ot"), dir.path().join("peer.bt"));
+    o.write_ot(&ot).unwrap();
+    o.write_bt_max_likelihood(&bt).unwrap();
+    for s in [Structure::Octree, Structure::Hash] {
+        let mut m = OccupancyMap::new(MapParams::new(s, Grid::cubic(0.1).unwrap())).unwrap();
+        let opts = InsertOptions { arith: RayArith::OctoMapF32, ..Default::default() };
+        for (origin, pts) in &scans {
+            m.insert_scan(origin, pts, &opts).unwrap();
+        }
+        for (format, peer) in
+            [(rmap_io::OctomapFormat::Full, &ot), (rmap_io::OctomapFormat::Binary, &bt)]
+        {
+            let ours = m.to_octomap_bytes(format, None).unwrap();
+            let theirs = std::fs::read(peer).unwrap();
+            assert!(ours.len() > 100_000);
+            assert!(ours == theirs, "{s} {format:?}: {} vs {} bytes", ours.len(), theirs.len());
+        }
+    }
+}

@@ -198,4 +198,24 @@ int32_t rmap_octo_write_binary(const OcTree* tree, const char* path) {
   }
 }
 
+// OcTree::write: the full tree with log-odds (.ot).
+int32_t rmap_octo_write_full(const OcTree* tree, const char* path) {
+  if (tree == nullptr || path == nullptr) return RMAP_OCTO_NULL;
+  try {
+    return tree->write(std::string(path)) ? RMAP_OCTO_OK : RMAP_OCTO_IO;
+  } catch (...) {
+    return RMAP_OCTO_EXCEPTION;
+  }
+}
+
+// OcTree::writeBinary (.bt): converts the tree to maximum likelihood and prunes it first.
+int32_t rmap_octo_write_binary_ml(OcTree* tree, const char* path) {
+  if (tree == nullptr || path == nullptr) return RMAP_OCTO_NULL;
+  try {
+    return tree->writeBinary(std::string(path)) ? RMAP_OCTO_OK : RMAP_OCTO_IO;
+  } catch (...) {
+    return RMAP_OCTO_EXCEPTION;
+  }
+}
+
 }  // extern "C"

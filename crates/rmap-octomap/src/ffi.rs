@@ -82,6 +82,8 @@ unsafe extern "C" {
     fn rmap_octo_memory_usage(tree: *const RawOcTree) -> usize;
     fn rmap_octo_tree_depth(tree: *const RawOcTree) -> u32;
     fn rmap_octo_write_binary(tree: *const RawOcTree, path: *const std::ffi::c_char) -> i32;
+    fn rmap_octo_write_full(tree: *const RawOcTree, path: *const std::ffi::c_char) -> i32;
+    fn rmap_octo_write_binary_ml(tree: *mut RawOcTree, path: *const std::ffi::c_char) -> i32;
 }
 
 /// Owns one `OcTree`; the only place that touches the raw pointer.
@@ -233,5 +235,16 @@ impl Handle {
     pub fn write_binary(&self, path: &CString) -> i32 {
         // SAFETY: live handle; `path` is NUL-terminated and outlives the call.
         unsafe { rmap_octo_write_binary(self.0.as_ptr(), path.as_ptr()) }
+    }
+
+    pub fn write_full(&self, path: &CString) -> i32 {
+        // SAFETY: live handle; `path` is NUL-terminated and outlives the call.
+        unsafe { rmap_octo_write_full(self.0.as_ptr(), path.as_ptr()) }
+    }
+
+    pub fn write_binary_ml(&mut self, path: &CString) -> i32 {
+        // SAFETY: live handle, borrowed mutably (writeBinary changes the tree); `path` is
+        // NUL-terminated and outlives the call.
+        unsafe { rmap_octo_write_binary_ml(self.0.as_ptr(), path.as_ptr()) }
     }
 }

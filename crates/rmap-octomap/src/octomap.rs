@@ -312,4 +312,37 @@ impl OctoMap {
             write_err(e.to_string())
         })
     }
+
+    /// `OcTree::write`: the `.ot` file with log-odds, as OctoMap writes it (not atomic: for
+    /// comparisons).
+    pub fn write_ot(&self, path: &Path) -> Result<()> {
+        let c = self.c_path(path)?;
+        self.check_write(path, "rmap_octo_write_full", self.handle.write_full(&c))
+    }
+
+    /// `OcTree::writeBinary`: the `.bt` file after converting the tree to maximum likelihood
+    /// and pruning it (which changes the tree; not atomic: for comparisons).
+    pub fn write_bt_max_likelihood(&mut self, path: &Path) -> Result<()> {
+        let c = self.c_path(path)?;
+        let status = self.handle.write_binary_ml(&c);
+        self.check_write(path, "rmap_octo_write_binary_ml", status)
+    }
+
+    fn c_path(&self, path: &Path) -> Result<CString> {
+        CString::new(path.to_string_lossy().into_owned()).map_err(|_| Error::Write {
+            path: path.to_path_buf(),
+            reason: "path contains a NUL byte".to_owned(),
+        })
+    }
+
+    fn check_write(&self, path: &Path, call: &'static str, status: i32) -> Result<()> {
+        match status {
+            ffi::STATUS_OK => Ok(()),
+            ffi::STATUS_IO => Err(Error::Write {
+                path: path.to_path_buf(),
+                reason: "OctoMap could not write the file".to_owned(),
+            }),
+            status => Err(Error::Shim { call, status }),
+        }
+    }
 }
