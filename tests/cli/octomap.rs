@@ -244,3 +244,55 @@ fn query_answers_the_same_from_rmap_and_ot() {
         assert_eq!(a, b, "{q:?}");
     }
 }
+
+#[test]
+fn diff_gates_and_matches_compare_octrees() {
+    let graph = need_data!("octomap/spherical_scan.graph");
+    let dir = TestDir::new();
+    let p = |n: &str| dir.join(n).to_string_lossy().into_owned();
+    ok(&rmap(&["insert", &graph, "--out", &p("a.ot")]));
+    ok(&rmap(&["insert", &graph, "--structure", "hash", "--out", &p("a.rmap")]));
+    ok(&rmap(&["insert", &graph, "--out", &p("a.bt")]));
+    ok(&rmap(&["insert", &graph, "--res", "0.05", "--out", &p("fine.ot")]));
+    // Same map, two files and structures: agree, exit 0.
+    let o = rmap(&["diff", &p("a.ot"), &p("a.rmap"), "--format", "json"]);
+    assert_eq!(o.status.code(), Some(0), "{}", crate::util::stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["agree"], true);
+    assert_eq!(v["max_abs_delta_log_odds"], 0.0);
+    // The maximum-likelihood .bt: same states, other log-odds: differ, exit 1, unless tolerated.
+    let o = rmap(&["diff", &p("a.ot"), &p("a.bt"), "--format", "json"]);
+    assert_eq!(o.status.code(), Some(1));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let counts = &v["counts"];
+    assert_eq!(counts[0][1], 0);
+    assert_eq!(counts[1][0], 0);
+    let known = v["both_known"].as_u64().unwrap();
+    assert_eq!(counts[0][0].as_u64().unwrap() + counts[1][1].as_u64().unwrap(), known);
+    assert_eq!(rmap(&["diff", &p("a.ot"), &p("a.bt"), "--tolerance", "10"]).status.code(), Some(0));
+    // compare_octrees's KLD on the same pair (it reads .ot; convert the .bt first).
+    if let Some(mut compare) = tool("compare_octrees") {
+        ok(&rmap(&["convert", &p("a.bt"), &p("ml.ot")]));
+        let o = compare.args([p("a.ot"), p("ml.ot")]).output().unwrap();
+        let text = String::from_utf8_lossy(&o.stdout).into_owned();
+        let theirs: f64 =
+            text.split("KLD: ").nth(1).unwrap().split_whitespace().next().unwrap().parse().unwrap();
+        let ours = v["kld_sum"].as_f64().unwrap();
+        assert!(theirs > 0.0 && (ours - theirs).abs() <= 1e-5 * theirs, "{ours} vs {theirs}");
+        assert_eq!(
+            known,
+            text.split("Expanded num. leafs: ")
+                .nth(1)
+                .unwrap()
+                .split_whitespace()
+                .next()
+                .unwrap()
+                .parse::<u64>()
+                .unwrap()
+        );
+    }
+    // Bad input: exit 2, one line.
+    fails(&rmap(&["diff", &p("a.ot"), &p("fine.ot")]), 2, &["resolution"]);
+    let cut = dir.create("cut.ot", &read(dir.join("a.ot").as_path())[..500]);
+    fails(&rmap(&["diff", &p("a.ot"), cut.to_str().unwrap()]), 2, &["cut.ot: byte "]);
+}

@@ -43,6 +43,8 @@ enum Command {
     Simulate(cmd::simulate::Args),
     /// Convert a map between .rmap and OctoMap's .bt and .ot.
     Convert(cmd::convert::Args),
+    /// Compare two maps cell by cell (exit 0 agree, 1 differ, 2 bad input).
+    Diff(cmd::diff::Args),
 }
 
 fn main() -> ExitCode {
@@ -72,6 +74,7 @@ fn main() -> ExitCode {
         Command::Compare(a) => cmd::compare::run(a),
         Command::Simulate(a) => cmd::simulate::run(a),
         Command::Convert(a) => cmd::convert::run(a),
+        Command::Diff(a) => cmd::diff::run(a),
     };
     match result {
         Ok(code) => code,

@@ -5,6 +5,7 @@ pub mod approximate_poly;
 pub mod common;
 pub mod compare;
 pub mod convert;
+pub mod diff;
 pub mod insert;
 pub mod query;
 pub mod rect_query;

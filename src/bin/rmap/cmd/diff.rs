@@ -1,0 +1,206 @@
+//! `rmap diff A B`: how two maps differ, cell by cell — for people and for CI gates.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use rmap_map::{CellState, OccupancyMap, Structure, probability};
+use serde::Serialize;
+
+use super::UsageError;
+use super::convert::read_map_file;
+use crate::usage;
+
+/// Arguments of `rmap diff`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The first map (`.rmap`, `.bt`, `.ot`).
+    #[arg(value_name = "A")]
+    pub a: PathBuf,
+    /// The second map, of the same resolution.
+    #[arg(value_name = "B")]
+    pub b: PathBuf,
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = OutFormat::Table)]
+    pub format: OutFormat,
+    /// The maps agree when no cell changes state and no log-odds differ by more than this.
+    #[arg(long, value_name = "LOGODDS", default_value_t = 0.0)]
+    pub tolerance: f64,
+}
+
+/// Output formats of `rmap diff`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum OutFormat {
+    /// `key value` lines.
+    Table,
+    /// One JSON object.
+    Json,
+    /// A header row and one row.
+    Csv,
+}
+
+const STATES: [CellState; 3] = [CellState::Occupied, CellState::Free, CellState::Unknown];
+
+#[derive(Debug, Serialize)]
+struct Diff {
+    a: String,
+    b: String,
+    resolution: f64,
+    /// `counts[i][j]`: cells in state `STATES[i]` in A and `STATES[j]` in B (unknown in
+    /// both is not counted).
+    counts: [[u64; 3]; 3],
+    /// Cells known in both.
+    both_known: u64,
+    max_abs_delta_log_odds: f64,
+    /// compare_octrees's sum over A's cells known in B.
+    kld_sum: f64,
+    agree: bool,
+}
+
+fn load(p: &std::path::Path) -> anyhow::Result<OccupancyMap> {
+    read_map_file(p)
+        .and_then(|m| m.into_map(Structure::Octree))
+        .map_err(|e| anyhow::Error::new(UsageError(format!("{e:#}"))))
+}
+
+/// compare_octrees's per-cell Kullback–Leibler divergence of `p2` from `p1`.
+fn kld(p1: f64, p2: f64) -> f64 {
+    if p1 < 0.0001 {
+        ((1.0 - p1) / (1.0 - p2)).ln() * (1.0 - p1)
+    } else if p1 > 0.9999 {
+        (p1 / p2).ln() * p1
+    } else {
+        (p1 / p2).ln() * p1 + ((1.0 - p1) / (1.0 - p2)).ln() * (1.0 - p1)
+    }
+}
+
+/// Run `rmap diff`: exit 0 when the maps agree, 1 when they differ, 2 on bad input.
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    if !(args.tolerance.is_finite() && args.tolerance >= 0.0) {
+        usage!("--tolerance {}: must be a finite number ≥ 0", args.tolerance);
+    }
+    let a = load(&args.a)?;
+    let b = load(&args.b)?;
+    let (ga, gb) = (a.params().grid, b.params().grid);
+    if ga.cell_size() != gb.cell_size() {
+        usage!(
+            "{} and {}: the cells differ ({:?} vs {:?} m); diff compares maps of one resolution",
+            args.a.display(),
+            args.b.display(),
+            ga.cell_size(),
+            gb.cell_size()
+        );
+    }
+    let (ca, cb) = (a.cells_sorted(), b.cells_sorted());
+    let idx = |s: CellState| STATES.iter().position(|&x| x == s).unwrap_or(2);
+    let mut d = Diff {
+        a: args.a.display().to_string(),
+        b: args.b.display().to_string(),
+        resolution: ga.cell_size()[0],
+        counts: [[0; 3]; 3],
+        both_known: 0,
+        max_abs_delta_log_odds: 0.0,
+        kld_sum: 0.0,
+        agree: true,
+    };
+    let (mut i, mut j) = (0, 0);
+    while i < ca.len() || j < cb.len() {
+        let (la, lb) = match (ca.get(i), cb.get(j)) {
+            (Some(x), Some(y)) if x.0 == y.0 => {
+                i += 1;
+                j += 1;
+                (Some(x.1), Some(y.1))
+            }
+            (Some(x), Some(y)) if x.0 < y.0 => {
+                i += 1;
+                (Some(x.1), None)
+            }
+            (Some(x), None) => {
+                i += 1;
+                (Some(x.1), None)
+            }
+            (_, Some(y)) => {
+                j += 1;
+                (None, Some(y.1))
+            }
+            (None, None) => break,
+        };
+        let (sa, sb) = (a.state(la), b.state(lb));
+        d.counts[idx(sa)][idx(sb)] += 1;
+        if let (Some(x), Some(y)) = (la, lb) {
+            d.both_known += 1;
+            d.max_abs_delta_log_odds = d.max_abs_delta_log_odds.max((x as f64 - y as f64).abs());
+            d.kld_sum += kld(probability(x), probability(y));
+        }
+    }
+    let changed: u64 = (0..3)
+        .flat_map(|r| (0..3).map(move |c| (r, c)))
+        .filter(|(r, c)| r != c)
+        .map(|(r, c)| d.counts[r][c])
+        .sum();
+    d.agree = changed == 0 && d.max_abs_delta_log_odds <= args.tolerance;
+    let mut out = std::io::stdout().lock();
+    match args.format {
+        OutFormat::Json => writeln!(out, "{}", serde_json::to_string(&d)?)?,
+        OutFormat::Csv => {
+            let mut head = vec!["a".to_string(), "b".into(), "resolution".into()];
+            let mut row = vec![csv_field(&d.a), csv_field(&d.b), d.resolution.to_string()];
+            for (r, sa) in STATES.iter().enumerate() {
+                for (c, sb) in STATES.iter().enumerate() {
+                    if r == 2 && c == 2 {
+                        continue;
+                    }
+                    head.push(format!("{sa}_{sb}"));
+                    row.push(d.counts[r][c].to_string());
+                }
+            }
+            head.extend(
+                ["both_known", "max_abs_delta_log_odds", "kld_sum", "agree"].map(String::from),
+            );
+            row.extend([
+                d.both_known.to_string(),
+                d.max_abs_delta_log_odds.to_string(),
+                d.kld_sum.to_string(),
+                d.agree.to_string(),
+            ]);
+            writeln!(out, "{}\n{}", head.join(","), row.join(","))?;
+        }
+        OutFormat::Table => {
+            writeln!(out, "{:<24} {}", "a", d.a)?;
+            writeln!(out, "{:<24} {}", "b", d.b)?;
+            writeln!(out, "{:<24} {}", "resolution", d.resolution)?;
+            writeln!(
+                out,
+                "{:<24} {:>12} {:>12} {:>12}",
+                "cells (A \\ B)", "occupied", "free", "unknown"
+            )?;
+            for (r, sa) in STATES.iter().enumerate() {
+                let cell = |c: usize| {
+                    if r == 2 && c == 2 { "-".to_string() } else { d.counts[r][c].to_string() }
+                };
+                writeln!(
+                    out,
+                    "{:<24} {:>12} {:>12} {:>12}",
+                    sa.as_str(),
+                    cell(0),
+                    cell(1),
+                    cell(2)
+                )?;
+            }
+            writeln!(out, "{:<24} {}", "both_known", d.both_known)?;
+            writeln!(out, "{:<24} {}", "max_abs_delta_log_odds", d.max_abs_delta_log_odds)?;
+            writeln!(out, "{:<24} {}", "kld_sum", d.kld_sum)?;
+            writeln!(out, "{:<24} {}", "agree", d.agree)?;
+        }
+    }
+    out.flush()?;
+    Ok(if d.agree { ExitCode::SUCCESS } else { ExitCode::from(1) })
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_owned()
+    }
+}
