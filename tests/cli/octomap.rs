@@ -296,3 +296,37 @@ fn diff_gates_and_matches_compare_octrees() {
     let cut = dir.create("cut.ot", &read(dir.join("a.ot").as_path())[..500]);
     fails(&rmap(&["diff", &p("a.ot"), cut.to_str().unwrap()]), 2, &["cut.ot: byte "]);
 }
+
+#[test]
+fn voxel_dump_is_a_ply_mesh_of_the_occupied_cells() {
+    let graph = need_data!("octomap/spherical_scan.graph");
+    let dir = TestDir::new();
+    let ply = dir.join("v.ply");
+    let out = ok(&rmap(&["insert", &graph, "--dump", ply.to_str().unwrap(), "--voxels"]));
+    let row: Vec<&str> = out.lines().nth(1).unwrap().split(',').collect();
+    let occupied: usize = row[5].parse().unwrap();
+    let b = read(&ply);
+    let end = b.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+    let head = String::from_utf8_lossy(&b[..end]).into_owned();
+    let count = |e: &str| -> usize {
+        head.split(&format!("element {e} "))
+            .nth(1)
+            .unwrap()
+            .split_whitespace()
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    assert!(occupied > 1000);
+    assert_eq!((count("vertex"), count("face")), (8 * occupied, 6 * occupied));
+    assert_eq!(b.len() - end, 8 * occupied * 15 + 6 * occupied * 17);
+    // The first cube spans one cell (0.1 m) on each axis.
+    let f = |i: usize| f32::from_le_bytes(b[end + i * 15..end + i * 15 + 4].try_into().unwrap());
+    assert!((f(1) - f(0) - 0.1).abs() < 1e-5, "{} {}", f(0), f(1));
+    fails(
+        &rmap(&["insert", &graph, "--dump", dir.join("v.csv").to_str().unwrap(), "--voxels"]),
+        2,
+        &["--voxels"],
+    );
+}

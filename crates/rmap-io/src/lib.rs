@@ -42,6 +42,7 @@ mod reader;
 mod riegl;
 mod text;
 mod uos;
+mod voxels;
 mod write;
 
 pub use atomic::AtomicFile;
@@ -53,4 +54,5 @@ pub use octomap_file::{
     read_octomap,
 };
 pub use reader::{Chunk, Details, ReadOptions, Reader, Scan, ScanInfo, ScanIter, read_all};
+pub use voxels::{Voxel, ramp, write_voxel_ply};
 pub use write::{Column, ColumnType, PointWriter, TableWriter, Value, WriteFormat, write_points};

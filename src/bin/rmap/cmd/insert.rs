@@ -75,6 +75,15 @@ pub struct Args {
     /// Dump the finest-level cells (`.csv` or `.ply`), sorted by key z, y, x.
     #[arg(long, value_name = "FILE")]
     pub dump: Option<PathBuf>,
+    /// With a `.ply` dump: the occupied cells as a mesh of cubes (MeshLab, CloudCompare).
+    #[arg(long, requires = "dump")]
+    pub voxels: bool,
+    /// Voxels only: colour by `height` (default) or `probability`.
+    #[arg(long, value_name = "height|probability", requires = "voxels")]
+    pub voxel_color: Option<String>,
+    /// Voxels only: blocks at this octree depth (0–21; 21 = cells) for a lighter mesh.
+    #[arg(long, value_name = "D", requires = "voxels")]
+    pub voxel_depth: Option<u32>,
     /// Include free cells in the dump (occupied only by default).
     #[arg(long, requires = "dump")]
     pub dump_free: bool,
@@ -183,6 +192,18 @@ fn dump_format(path: &Path) -> anyhow::Result<WriteFormat> {
 /// Run `rmap insert`.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let dump_fmt = args.dump.as_deref().map(dump_format).transpose()?;
+    if args.voxels && dump_fmt != Some(WriteFormat::PlyBinary) {
+        usage!("--voxels: the dump must be a .ply file");
+    }
+    if let Some(c) = args.voxel_color.as_deref()
+        && c != "height"
+        && c != "probability"
+    {
+        usage!("--voxel-color {c:?}: height or probability");
+    }
+    if args.voxel_depth.is_some_and(|d| d > 21) {
+        usage!("--voxel-depth: 0 to 21");
+    }
     let octomap_out = args.out.as_deref().is_some_and(|p| OctomapFormat::from_path(p).is_some());
     if args.append && octomap_out {
         usage!("--append: the map to extend must be a .rmap file");
@@ -246,7 +267,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
     }
     if let (Some(path), Some(fmt)) = (&args.dump, dump_fmt) {
-        write_dump(&map, path, fmt, args.dump_free)?;
+        if args.voxels {
+            write_voxels(&map, path, args.voxel_color.as_deref(), args.voxel_depth)?;
+        } else {
+            write_dump(&map, path, fmt, args.dump_free)?;
+        }
     }
     let counts = map.counts();
     let res = map.params().grid.cell_size();
@@ -315,6 +340,58 @@ fn write_dump(map: &OccupancyMap, path: &Path, fmt: WriteFormat, free: bool) -> 
         ])?;
     }
     w.finish()?;
+    Ok(())
+}
+
+/// The occupied cells (or blocks at `depth`) as a PLY mesh of cubes, coloured by height or
+/// probability.
+fn write_voxels(
+    map: &OccupancyMap,
+    path: &Path,
+    color: Option<&str>,
+    depth: Option<u32>,
+) -> anyhow::Result<()> {
+    let grid = map.params().grid;
+    let size = grid.cell_size();
+    let threshold = map.params().model.threshold_log();
+    let level = 21 - depth.unwrap_or(21);
+    let blocks: Vec<(rmap_geom::CellKey, f32)> = if level == 0 {
+        map.cells_sorted_where(|l| l >= threshold)
+    } else {
+        map.coarse_cells(level)
+            .into_iter()
+            .filter(|c| c.1 >= threshold)
+            .map(|c| (c.0.min, c.1))
+            .collect()
+    };
+    let scale = (1u64 << level) as f64;
+    let mins: Vec<Point3> = blocks
+        .iter()
+        .map(|(k, _)| grid.center(*k) - 0.5 * rmap_geom::Vector3::from(size))
+        .collect();
+    let (zmin, zmax) =
+        mins.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.z), b.max(p.z)));
+    let by_probability = color == Some("probability");
+    let voxels: Vec<rmap_io::Voxel> = blocks
+        .iter()
+        .zip(&mins)
+        .map(|((_, l), p)| {
+            let t = if by_probability {
+                // Occupied cells run from p = threshold to 1.
+                rmap_map::probability(*l)
+            } else if zmax > zmin {
+                (p.z - zmin) / (zmax - zmin)
+            } else {
+                0.5
+            };
+            rmap_io::Voxel {
+                min: [p.x, p.y, p.z],
+                size: size.map(|s| s * scale),
+                color: rmap_io::ramp(t),
+            }
+        })
+        .collect();
+    rmap_io::write_voxel_ply(path, &voxels)?;
     Ok(())
 }
 
