@@ -10,7 +10,8 @@ fn tree(seed: &[u8], depth_limit: u32) -> OctomapTree {
     let mut it = seed.iter().copied().cycle();
     fn node(t: &mut OctomapTree, it: &mut impl Iterator<Item = u8>, depth: u32, limit: u32) {
         let b = it.next().unwrap_or(0);
-        let mask = if depth < limit && b % 3 != 0 { it.next().unwrap_or(1).max(1) } else { 0 };
+        let mask =
+            if depth < limit && !b.is_multiple_of(3) { it.next().unwrap_or(1).max(1) } else { 0 };
         let v = (b as f32 - 128.0) / 32.0;
         t.nodes.push(OctomapNode { log_odds: v, children: mask });
         for c in 0..8 {
