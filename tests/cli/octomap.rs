@@ -330,3 +330,17 @@ fn voxel_dump_is_a_ply_mesh_of_the_occupied_cells() {
         &["--voxels"],
     );
 }
+
+#[test]
+fn a_tiny_bt_claiming_all_of_space_is_refused_not_expanded() {
+    let dir = TestDir::new();
+    // Root with eight free leaves: 2^48 cells in 2 bytes of body.
+    let mut b = b"# Octomap OcTree binary file\nid OcTree\nsize 9\nres 0.1\ndata\n".to_vec();
+    b.extend_from_slice(&[0b0101_0101, 0b0101_0101]);
+    let p = dir.create("all.bt", &b);
+    let v: serde_json::Value =
+        serde_json::from_str(ok(&rmap(&["stats", p.to_str().unwrap(), "--format", "json"])).trim())
+            .unwrap();
+    assert_eq!(v["free_leaves"], 8);
+    fails(&rmap(&["query", p.to_str().unwrap(), "--at", "0,0,0"]), 1, &["cells, more than"]);
+}

@@ -24,6 +24,9 @@ use crate::{Error, Result};
 const OCTO_MIN: i64 = -(OCTOMAP_KEY_OFFSET as i64);
 const OCTO_MAX: i64 = OCTOMAP_KEY_OFFSET as i64 - 1;
 
+/// The most cells an OctoMap tree is expanded into (16 bytes each while loading).
+const MAX_EXPANDED_CELLS: u128 = 1 << 27;
+
 /// Spread the low 16 bits of `v` so that bit i lands at bit 3i.
 fn spread16(v: u32) -> u64 {
     let mut out = 0u64;
@@ -221,7 +224,17 @@ impl OccupancyMap {
         let grid = Grid::cubic(tree.resolution)?;
         let params = MapParams::new(structure, grid);
         let mut map = OccupancyMap::new(MapParams { model: SensorModel::default(), ..params })?;
-        let mut cells: Vec<(CellKey, f32)> = Vec::new();
+        // Leaves become cells: refuse a tree whose coarse leaves stand for more cells than
+        // fit in memory (a few bytes of `.bt` can say "all of space is free").
+        let mut total: u128 = 0;
+        tree.for_each_leaf(|l| total += 1u128 << (3 * l.level));
+        if total > MAX_EXPANDED_CELLS {
+            return Err(Error::NotOctomap(format!(
+                "the tree's leaves stand for {total} cells, more than the {MAX_EXPANDED_CELLS} \
+                 an rmap map is built from here"
+            )));
+        }
+        let mut cells: Vec<(CellKey, f32)> = Vec::with_capacity(total as usize);
         tree.for_each_leaf(|l| {
             let n = 1i32 << l.level;
             let base = l.key.map(|k| k as i32 - OCTOMAP_KEY_OFFSET);
