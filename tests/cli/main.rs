@@ -6,6 +6,7 @@ mod approximate3d;
 mod approximate_poly;
 mod compare;
 mod insert;
+mod octomap;
 mod origins;
 mod outputs;
 mod query;

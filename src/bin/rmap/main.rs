@@ -41,6 +41,10 @@ enum Command {
     Compare(cmd::compare::Args),
     /// Write the simulated urban LiDAR scene as scan files.
     Simulate(cmd::simulate::Args),
+    /// Convert a map between .rmap and OctoMap's .bt and .ot.
+    Convert(cmd::convert::Args),
+    /// Compare two maps cell by cell (exit 0 agree, 1 differ, 2 bad input).
+    Diff(cmd::diff::Args),
 }
 
 /// On SIGINT, SIGTERM or SIGHUP: remove the temporary files of the outputs being
@@ -86,6 +90,8 @@ fn main() -> ExitCode {
         Command::ApproximatePoly(a) => cmd::approximate_poly::run(a),
         Command::Compare(a) => cmd::compare::run(a),
         Command::Simulate(a) => cmd::simulate::run(a),
+        Command::Convert(a) => cmd::convert::run(a),
+        Command::Diff(a) => cmd::diff::run(a),
     };
     match result {
         Ok(code) => code,

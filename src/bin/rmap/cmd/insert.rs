@@ -6,8 +6,10 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::Context;
-use rmap_geom::{Grid, Point3, RayArith, Vector3};
-use rmap_io::{AtomicFile, Column, ColumnType, Reader, TableWriter, Value, WriteFormat};
+use rmap_geom::{Aabb3, Grid, Point3, RayArith, Vector3};
+use rmap_io::{
+    AtomicFile, Column, ColumnType, OctomapFormat, Reader, TableWriter, Value, WriteFormat,
+};
 use rmap_map::{InsertOptions, MapParams, OccupancyMap, RTreeAnchor, SensorModel, Structure};
 
 use super::common::{InputArgs, end_of_input, parse_floats, parse_vec3, progress};
@@ -72,15 +74,28 @@ pub struct Args {
     /// the key range. Stored in the map; outputs and queries stay in world coordinates.
     #[arg(long, value_name = "X,Y,Z|auto", value_parser = parse_offset, allow_hyphen_values = true)]
     pub offset: Option<OffsetArg>,
-    /// Write the map here (binary `.rmap`, atomically).
+    /// Write the map here, atomically: `.rmap` (rmap's own), or OctoMap's `.bt` (as
+    /// `writeBinary`: maximum likelihood, pruned) or `.ot` (as `write`: log-odds).
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
+    /// With a `.bt`/`.ot` output: keep only the cells inside this box (metres).
+    #[arg(long, value_name = "X0,Y0,Z0,X1,Y1,Z1", requires = "out", allow_hyphen_values = true)]
+    pub crop: Option<String>,
     /// Load the map at `--out` first and keep integrating into it.
     #[arg(long, requires = "out")]
     pub append: bool,
     /// Dump the finest-level cells (`.csv` or `.ply`), sorted by key z, y, x.
     #[arg(long, value_name = "FILE")]
     pub dump: Option<PathBuf>,
+    /// With a `.ply` dump: the occupied cells as a mesh of cubes (MeshLab, CloudCompare).
+    #[arg(long, requires = "dump")]
+    pub voxels: bool,
+    /// Voxels only: colour by `height` (default) or `probability`.
+    #[arg(long, value_name = "height|probability", requires = "voxels")]
+    pub voxel_color: Option<String>,
+    /// Voxels only: blocks at this octree depth (0–21; 21 = cells) for a lighter mesh.
+    #[arg(long, value_name = "D", requires = "voxels")]
+    pub voxel_depth: Option<u32>,
     /// Include free cells in the dump (occupied only by default).
     #[arg(long, requires = "dump")]
     pub dump_free: bool,
@@ -203,6 +218,17 @@ fn params_from_flags(args: &Args, base: Option<&MapParams>) -> anyhow::Result<Ma
     }
 }
 
+/// `X0,Y0,Z0,X1,Y1,Z1` in metres.
+pub fn parse_crop(c: &str) -> anyhow::Result<Aabb3> {
+    match parse_floats(c, 6) {
+        Ok(v) if (0..3).all(|a| v[a] < v[a + 3]) => {
+            Ok(Aabb3::new(Point3::new(v[0], v[1], v[2]), Point3::new(v[3], v[4], v[5])))
+        }
+        Ok(_) => usage!("--crop {c:?}: each minimum must be below its maximum"),
+        Err(e) => usage!("--crop {c:?}: {e}"),
+    }
+}
+
 fn dump_format(path: &Path) -> anyhow::Result<WriteFormat> {
     if path == Path::new("-") {
         return Ok(WriteFormat::Csv);
@@ -219,6 +245,27 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.append && args.out.as_deref() == Some(Path::new("-")) {
         usage!("--append reads the map at --out: name a file, not stdout");
     }
+    if args.voxels && dump_fmt != Some(WriteFormat::PlyBinary) {
+        usage!("--voxels: the dump must be a .ply file");
+    }
+    if let Some(c) = args.voxel_color.as_deref()
+        && c != "height"
+        && c != "probability"
+    {
+        usage!("--voxel-color {c:?}: height or probability");
+    }
+    if args.voxel_depth.is_some_and(|d| d > 21) {
+        usage!("--voxel-depth: 0 to 21");
+    }
+    let octomap_out = args.out.as_deref().is_some_and(|p| OctomapFormat::from_path(p).is_some());
+    if args.append && octomap_out {
+        usage!("--append: the map to extend must be a .rmap file");
+    }
+    let crop = match &args.crop {
+        Some(_) if !octomap_out => usage!("--crop: only an OctoMap output (.bt, .ot) is cropped"),
+        Some(c) => Some(parse_crop(c)?),
+        None => None,
+    };
     let mut map = if args.append {
         let out = args.out.as_deref().unwrap_or(Path::new(""));
         let map = OccupancyMap::load(out).context("--append")?;
@@ -313,12 +360,19 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
     let map_file = match map_file {
         Some(mut f) => {
-            f.write_all(&map.to_bytes())?;
+            let bytes = match args.out.as_deref().and_then(OctomapFormat::from_path) {
+                Some(format) => map.to_octomap_bytes(format, crop.as_ref())?,
+                None => map.to_bytes(),
+            };
+            f.write_all(&bytes)?;
             Some(f)
         }
         None => None,
     };
     let dump_file = match (dump_file, dump_fmt) {
+        (Some(f), Some(_)) if args.voxels => {
+            Some(write_voxels(&map, f, args.voxel_color.as_deref(), args.voxel_depth)?)
+        }
         (Some(f), Some(fmt)) => Some(write_dump(&map, f, fmt, args.dump_free)?),
         _ => None,
     };
@@ -459,6 +513,58 @@ fn write_dump(
         ])?;
     }
     Ok(w.into_output()?)
+}
+
+/// The occupied cells (or blocks at `depth`) as a PLY mesh of cubes, coloured by height or
+/// probability.
+fn write_voxels(
+    map: &OccupancyMap,
+    mut out: AtomicFile,
+    color: Option<&str>,
+    depth: Option<u32>,
+) -> anyhow::Result<AtomicFile> {
+    let grid = map.params().grid;
+    let size = grid.cell_size();
+    let threshold = map.params().model.threshold_log();
+    let level = 21 - depth.unwrap_or(21);
+    let blocks: Vec<(rmap_geom::CellKey, f32)> = if level == 0 {
+        map.cells_sorted_where(|l| l >= threshold)
+    } else {
+        map.coarse_cells(level)
+            .into_iter()
+            .filter(|c| c.1 >= threshold)
+            .map(|c| (c.0.min, c.1))
+            .collect()
+    };
+    let scale = (1u64 << level) as f64;
+    let mins: Vec<Point3> = blocks
+        .iter()
+        .map(|(k, _)| map.world_center(*k) - 0.5 * Vector3::from(size))
+        .collect();
+    let (zmin, zmax) =
+        mins.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.z), b.max(p.z)));
+    let by_probability = color == Some("probability");
+    let voxels: Vec<rmap_io::Voxel> = blocks
+        .iter()
+        .zip(&mins)
+        .map(|((_, l), p)| {
+            let t = if by_probability {
+                // Occupied cells run from p = threshold to 1.
+                rmap_map::probability(*l)
+            } else if zmax > zmin {
+                (p.z - zmin) / (zmax - zmin)
+            } else {
+                0.5
+            };
+            rmap_io::Voxel {
+                min: [p.x, p.y, p.z],
+                size: size.map(|s| s * scale),
+                color: rmap_io::ramp(t),
+            }
+        })
+        .collect();
+    rmap_io::write_voxel_ply_to(&mut out, &voxels)?;
+    Ok(out)
 }
 
 /// Write (or append to, when it has the same header) a metrics CSV into `out`.

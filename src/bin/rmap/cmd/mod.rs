@@ -4,6 +4,8 @@ pub mod approximate3d;
 pub mod approximate_poly;
 pub mod common;
 pub mod compare;
+pub mod convert;
+pub mod diff;
 pub mod insert;
 pub mod outputs;
 pub mod query;
