@@ -5,6 +5,7 @@
 pub use rmap_testdata::data_dir;
 use std::path::{Path, PathBuf};
 use std::process::Output;
+use std::time::{Duration, Instant};
 
 /// A fresh temporary directory, removed when dropped.
 pub struct TestDir {
@@ -48,16 +49,69 @@ impl TestDir {
     }
 }
 
-/// An `rmap` command, run from the workspace root.
+/// How long one `rmap` run may take before the harness kills it, so a hang fails the
+/// test instead of stalling CI: `RMAP_TEST_TIMEOUT` seconds, 120 by default.
+pub fn timeout() -> Duration {
+    let secs = std::env::var("RMAP_TEST_TIMEOUT")
+        .ok()
+        .map(|v| v.trim().parse::<f64>().expect("RMAP_TEST_TIMEOUT is a number of seconds"))
+        .unwrap_or(120.0);
+    Duration::from_secs_f64(secs)
+}
+
+/// An `rmap` command, run from the workspace root, killed after [`timeout`].
+///
+/// Every CLI test goes through here: assert_cmd kills the child at the deadline and
+/// reports it as killed by a signal, which [`ok`] and [`fails`] then name as a timeout.
 pub fn rmap_cmd() -> assert_cmd::Command {
+    rmap_cmd_with_timeout(timeout())
+}
+
+/// [`rmap_cmd`] with its own time limit.
+pub fn rmap_cmd_with_timeout(limit: Duration) -> assert_cmd::Command {
     let mut c = assert_cmd::Command::new(env!("CARGO_BIN_EXE_rmap"));
     c.current_dir(env!("CARGO_MANIFEST_DIR"));
+    c.timeout(limit);
     c
 }
 
-/// Run `rmap args...`, returning its output (whatever the exit code).
+/// Run `rmap args...`, returning its output (whatever the exit code). Panics, naming the
+/// command, when it runs past [`timeout`].
+#[track_caller]
 pub fn rmap(args: &[&str]) -> Output {
-    rmap_cmd().args(args).output().expect("run rmap")
+    run_limited(args, timeout())
+}
+
+/// [`rmap`] with its own time limit.
+#[track_caller]
+pub fn run_limited(args: &[&str], limit: Duration) -> Output {
+    let start = Instant::now();
+    let out = rmap_cmd_with_timeout(limit).args(args).output().expect("run rmap");
+    if timed_out(&out, start.elapsed(), limit) {
+        panic!(
+            "rmap {} timed out after {:.0} s (a hang?)\n~~~ stderr ~~~\n{}",
+            args.join(" "),
+            limit.as_secs_f64(),
+            stderr(&out)
+        );
+    }
+    out
+}
+
+/// True when the run was killed (no exit code) at or after its deadline.
+fn timed_out(out: &Output, elapsed: Duration, limit: Duration) -> bool {
+    out.status.code().is_none() && elapsed >= limit
+}
+
+/// Describe how a run ended, for assertion messages: a code, or a kill (the harness
+/// timeout kills with SIGKILL).
+pub fn ending(o: &Output) -> String {
+    match o.status.code() {
+        Some(c) => format!("exit code {c}"),
+        None => {
+            format!("killed by a signal ({}): the harness timeout of {:?}?", o.status, timeout())
+        }
+    }
 }
 
 /// The command's stdout as UTF-8.
@@ -75,8 +129,8 @@ pub fn stderr(o: &Output) -> String {
 pub fn ok(o: &Output) -> String {
     assert!(
         o.status.success(),
-        "rmap failed ({:?})\n~~~ stderr ~~~\n{}\n~~~ stdout ~~~\n{}",
-        o.status.code(),
+        "rmap failed ({})\n~~~ stderr ~~~\n{}\n~~~ stdout ~~~\n{}",
+        ending(o),
         stderr(o),
         String::from_utf8_lossy(&o.stdout)
     );
@@ -87,7 +141,7 @@ pub fn ok(o: &Output) -> String {
 #[track_caller]
 pub fn fails(o: &Output, code: i32, needles: &[&str]) -> String {
     let err = stderr(o);
-    assert_eq!(o.status.code(), Some(code), "exit code; stderr:\n{err}");
+    assert_eq!(o.status.code(), Some(code), "{}; stderr:\n{err}", ending(o));
     for n in needles {
         assert!(err.contains(n), "stderr lacks {n:?}:\n{err}");
     }

@@ -36,13 +36,16 @@ impl InputArgs {
 pub fn parse_range(s: &str) -> Result<Range<usize>, String> {
     let num =
         |t: &str| t.trim().parse::<usize>().map_err(|_| format!("{t:?} is not a scan number"));
+    // `A..=B` and `A` end one past their last scan: past usize::MAX there is none.
+    let past = |t: &str| {
+        num(t)?.checked_add(1).ok_or_else(|| format!("{t:?} is past the last scan number"))
+    };
     let r = if let Some((a, b)) = s.split_once("..=") {
-        num(a)?..num(b)? + 1
+        num(a)?..past(b)?
     } else if let Some((a, b)) = s.split_once("..") {
         num(a)?..num(b)?
     } else {
-        let a = num(s)?;
-        a..a + 1
+        num(s)?..past(s)?
     };
     if r.start >= r.end {
         return Err(format!("the range {s:?} holds no scan"));
@@ -110,6 +113,11 @@ mod tests {
         assert_eq!(parse_range("5"), Ok(5..6));
         assert!(parse_range("3..1").is_err());
         assert!(parse_range("a..b").is_err());
+        // Found writing the cli_values fuzz target: `A + 1` overflowed (a panic in debug builds).
+        let max = usize::MAX.to_string();
+        assert!(parse_range(&max).is_err());
+        assert!(parse_range(&format!("0..={max}")).is_err());
+        assert_eq!(parse_range(&format!("0..{max}")), Ok(0..usize::MAX));
     }
 
     #[test]
