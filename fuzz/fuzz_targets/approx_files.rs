@@ -1,0 +1,46 @@
+//! Arbitrary text into the rectangle readers (`RectSet::read_csv`, `read_json`) and the
+//! polygon readers (`polygons_from_csv`, `polygons_from_json`) of rmap-approx.
+//! Byte 0 picks the reader. Loaded rectangles must be finite with min <= max.
+#![no_main]
+
+use std::path::Path;
+
+use rmap_approx::{RectSet, polygons_from_csv, polygons_from_json};
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| {
+    let Some((&which, body)) = data.split_first() else { return };
+    let path = Path::new(rmap_fuzz::NAME);
+    let text = String::from_utf8_lossy(body);
+    match which % 4 {
+        0 | 1 => {
+            let r = if which % 4 == 0 {
+                RectSet::read_csv(body, path)
+            } else {
+                RectSet::read_json(body, path)
+            };
+            match r {
+                Ok(set) => {
+                    for b in set.rects() {
+                        let (lo, hi) = (b.min, b.max);
+                        assert!(
+                            [lo.x, lo.y, lo.z, hi.x, hi.y, hi.z].iter().all(|v| v.is_finite()),
+                            "non-finite rectangle {b:?}"
+                        );
+                        assert!(lo.x <= hi.x && lo.y <= hi.y && lo.z <= hi.z, "min > max: {b:?}");
+                    }
+                }
+                Err(e) => rmap_fuzz::check_error(&e),
+            }
+        }
+        k => {
+            let r = if k == 2 {
+                polygons_from_csv(&text, path)
+            } else {
+                polygons_from_json(&text, path)
+            };
+            if let Err(e) = r {
+                rmap_fuzz::check_error(&e);
+            }
+        }
+    }
+});

@@ -1,0 +1,52 @@
+//! Arbitrary bytes as an `.rmap` map file (`OccupancyMap::from_bytes`).
+//!
+//! Byte 0 picks how much of the file's own bookkeeping to repair first, so the fuzzer
+//! gets past the checks a random file never passes: bit 0 sets the cell count to what the
+//! length holds, bit 1 rewrites the CRC-32. A map that loads must write back the same bytes
+//! (but for the unchecked reserved field; its cells are strictly increasing, so the order is the file's own).
+#![no_main]
+
+use std::path::Path;
+
+const HEADER: usize = 104;
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| {
+    let Some((&fix, body)) = data.split_first() else { return };
+    let mut b = body.to_vec();
+    if fix & 1 == 1 && b.len() >= HEADER + 4 {
+        let n = ((b.len() - HEADER - 4) / 16) as u64;
+        b.truncate(HEADER + 16 * n as usize + 4);
+        b[96..104].copy_from_slice(&n.to_le_bytes());
+    }
+    if fix & 2 == 2 && b.len() >= 4 {
+        let end = b.len() - 4;
+        let crc = crc32(&b[..end]);
+        b[end..].copy_from_slice(&crc.to_le_bytes());
+    }
+    match rmap_map::OccupancyMap::from_bytes(&b, Path::new(rmap_fuzz::NAME)) {
+        Ok(map) => {
+            // The reserved bytes 14..16 are not checked on reading and written as 0.
+            let mut want = b.clone();
+            if want[14..16] != [0, 0] {
+                want[14..16].copy_from_slice(&[0, 0]);
+                let end = want.len() - 4;
+                let crc = crc32(&want[..end]);
+                want[end..].copy_from_slice(&crc.to_le_bytes());
+            }
+            assert!(map.to_bytes() == want, "a loaded map does not write back its own bytes");
+        }
+        Err(e) => rmap_fuzz::check_error(&e),
+    }
+});
+
+/// CRC-32 (IEEE), bitwise: the fuzz crate need not depend on crc32fast for one checksum.
+fn crc32(bytes: &[u8]) -> u32 {
+    let mut c = !0u32;
+    for &x in bytes {
+        c ^= u32::from(x);
+        for _ in 0..8 {
+            c = if c & 1 == 1 { (c >> 1) ^ 0xEDB8_8320 } else { c >> 1 };
+        }
+    }
+    !c
+}
