@@ -74,6 +74,9 @@ impl LasBackend {
         source.seek(SeekFrom::Start(0)).map_err(|e| ctx.io(e))?;
         let record = u64::from(raw.point_data_record_length);
         let start = u64::from(raw.offset_to_point_data);
+        if raw.point_data_record_format & 0x80 != 0 {
+            check_laz_chunk_table(&mut source, start, len, &ctx)?;
+        }
         // The point records end where the extended VLRs start (LAS 1.3+), else at the end.
         let data_end = raw
             .evlr
@@ -252,6 +255,50 @@ fn decode(
     }
 }
 /// Map a `las` error; an early end of the data is a truncation at `at`.
+/// Refuse a LAZ chunk table that declares more chunks than the file has bytes, before the
+/// `laz` crate sees it: laz 0.13 (`ChunkTable::read`) reserves 16 bytes per declared chunk up
+/// front, so a lying count of ~4 billion aborted the process on a 64 GB allocation (found by
+/// fuzzing). Every chunk takes at least one byte, so such a count is always a lie.
+///
+/// Where laz looks: the `i64` at the start of the point data gives the table's offset; when
+/// it does not point past there (a writer that could not seek back), the file's last 8 bytes
+/// do. The table starts with a `u32` version, then the `u32` chunk count.
+fn check_laz_chunk_table(source: &mut dyn Source, start: u64, len: u64, ctx: &Ctx) -> Result<()> {
+    let mut read_at = |at: u64, buf: &mut [u8]| -> Result<bool> {
+        if at.saturating_add(buf.len() as u64) > len {
+            return Ok(false);
+        }
+        source.seek(SeekFrom::Start(at)).map_err(|e| ctx.io(e))?;
+        source.read_exact(buf).map_err(|e| ctx.io(e))?;
+        Ok(true)
+    };
+    let mut b8 = [0u8; 8];
+    if !read_at(start, &mut b8)? {
+        return Ok(()); // laz reports the truncation itself
+    }
+    let mut table = i64::from_le_bytes(b8);
+    if table <= start as i64 {
+        if len < 8 || !read_at(len - 8, &mut b8)? {
+            return Ok(());
+        }
+        table = i64::from_le_bytes(b8);
+    }
+    let Ok(table) = u64::try_from(table) else { return Ok(()) };
+    if read_at(table.saturating_add(4), &mut b8[..4])? {
+        let count = u32::from_le_bytes([b8[0], b8[1], b8[2], b8[3]]);
+        if u64::from(count) > len {
+            return Err(ctx.invalid(
+                Location::Byte(table + 4),
+                format!(
+                    "the LAZ chunk table declares {count} chunks, more than the file's {len} bytes"
+                ),
+            ));
+        }
+    }
+    source.seek(SeekFrom::Start(0)).map_err(|e| ctx.io(e))?;
+    Ok(())
+}
+
 fn las_error(ctx: &Ctx, e: las::Error, at: Location) -> crate::Error {
     let msg = match &e {
         las::Error::Io(io) if io.kind() == std::io::ErrorKind::UnexpectedEof => {

@@ -224,7 +224,12 @@ impl Backend for XyzBackend {
                 self.done = true;
                 if !self.seen_point {
                     let at = Location::Line(n - 1);
-                    return Err(self.ctx.invalid(at, "no points (empty file?)"));
+                    let why = match &self.header {
+                        // `hello world again` reads as column names: say what was taken.
+                        Some(h) => format!("no points after the header line {h:?}"),
+                        None => "no points (empty file?)".to_owned(),
+                    };
+                    return Err(self.ctx.invalid(at, why));
                 }
                 break;
             };

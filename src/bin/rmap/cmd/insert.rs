@@ -537,10 +537,8 @@ fn write_voxels(
             .collect()
     };
     let scale = (1u64 << level) as f64;
-    let mins: Vec<Point3> = blocks
-        .iter()
-        .map(|(k, _)| map.world_center(*k) - 0.5 * Vector3::from(size))
-        .collect();
+    let mins: Vec<Point3> =
+        blocks.iter().map(|(k, _)| map.world_center(*k) - 0.5 * Vector3::from(size)).collect();
     let (zmin, zmax) =
         mins.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.z), b.max(p.z)));
     let by_probability = color == Some("probability");
