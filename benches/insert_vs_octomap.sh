@@ -10,6 +10,9 @@
 # ROUNDS to 3, STRUCTURES to "hash octree". Prints one CSV row per run, then per
 # configuration the median insert seconds, the throughput ratio against OctoMap's median of
 # the same run, and two threads against one. Needs liboctomap-dev (bash .ci/run installs it).
+# EXTRA="--discretize" runs both tools with OctoMap's discretized insertion (and any other
+# flag rmap insert and the octomap_insert example share); ORIGIN=X,Y,Z gives rmap the sensor
+# origin of inputs that carry none (the example inserts those from (0,0,0)).
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 data=${RMAP_DATA:-../shared/data}
@@ -19,6 +22,9 @@ res=${2:-0.1}
 rounds=${3:-3}
 structures=${4:-hash octree}
 target=${CARGO_TARGET_DIR:-$root/target}
+extra=${EXTRA:-}
+origin=()
+if [ -n "${ORIGIN:-}" ]; then origin=(--origin "$ORIGIN"); fi
 
 cargo build --release -q --manifest-path "$root/Cargo.toml" --bin rmap
 cargo build --release -q --manifest-path "$root/Cargo.toml" -p rmap-octomap --example octomap_insert
@@ -29,15 +35,17 @@ trap 'rm -f "$rows" "$metrics"' EXIT
 echo "tool,structure,threads,res,occupied,free,insert_seconds"
 for _ in $(seq "$rounds"); do
   # scans 1 points 124668 res 0.1 occupied 60152 free 4377273 ... insert_s 3.288 ...
-  "$target/release/examples/octomap_insert" "$input" "$res" |
+  # shellcheck disable=SC2086 # EXTRA is a list of flags
+  "$target/release/examples/octomap_insert" "$input" "$res" $extra |
     awk -v r="$res" '{ for (i = 1; i < NF; i++) v[$i] = $(i + 1);
       printf "octomap,octomap,1,%s,%s,%s,%s\n", r, v["occupied"], v["free"], v["insert_s"] }' |
     tee -a "$rows"
   for s in $structures; do
     for t in 1 2; do
       rm -f "$metrics"
+      # shellcheck disable=SC2086
       "$target/release/rmap" insert "$input" --res "$res" --structure "$s" --threads "$t" \
-        --octomap-arith --metrics "$metrics"
+        --octomap-arith --metrics "$metrics" "${origin[@]}" $extra
       # structure,resolution,scans,points,cells,occupied,free,insert_seconds,memory_bytes
       tail -n 1 "$metrics" |
         awk -F, -v t="$t" '{ printf "rmap,%s,%s,%s,%s,%s,%s\n", $1, t, $2, $6, $7, $8 }' |

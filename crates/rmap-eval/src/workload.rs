@@ -182,8 +182,9 @@ pub fn real_workload(paths: &[PathBuf]) -> Result<Workload> {
         let read = rmap_io::read_all(path, &rmap_io::ReadOptions::default())
             .map_err(|e| Error::Input(e.to_string()))?;
         for s in read {
-            // A scan read without a pose has no trustworthy origin: insert endpoints.
-            let origin = s.info.pose.is_some().then_some(s.info.origin);
+            // Rays where the input says where its sensor stood (a pose, a PCD viewpoint, a
+            // KITTI frame's sensor frame), as `rmap insert` casts them; endpoints otherwise.
+            let origin = s.info.origin_known.then_some(s.info.origin);
             scans.push(WorkScan {
                 input: input.clone(),
                 name: s.info.name.clone(),

@@ -5,7 +5,10 @@
 //! writes every finest-level cell as CSV (`ix,iy,iz,log_odds`, sorted by index) for a
 //! cell-for-cell diff against rmap's dump.
 //!
-//! `cargo run --release -p rmap-octomap --example octomap_insert -- INPUT [RES] [--cells FILE]`
+//! `--discretize` inserts as `insertPointCloud(..., discretize = true)` (graph2tree
+//! `-discretize`).
+//!
+//! `cargo run --release -p rmap-octomap --example octomap_insert -- INPUT [RES] [--cells FILE] [--discretize]`
 
 use std::io::Write;
 use std::time::Instant;
@@ -15,20 +18,24 @@ use rmap_octomap::{InsertOptions, OctoMap, SensorModel};
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let Some(path) = args.first() else {
-        return Err("usage: octomap_insert INPUT [RES] [--cells FILE]".into());
+        return Err("usage: octomap_insert INPUT [RES] [--cells FILE] [--discretize]".into());
     };
     let res: f64 = match args.get(1).filter(|a| !a.starts_with("--")) {
         Some(r) => r.parse()?,
         None => 0.1,
     };
     let cells_out = args.iter().position(|a| a == "--cells").and_then(|i| args.get(i + 1));
+    let options = InsertOptions {
+        discretize: args.iter().any(|a| a == "--discretize"),
+        ..Default::default()
+    };
     let scans = rmap_io::read_all(path, &rmap_io::ReadOptions::default())?;
     let points: usize = scans.iter().map(|s| s.points.len()).sum();
 
     let mut map = OctoMap::new(res, &SensorModel::default())?;
     let start = Instant::now();
     for scan in &scans {
-        map.insert_point_cloud(&scan.points, scan.info.origin, &InsertOptions::default())?;
+        map.insert_point_cloud(&scan.points, scan.info.origin, &options)?;
     }
     let seconds = start.elapsed().as_secs_f64();
     let counts = map.counts()?;

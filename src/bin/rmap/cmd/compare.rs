@@ -213,7 +213,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         if args.no_rays {
             "endpoints only".into()
         } else {
-            "rays from the sensor origin (endpoints only for the random workload)".into()
+            "rays from the sensor origin where the input gives one (endpoints only for the random workload and for real inputs without a known origin)".into()
         },
     );
     parameters
