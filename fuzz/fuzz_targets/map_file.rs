@@ -8,7 +8,8 @@
 
 use std::path::Path;
 
-const HEADER: usize = 104;
+// Version 2's layout: cells from byte 128, their count the u64 at byte 120.
+const HEADER: usize = 128;
 
 libfuzzer_sys::fuzz_target!(|data: &[u8]| {
     let Some((&fix, body)) = data.split_first() else { return };
@@ -16,7 +17,7 @@ libfuzzer_sys::fuzz_target!(|data: &[u8]| {
     if fix & 1 == 1 && b.len() >= HEADER + 4 {
         let n = ((b.len() - HEADER - 4) / 16) as u64;
         b.truncate(HEADER + 16 * n as usize + 4);
-        b[96..104].copy_from_slice(&n.to_le_bytes());
+        b[120..128].copy_from_slice(&n.to_le_bytes());
     }
     if fix & 2 == 2 && b.len() >= 4 {
         let end = b.len() - 4;

@@ -9,7 +9,8 @@ use proptest::prelude::*;
 use rmap_geom::{Grid, Point3};
 use rmap_map::{InsertOptions, MapParams, OccupancyMap, Structure};
 
-const HEADER: usize = 104;
+// Version 2's layout: cells from byte 128, their count the u64 at byte 120.
+const HEADER: usize = 128;
 
 /// A small real map of `structure`.
 fn sample(structure: Structure) -> Vec<u8> {
@@ -28,7 +29,7 @@ fn repair(b: &mut Vec<u8>) {
     }
     let n = (b.len() - HEADER - 4) / 16;
     b.truncate(HEADER + 16 * n + 4);
-    b[96..104].copy_from_slice(&(n as u64).to_le_bytes());
+    b[120..128].copy_from_slice(&(n as u64).to_le_bytes());
     let end = b.len() - 4;
     let crc = crc32fast::hash(&b[..end]);
     b[end..].copy_from_slice(&crc.to_le_bytes());
@@ -59,7 +60,7 @@ proptest! {
     fn arbitrary_bytes(mut b in prop::collection::vec(any::<u8>(), 0..400), magic in any::<bool>()) {
         if magic && b.len() >= 12 {
             b[..8].copy_from_slice(b"RMAPOCC\0");
-            b[8..12].copy_from_slice(&1u32.to_le_bytes());
+            b[8..12].copy_from_slice(&2u32.to_le_bytes());
             repair(&mut b);
         }
         check(&b);
@@ -99,5 +100,9 @@ fn samples_load() {
         assert!(b.len() > HEADER + 4 + 16, "{s}: an empty sample tests nothing");
         check(&b);
         OccupancyMap::from_bytes(&b, Path::new("m.rmap")).unwrap();
+        // `repair` must know the layout: a repaired sample is the sample.
+        let mut r = b.clone();
+        repair(&mut r);
+        assert!(r == b, "{s}: repair changed a valid map (a stale layout?)");
     }
 }
