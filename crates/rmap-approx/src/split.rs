@@ -30,6 +30,7 @@ impl<const D: usize> SplitOutput<D> {
         SplitOutput { boxes: Vec::new(), undefined: Vec::new(), undefined_ends: Vec::new() }
     }
 
+    #[cfg(feature = "parallel")]
     fn append(&mut self, mut other: SplitOutput<D>) {
         let base = self.undefined.len();
         self.undefined_ends.extend(other.undefined_ends.iter().map(|e| e + base));
