@@ -251,6 +251,25 @@ mod tests {
     }
 
     #[test]
+    fn a_point_at_the_centre_goes_to_the_lower_half() {
+        // Box [0, 2] x [0, 2]: the centre (1, 1) itself is in the lower-left child, the points
+        // one ulp above it on an axis in the child that is upper on that axis.
+        let up = f64::from_bits(1.0f64.to_bits() + 1);
+        let mut p = [[1.0, 1.0], [0.0, 0.0], [2.0, 2.0], [up, 1.0], [1.0, up]];
+        let ch = split_children(&mut p, &[0.0, 0.0], &[2.0, 2.0]);
+        let child_of = |q: [f64; 2]| {
+            let i = p.iter().position(|x| *x == q).unwrap();
+            ch.as_slice().iter().position(|&(s, e)| (s..e).contains(&i)).unwrap()
+        };
+        // Child order: x splits first, so child 2 = upper on x, child 1 = upper on y.
+        assert_eq!(child_of([1.0, 1.0]), 0);
+        assert_eq!(child_of([0.0, 0.0]), 0);
+        assert_eq!(child_of([up, 1.0]), 2);
+        assert_eq!(child_of([1.0, up]), 1);
+        assert_eq!(child_of([2.0, 2.0]), 3);
+    }
+
+    #[test]
     fn one_ulp_extent_still_splits() {
         let a = 1.0f64;
         let b = f64::from_bits(a.to_bits() + 1);

@@ -52,7 +52,8 @@ pub struct Args {
     /// Skip approximate3d.
     #[arg(long)]
     pub no_approx: bool,
-    /// Insert endpoints only (no rays), as the thesis's §2.3 did.
+    /// Insert endpoints only (no rays). The thesis's §2.3 casts rays; this is for comparing
+    /// the structures on the same cells without free space.
     #[arg(long)]
     pub no_rays: bool,
     /// Rays longer than this clear space up to it and add no hit (m).
