@@ -26,10 +26,10 @@ libfuzzer_sys::fuzz_target!(|data: &[u8]| {
     }
     match rmap_map::OccupancyMap::from_bytes(&b, Path::new(rmap_fuzz::NAME)) {
         Ok(map) => {
-            // The reserved bytes 14..16 are not checked on reading and written as 0.
+            // The reserved byte 15 is not checked on reading and is written as 0.
             let mut want = b.clone();
-            if want[14..16] != [0, 0] {
-                want[14..16].copy_from_slice(&[0, 0]);
+            if want[15] != 0 {
+                want[15] = 0;
                 let end = want.len() - 4;
                 let crc = crc32(&want[..end]);
                 want[end..].copy_from_slice(&crc.to_le_bytes());

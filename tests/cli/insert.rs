@@ -450,3 +450,48 @@ fn a_state_plane_las_file_with_an_automatic_offset() {
         }
     }
 }
+
+#[test]
+fn dynamic_free_space_keeps_only_hit_cells_and_is_kept_by_the_map() {
+    let dir = TestDir::new();
+    // A wall at x = 5 seen from the origin: with `dynamic` only its cells exist.
+    let mut wall = String::new();
+    for i in 0..10 {
+        wall.push_str(&format!("5.05 {} 0.05\n", i as f64 * 0.1 + 0.05));
+    }
+    let scan = dir.create("wall.xyz", wall);
+    let s = scan.to_str().unwrap();
+    let map = dir.join("m.rmap");
+    let m = map.to_str().unwrap();
+    let row =
+        |out: &str| out.lines().nth(1).unwrap().split(',').map(str::to_owned).collect::<Vec<_>>();
+    let full = ok(&rmap(&["insert", s, "--origin", "0.05,0.05,0.05", "--res", "0.1"]));
+    let dynamic = ok(&rmap(&[
+        "insert",
+        s,
+        "--origin",
+        "0.05,0.05,0.05",
+        "--res",
+        "0.1",
+        "--free-space",
+        "dynamic",
+        "--out",
+        m,
+    ]));
+    // structure,resolution,scans,points,cells,occupied,free,...
+    let (f, d) = (row(&full), row(&dynamic));
+    assert_eq!(d[4], "10", "{dynamic}");
+    assert_eq!((d[5].as_str(), d[6].as_str()), ("10", "0"), "{dynamic}");
+    assert!(f[6].parse::<u64>().unwrap() > 40, "{full}");
+    // Space in front of the wall: free in the full model, unknown in the dynamic one.
+    let q = ok(&rmap(&["query", m, "--at", "2.55,0.05,0.05"]));
+    assert!(q.lines().nth(1).unwrap().contains(",unknown,"), "{q}");
+    // The map keeps its model: appending with the other one is a usage error.
+    fails(
+        &rmap(&["insert", s, "--origin", "0,0,0", "--append", "--out", m, "--free-space", "full"]),
+        2,
+        &["--append", "free space is dynamic"],
+    );
+    ok(&rmap(&["insert", s, "--origin", "0.05,0.05,0.05", "--append", "--out", m]));
+    fails(&rmap(&["insert", s, "--free-space", "some"]), 2, &["--free-space"]);
+}

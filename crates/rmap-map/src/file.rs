@@ -7,7 +7,8 @@
 //!      8     4  version (u32) = 2
 //!     12     1  structure code (1 octree, 2 hash, 3 kdtree, 4 rtree)
 //!     13     1  R-tree anchor (0 grid, 1 point)
-//!     14     2  reserved (0)
+//!     14     1  free-space model (0 full, 1 dynamic: `rmap insert --free-space`)
+//!     15     1  reserved (0)
 //!     16    24  cell size x, y, z (f64)
 //!     40    40  p_hit, p_miss, clamp_min, clamp_max, occupied_threshold (f64)
 //!     80     8  scans integrated (u64)
@@ -30,7 +31,7 @@ use rmap_geom::{CellKey, Grid, Vector3};
 
 use crate::map::OccupancyMap;
 use crate::model::SensorModel;
-use crate::structure::{MapParams, RTreeAnchor, Structure};
+use crate::structure::{FreeSpace, MapParams, RTreeAnchor, Structure};
 use crate::{Error, Result};
 
 const MAGIC: &[u8; 8] = b"RMAPOCC\0";
@@ -57,7 +58,11 @@ impl OccupancyMap {
             RTreeAnchor::Grid => 0,
             RTreeAnchor::Point => 1,
         });
-        b.extend_from_slice(&[0, 0]);
+        b.push(match p.free_space {
+            FreeSpace::Full => 0,
+            FreeSpace::Dynamic => 1,
+        });
+        b.push(0);
         for s in p.grid.cell_size() {
             b.extend_from_slice(&s.to_le_bytes());
         }
@@ -169,6 +174,12 @@ impl OccupancyMap {
             1 => RTreeAnchor::Point,
             c => return Err(bad(13, format!("unknown R-tree anchor code {c}"))),
         };
+        // Byte 14 was reserved (written 0) before it named the free-space model.
+        let free_space = match b[14] {
+            0 => FreeSpace::Full,
+            1 => FreeSpace::Dynamic,
+            c => return Err(bad(14, format!("unknown free-space model code {c}"))),
+        };
         let grid = Grid::cuboid([f64_at(16), f64_at(24), f64_at(32)])
             .map_err(|e| bad(16, e.to_string()))?;
         let model = SensorModel {
@@ -189,7 +200,7 @@ impl OccupancyMap {
             }
             o
         };
-        let params = MapParams { structure, grid, model, rtree_anchor };
+        let params = MapParams { structure, grid, model, rtree_anchor, free_space };
         let mut cells = Vec::with_capacity(n as usize);
         let mut prev: Option<CellKey> = None;
         for (i, c) in b[header..body].chunks_exact(CELL).enumerate() {

@@ -64,4 +64,4 @@ pub use scan::{
     compute_scan_update, discretize_points, thread_pool,
 };
 pub use store::{CoarseKey, OccupancyStore};
-pub use structure::{MapParams, Structure};
+pub use structure::{FreeSpace, MapParams, Structure};

@@ -3,10 +3,13 @@
 use rayon::prelude::*;
 use rmap_geom::{Aabb3, CellKey, GridError, Point3, RayArith, Vector3, try_for_each_ray_cell};
 
+use crate::hashing::U64Map;
 use crate::model::CellState;
-use crate::scan::{InsertOptions, compute_scan_update};
+use crate::scan::{
+    BLOCK_CELLS, BLOCK_LEVEL, BlockMask, InsertOptions, ScanUpdate, compute_scan_update,
+};
 use crate::store::{CoarseKey, OccupancyStore};
-use crate::structure::MapParams;
+use crate::structure::{FreeSpace, MapParams};
 use crate::{Error, Result};
 
 /// What one scan did.
@@ -197,7 +200,11 @@ impl OccupancyMap {
         points: &[Point3],
         opts: &InsertOptions,
     ) -> Result<ScanStats> {
-        let update = compute_scan_update(&self.params.grid, origin, points, opts)?;
+        let mut update = compute_scan_update(&self.params.grid, origin, points, opts)?;
+        if self.params.free_space == FreeSpace::Dynamic {
+            let known = self.known_masks(&update);
+            update.retain_known_free(|code| known.get(&code).copied().unwrap_or_default());
+        }
         let (hit, miss) = (self.params.model.hit(), self.params.model.miss());
         if self.store.wants_hit_points() {
             // The R-tree anchors cuboids at the points: discretized, at the cells' centres.
@@ -224,6 +231,36 @@ impl OccupancyMap {
             free: update.free_len(),
             occupied: update.occupied_len(),
         })
+    }
+
+    /// Per block of `update` that has free cells, which of its cells the map holds now.
+    /// A dynamic map is small (only cells points fell into), so listing it is usually
+    /// cheaper than looking up every free cell; the cheaper of the two is taken.
+    fn known_masks(&self, update: &ScanUpdate) -> U64Map<BlockMask> {
+        let mut known: U64Map<BlockMask> = U64Map::default();
+        let mut mark = |k: CellKey| {
+            let m = k.morton();
+            let mask = known.entry(m >> (3 * BLOCK_LEVEL)).or_default();
+            let bit = (m & (BLOCK_CELLS as u64 - 1)) as usize;
+            mask[bit / 64] |= 1 << (bit % 64);
+        };
+        if self.store.len() <= update.free_len() {
+            self.store.for_each_cell(&mut |k, _| mark(k));
+        } else {
+            for b in update.blocks() {
+                for (w, &bits) in b.free.iter().enumerate() {
+                    let mut bits = bits;
+                    while bits != 0 {
+                        let k = b.key(w as u32 * 64 + bits.trailing_zeros());
+                        bits &= bits - 1;
+                        if self.store.get(k).is_some() {
+                            mark(k);
+                        }
+                    }
+                }
+            }
+        }
+        known
     }
 
     /// The key of the cell holding the world point `p`.

@@ -131,6 +131,24 @@ impl ScanUpdate {
         self.occupied
     }
 
+    /// Keep only the free cells that already exist in the map (RMAP's dynamic cells, see
+    /// [`crate::FreeSpace::Dynamic`]): `known(code)` is the mask of the cells of block `code`
+    /// that the map holds. Occupied cells stay; blocks left empty are dropped.
+    pub fn retain_known_free(&mut self, mut known: impl FnMut(u64) -> BlockMask) {
+        let mut free = 0;
+        for b in &mut self.blocks {
+            if b.free.iter().any(|&w| w != 0) {
+                let k = known(b.code);
+                for (f, k) in b.free.iter_mut().zip(k) {
+                    *f &= k;
+                }
+                free += b.free.iter().map(|w| w.count_ones() as usize).sum::<usize>();
+            }
+        }
+        self.blocks.retain(|b| b.free.iter().chain(&b.occupied).any(|&w| w != 0));
+        self.free = free;
+    }
+
     /// Visit every updated cell in Morton order with `true` for occupied.
     #[inline]
     pub fn for_each(&self, mut visit: impl FnMut(CellKey, bool)) {

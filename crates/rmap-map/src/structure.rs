@@ -95,6 +95,52 @@ pub struct MapParams {
     pub model: SensorModel,
     /// R-tree only: where cuboids sit.
     pub rtree_anchor: RTreeAnchor,
+    /// Which cells a ray updates: all it crosses (OctoMap) or only those already in the map
+    /// (RMAP's dynamic cells).
+    pub free_space: FreeSpace,
+}
+
+/// How rays treat the cells they cross (`rmap insert --free-space`).
+///
+/// Thesis §3.1: "The proposed approach does not differentiate between free and unknown space
+/// for the entire grid (only dynamic cells)". The RMAP grid holds the cells points fell into;
+/// a ray lowers the cells it crosses that already exist and creates none.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+pub enum FreeSpace {
+    /// OctoMap's model: every crossed cell is updated free, created when unknown.
+    #[default]
+    Full,
+    /// RMAP's model: a ray updates only cells already in the map (before this scan); a cell
+    /// comes into being when a point falls into it.
+    Dynamic,
+}
+
+impl FreeSpace {
+    /// The flag value: `full` or `dynamic`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FreeSpace::Full => "full",
+            FreeSpace::Dynamic => "dynamic",
+        }
+    }
+}
+
+impl std::str::FromStr for FreeSpace {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        match s {
+            "full" => Ok(FreeSpace::Full),
+            "dynamic" => Ok(FreeSpace::Dynamic),
+            other => Err(format!("unknown free-space model '{other}' (expected full or dynamic)")),
+        }
+    }
+}
+
+impl std::fmt::Display for FreeSpace {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
 }
 
 impl MapParams {
@@ -105,6 +151,7 @@ impl MapParams {
             grid,
             model: SensorModel::default(),
             rtree_anchor: RTreeAnchor::Grid,
+            free_space: FreeSpace::Full,
         }
     }
 }

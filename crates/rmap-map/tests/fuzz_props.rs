@@ -38,10 +38,10 @@ fn repair(b: &mut Vec<u8>) {
 fn check(b: &[u8]) {
     match OccupancyMap::from_bytes(b, Path::new("fuzz.rmap")) {
         Ok(map) => {
-            // The reserved bytes 14..16 are not checked on reading and written as 0.
+            // The reserved byte 15 is not checked on reading and is written as 0.
             let mut want = b.to_vec();
-            if want[14..16] != [0, 0] {
-                want[14..16].copy_from_slice(&[0, 0]);
+            if want[15] != 0 {
+                want[15] = 0;
                 repair(&mut want);
             }
             assert!(map.to_bytes() == want, "a loaded map does not write back its bytes");

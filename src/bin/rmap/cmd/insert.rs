@@ -10,7 +10,9 @@ use rmap_geom::{Aabb3, Grid, Point3, RayArith, Vector3};
 use rmap_io::{
     AtomicFile, Column, ColumnType, OctomapFormat, Reader, TableWriter, Value, WriteFormat,
 };
-use rmap_map::{InsertOptions, MapParams, OccupancyMap, RTreeAnchor, SensorModel, Structure};
+use rmap_map::{
+    FreeSpace, InsertOptions, MapParams, OccupancyMap, RTreeAnchor, SensorModel, Structure,
+};
 
 use super::common::{InputArgs, end_of_input, parse_floats, parse_vec3, progress};
 use super::outputs::{self, Outputs};
@@ -59,6 +61,11 @@ pub struct Args {
     /// R-tree only: cuboids on the grid (default) or centred on their points (thesis §3.1).
     #[arg(long, value_name = "grid|point")]
     pub rtree_anchor: Option<RTreeAnchor>,
+    /// Free space: `full` (OctoMap's, the default: every cell a ray crosses is updated, and
+    /// created when unknown) or `dynamic` (RMAP's, thesis §3.1: a ray lowers only cells that
+    /// points fell into before; cells nothing hit stay unknown). Stored in the map.
+    #[arg(long, value_name = "full|dynamic")]
+    pub free_space: Option<FreeSpace>,
     /// Walk rays in OctoMap's f32 arithmetic (its exact cells) instead of f64.
     #[arg(long)]
     pub octomap_arith: bool,
@@ -192,6 +199,7 @@ fn params_from_flags(args: &Args, base: Option<&MapParams>) -> anyhow::Result<Ma
             grid: grid.unwrap_or(Grid::cubic(0.1)?),
             model,
             rtree_anchor: args.rtree_anchor.unwrap_or_default(),
+            free_space: args.free_space.unwrap_or_default(),
         }),
         Some(b) => {
             if let Some(s) = args.structure
@@ -212,6 +220,11 @@ fn params_from_flags(args: &Args, base: Option<&MapParams>) -> anyhow::Result<Ma
                 && a != b.rtree_anchor
             {
                 usage!("--append: the map's R-tree anchor is {}, not {a}", b.rtree_anchor);
+            }
+            if let Some(f) = args.free_space
+                && f != b.free_space
+            {
+                usage!("--append: the map's free space is {}, not {f}", b.free_space);
             }
             Ok(MapParams { model, ..*b })
         }
