@@ -4,6 +4,7 @@ mod util;
 
 mod approximate3d;
 mod approximate_poly;
+mod bad_input;
 mod compare;
 mod insert;
 mod query;
