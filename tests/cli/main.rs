@@ -5,6 +5,7 @@ mod util;
 mod approximate3d;
 mod approximate_poly;
 mod bad_corpus;
+mod bad_input;
 mod compare;
 mod insert;
 mod octomap;
