@@ -64,12 +64,8 @@ pub(crate) fn natural_cmp(a: &str, b: &str) -> Ordering {
             (Some(x), Some(y)) if x.is_ascii_digit() && y.is_ascii_digit() => {
                 let da = a.iter().take_while(|c| c.is_ascii_digit()).count();
                 let db = b.iter().take_while(|c| c.is_ascii_digit()).count();
-                let trim = |d: &[u8]| {
-                    let z = d.iter().take_while(|&&c| c == b'0').count();
-                    d[z..].to_vec()
-                };
-                let (na, nb) = (trim(&a[..da]), trim(&b[..db]));
-                let ord = na.len().cmp(&nb.len()).then_with(|| na.cmp(&nb));
+                let (na, nb) = (strip_zeros(&a[..da]), strip_zeros(&b[..db]));
+                let ord = na.len().cmp(&nb.len()).then_with(|| na.cmp(nb));
                 if ord != Ordering::Equal {
                     return ord;
                 }
@@ -85,6 +81,11 @@ pub(crate) fn natural_cmp(a: &str, b: &str) -> Ordering {
             }
         }
     }
+}
+
+/// A run of digits without its leading zeros (`007` → `7`), for comparing by value.
+fn strip_zeros(d: &[u8]) -> &[u8] {
+    &d[d.iter().take_while(|&&c| c == b'0').count()..]
 }
 
 /// The number of a scan file: the last run of digits in its stem.
@@ -114,14 +115,10 @@ fn list(dir: &Path, format: Format, range: Option<&Range<usize>>) -> Result<Vec<
         files = numbered.into_iter().filter(|(n, _)| r.contains(n)).map(|(_, p)| p).collect();
     }
     if files.is_empty() {
-        let which = match range {
-            Some(r) => format!(" with a number in {}..{}", r.start, r.end),
-            None => String::new(),
-        };
-        return Err(Error::invalid(
+        return Err(crate::folder::no_scan_files(
             &name,
-            Location::None,
-            format!("no .{} files{which}", format_ext(format)),
+            &format!(".{}", format_ext(format)),
+            range,
         ));
     }
     Ok(files)

@@ -94,17 +94,19 @@ pub(crate) fn list_scans(
         ));
     }
     if files.is_empty() {
-        let which = match range {
-            Some(r) => format!(" with a number in {}..{}", r.start, r.end),
-            None => String::new(),
-        };
-        return Err(Error::invalid(
-            &name,
-            Location::None,
-            format!("no scanNNN.{ext} files{which}"),
-        ));
+        return Err(no_scan_files(&name, &format!("scanNNN.{ext}"), range));
     }
     Ok(files)
+}
+
+/// The error for a folder with no scan file of the kind asked for (`what`: `scanNNN.3d`,
+/// `.pcd`, ...), within `--scans` when one is given.
+pub(crate) fn no_scan_files(name: &str, what: &str, range: Option<&Range<usize>>) -> Error {
+    let which = match range {
+        Some(r) => format!(" with a number in {}..{}", r.start, r.end),
+        None => String::new(),
+    };
+    Error::invalid(name, Location::None, format!("no {what} files{which}"))
 }
 
 #[cfg(test)]

@@ -129,8 +129,6 @@ const MAX_BIN_FLOATS: usize = 64;
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Warnings(Arc<Mutex<Vec<String>>>);
 
-// Until every backend warns, some builds use only part of this.
-#[allow(dead_code)]
 impl Warnings {
     pub(crate) fn push(&self, msg: String) {
         if let Ok(mut w) = self.0.lock() {
@@ -242,7 +240,6 @@ pub(crate) struct Ctx {
 
 impl Ctx {
     /// Note something the user should know, naming the input: `"{name}: {msg}"`.
-    #[allow(dead_code)]
     pub(crate) fn warn(&self, msg: impl std::fmt::Display) {
         self.warnings.push(format!("{}: {msg}", self.name));
     }

@@ -134,12 +134,8 @@ fn xyz_text(points: &[[f32; 3]]) -> Vec<u8> {
     s.into_bytes()
 }
 
-fn ply(points: &[[f32; 3]], declared: usize, binary: bool) -> Vec<u8> {
-    let enc = if binary { "binary_little_endian" } else { "ascii" };
-    let mut b = format!(
-        "ply\nformat {enc} 1.0\nelement vertex {declared}\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
-    )
-    .into_bytes();
+/// PLY's and PCD's bodies alike: float32 `x y z` records, or one text line a point.
+fn push_body(b: &mut Vec<u8>, points: &[[f32; 3]], binary: bool) {
     for p in points {
         if binary {
             p.iter().for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
@@ -147,6 +143,15 @@ fn ply(points: &[[f32; 3]], declared: usize, binary: bool) -> Vec<u8> {
             b.extend_from_slice(format!("{} {} {}\n", p[0], p[1], p[2]).as_bytes());
         }
     }
+}
+
+fn ply(points: &[[f32; 3]], declared: usize, binary: bool) -> Vec<u8> {
+    let enc = if binary { "binary_little_endian" } else { "ascii" };
+    let mut b = format!(
+        "ply\nformat {enc} 1.0\nelement vertex {declared}\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
+    )
+    .into_bytes();
+    push_body(&mut b, points, binary);
     b
 }
 
@@ -156,13 +161,7 @@ fn pcd(points: &[[f32; 3]], width: usize, height: usize, declared: usize, binary
         "# .PCD v0.7\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH {width}\nHEIGHT {height}\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {declared}\nDATA {data}\n"
     )
     .into_bytes();
-    for p in points {
-        if binary {
-            p.iter().for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
-        } else {
-            b.extend_from_slice(format!("{} {} {}\n", p[0], p[1], p[2]).as_bytes());
-        }
-    }
+    push_body(&mut b, points, binary);
     b
 }
 

@@ -6,7 +6,7 @@ use rmap_geom::{Aabb3, CellKey, GridError, Point3, RayArith, Vector3, try_for_ea
 use crate::hashing::U64Map;
 use crate::model::CellState;
 use crate::scan::{
-    BLOCK_CELLS, BLOCK_LEVEL, BlockMask, InsertOptions, ScanUpdate, compute_scan_update,
+    BLOCK_CELLS, BLOCK_LEVEL, BlockMask, InsertOptions, ScanUpdate, compute_scan_update_and_ends,
 };
 use crate::store::{CoarseKey, OccupancyStore};
 use crate::structure::{FreeSpace, MapParams};
@@ -200,22 +200,17 @@ impl OccupancyMap {
         points: &[Point3],
         opts: &InsertOptions,
     ) -> Result<ScanStats> {
-        let mut update = compute_scan_update(&self.params.grid, origin, points, opts)?;
+        let (mut update, ends) =
+            compute_scan_update_and_ends(&self.params.grid, origin, points, opts)?;
         if self.params.free_space == FreeSpace::Dynamic {
             let known = self.known_masks(&update);
             update.retain_known_free(|code| known.get(&code).copied().unwrap_or_default());
         }
         let (hit, miss) = (self.params.model.hit(), self.params.model.miss());
         if self.store.wants_hit_points() {
-            // The R-tree anchors cuboids at the points: discretized, at the cells' centres.
-            let discrete;
-            let points = if opts.discretize {
-                discrete = crate::scan::discretize_points(&self.params.grid, points, opts.arith);
-                &discrete[..]
-            } else {
-                points
-            };
-            let hits: Vec<Point3> = points
+            // The R-tree anchors cuboids at the points the rays went to (discretized: the
+            // cells' centres).
+            let hits: Vec<Point3> = ends
                 .iter()
                 .filter(|p| opts.max_range.is_none_or(|r| (*p - origin).norm() <= r))
                 .copied()

@@ -444,16 +444,39 @@ pub fn compute_scan_update(
     points: &[Point3],
     opts: &InsertOptions,
 ) -> Result<ScanUpdate> {
-    if opts.discretize {
-        let (points, from) = discretize_indexed(grid, points, opts.arith);
-        let opts = InsertOptions { discretize: false, ..*opts };
-        return compute_scan_update(grid, origin, &points, &opts).map_err(|e| match e {
-            Error::PointOutOfExtent { index, source } => {
-                Error::PointOutOfExtent { index: from.get(index).copied().unwrap_or(index), source }
-            }
-            e => e,
-        });
+    Ok(compute_scan_update_and_ends(grid, origin, points, opts)?.0)
+}
+
+/// [`compute_scan_update`], and the points the rays went to: `points` itself, or with
+/// [`InsertOptions::discretize`] the cell centres (so a caller that needs them, the
+/// R-tree's point anchors, does not discretize a second time).
+pub(crate) fn compute_scan_update_and_ends<'a>(
+    grid: &Grid,
+    origin: &Point3,
+    points: &'a [Point3],
+    opts: &InsertOptions,
+) -> Result<(ScanUpdate, std::borrow::Cow<'a, [Point3]>)> {
+    if !opts.discretize {
+        return Ok((update_to(grid, origin, points, opts)?, points.into()));
     }
+    let (ends, from) = discretize_indexed(grid, points, opts.arith);
+    // An error names the user's point, not the reduced list's.
+    let update = update_to(grid, origin, &ends, opts).map_err(|e| match e {
+        Error::PointOutOfExtent { index, source } => {
+            Error::PointOutOfExtent { index: from.get(index).copied().unwrap_or(index), source }
+        }
+        e => e,
+    })?;
+    Ok((update, ends.into()))
+}
+
+/// The update of rays to exactly `points` (no discretization).
+fn update_to(
+    grid: &Grid,
+    origin: &Point3,
+    points: &[Point3],
+    opts: &InsertOptions,
+) -> Result<ScanUpdate> {
     let o = match opts.arith {
         RayArith::OctoMapF32 => round_f32(origin),
         _ => *origin,
