@@ -173,25 +173,17 @@ fn remove_stale(dir: &Path) {
     }
 }
 
-/// Create `.<file>.rmap-tmp-<pid>-<random>` in `dir`, new (never an existing file).
+/// Create `.<file>.rmap-tmp-<pid>-<random>` in `dir`, new (never an existing file), with
+/// mode 0666 less the umask, as for any new file (tempfile's default is 0600). The caller
+/// owns the path: [`AtomicFile`] renames it or removes it.
 fn create_temp(dir: &Path, file_name: &str) -> std::io::Result<(File, PathBuf)> {
-    use std::hash::{BuildHasher, Hasher};
-    use std::os::unix::fs::OpenOptionsExt;
-    let mut last = None;
-    for attempt in 0u64..16 {
-        // A randomly keyed hash: a fresh random number without another dependency.
-        let mut h = std::collections::hash_map::RandomState::new().build_hasher();
-        h.write_u64(attempt);
-        let tag = h.finish() & 0xff_ffff_ffff;
-        let tmp = dir.join(format!(".{file_name}{TMP_MARK}{}-{tag:010x}", std::process::id()));
-        // 0666 through open(2) gets the umask applied, as for any new file.
-        match OpenOptions::new().write(true).create_new(true).mode(0o666).open(&tmp) {
-            Ok(f) => return Ok((f, tmp)),
-            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => last = Some(e),
-            Err(e) => return Err(e),
-        }
-    }
-    Err(last.unwrap_or_else(|| std::io::ErrorKind::AlreadyExists.into()))
+    let prefix = format!(".{file_name}{TMP_MARK}{}-", std::process::id());
+    let tmp = tempfile::Builder::new()
+        .prefix(&prefix)
+        .rand_bytes(10)
+        .permissions(std::fs::Permissions::from_mode(0o666))
+        .tempfile_in(dir)?;
+    tmp.keep().map_err(|e| e.error)
 }
 
 impl AtomicFile {

@@ -98,8 +98,8 @@ pub struct Args {
     #[arg(long, requires = "dump")]
     pub voxels: bool,
     /// Voxels only: colour by `height` (default) or `probability`.
-    #[arg(long, value_name = "height|probability", requires = "voxels")]
-    pub voxel_color: Option<String>,
+    #[arg(long, value_enum, requires = "voxels")]
+    pub voxel_color: Option<VoxelColor>,
     /// Voxels only: blocks at this octree depth (0–21; 21 = cells) for a lighter mesh.
     #[arg(long, value_name = "D", requires = "voxels")]
     pub voxel_depth: Option<u32>,
@@ -109,6 +109,16 @@ pub struct Args {
     /// Write a metrics row (CSV) here; appended when the file already has the same header.
     #[arg(long, value_name = "FILE")]
     pub metrics: Option<PathBuf>,
+}
+
+/// How `--voxels` colours the cubes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum VoxelColor {
+    /// Blue (low) to red (high), over the occupied cells' heights.
+    #[default]
+    Height,
+    /// By occupancy probability (occupied cells run from the threshold to 1).
+    Probability,
 }
 
 /// The most worker threads `--threads` takes: far above any core count rmap is run on,
@@ -261,12 +271,6 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.voxels && dump_fmt != Some(WriteFormat::PlyBinary) {
         usage!("--voxels: the dump must be a .ply file");
     }
-    if let Some(c) = args.voxel_color.as_deref()
-        && c != "height"
-        && c != "probability"
-    {
-        usage!("--voxel-color {c:?}: height or probability");
-    }
     if args.voxel_depth.is_some_and(|d| d > 21) {
         usage!("--voxel-depth: 0 to 21");
     }
@@ -384,7 +388,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     };
     let dump_file = match (dump_file, dump_fmt) {
         (Some(f), Some(_)) if args.voxels => {
-            Some(write_voxels(&map, f, args.voxel_color.as_deref(), args.voxel_depth)?)
+            Some(write_voxels(&map, f, args.voxel_color.unwrap_or_default(), args.voxel_depth)?)
         }
         (Some(f), Some(fmt)) => Some(write_dump(&map, f, fmt, args.dump_free)?),
         _ => None,
@@ -533,7 +537,7 @@ fn write_dump(
 fn write_voxels(
     map: &OccupancyMap,
     mut out: AtomicFile,
-    color: Option<&str>,
+    color: VoxelColor,
     depth: Option<u32>,
 ) -> anyhow::Result<AtomicFile> {
     let grid = map.params().grid;
@@ -554,7 +558,7 @@ fn write_voxels(
         blocks.iter().map(|(k, _)| map.world_center(*k) - 0.5 * Vector3::from(size)).collect();
     let (zmin, zmax) =
         mins.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.z), b.max(p.z)));
-    let by_probability = color == Some("probability");
+    let by_probability = color == VoxelColor::Probability;
     let voxels: Vec<rmap_io::Voxel> = blocks
         .iter()
         .zip(&mins)
