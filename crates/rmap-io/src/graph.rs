@@ -11,12 +11,12 @@
 //! temporary file, so memory stays bounded whatever its size.
 
 use std::fs::File;
-use std::io::{BufRead, BufReader, Read, Seek, SeekFrom};
+use std::io::{BufRead, BufReader, Read};
 
 use nalgebra::{Quaternion, Translation3, UnitQuaternion};
 use rmap_geom::{Point3, Pose};
 
-use crate::reader::{Backend, Chunk, Ctx, Details, Input, ScanInfo, open};
+use crate::reader::{Backend, Chunk, Ctx, Details, Input, ScanInfo};
 use crate::text::{Line, Lines, fields};
 use crate::uos::{parse_number, parse_xyz};
 use crate::{Error, Location, ReadOptions, Result};
@@ -72,8 +72,6 @@ struct Source {
     file: BufReader<File>,
     at: u64,
     len: u64,
-    /// The copy of stdin the file is, removed when the backend is dropped.
-    _spill: Option<tempfile::TempPath>,
 }
 
 impl Source {
@@ -91,23 +89,6 @@ impl Source {
         self.at += buf.len() as u64;
         Ok(())
     }
-}
-
-/// Copy a stream to an unlinked-on-drop temporary file (`.rmap-tmp-*.graph` in the
-/// system's temporary folder), so that it can be indexed like a file without holding
-/// it in memory.
-fn spill(mut stream: Box<dyn BufRead + Send>, ctx: &Ctx) -> Result<(File, tempfile::TempPath)> {
-    let dir = std::env::temp_dir();
-    let why = |e: std::io::Error| {
-        let msg = format!("copying to a temporary file in {}: {e}", dir.display());
-        ctx.io(std::io::Error::new(e.kind(), msg))
-    };
-    let tmp =
-        tempfile::Builder::new().prefix(".rmap-tmp-").suffix(".graph").tempfile().map_err(why)?;
-    let (mut file, path) = tmp.into_parts();
-    std::io::copy(&mut stream, &mut file).map_err(why)?;
-    file.seek(SeekFrom::Start(0)).map_err(why)?;
-    Ok((file, path))
 }
 
 /// Reads records at known offsets, naming the offset in every error.
@@ -192,16 +173,9 @@ fn pose_from_parts(t: [f64; 3], q: [f64; 4]) -> Option<Pose> {
 
 impl GraphBackend {
     pub(crate) fn open(input: Input, ctx: Ctx, opts: &ReadOptions) -> Result<GraphBackend> {
-        let (file, spilled) = match input {
-            Input::Path(p) => (open(&p, &ctx)?, None),
-            Input::Stream(s) => {
-                let (file, path) = spill(s, &ctx)?;
-                (file, Some(path))
-            }
-        };
+        let file = input.into_file(&ctx)?;
         let len = file.metadata().map_err(|e| ctx.io(e))?.len();
-        let mut src =
-            Source { file: BufReader::with_capacity(1 << 20, file), at: 0, len, _spill: spilled };
+        let mut src = Source { file: BufReader::with_capacity(1 << 20, file), at: 0, len };
         if len == 0 {
             return Err(ctx.invalid(Location::Byte(0), "empty file"));
         }

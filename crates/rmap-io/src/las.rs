@@ -48,22 +48,9 @@ pub(crate) struct LasBackend {
 impl LasBackend {
     pub(crate) fn open(input: Input, ctx: Ctx, opts: &ReadOptions) -> Result<LasBackend> {
         let chunk_size = opts.chunk_size;
-        let mut source: Box<dyn Source> = match input {
-            Input::Path(p) => {
-                Box::new(BufReader::with_capacity(1 << 20, crate::reader::open(&p, &ctx)?))
-            }
-            Input::Stream(mut s) => {
-                // Bounded memory: spill the stream to an unnamed-on-drop temporary file.
-                let mut tmp = tempfile::Builder::new()
-                    .prefix(".rmap-tmp-")
-                    .tempfile()
-                    .map_err(|e| ctx.io(e))?;
-                std::io::copy(&mut s, tmp.as_file_mut()).map_err(|e| ctx.io(e))?;
-                // Unlinked now; the open handle keeps the data until it is dropped.
-                let file = tmp.into_file();
-                Box::new(BufReader::with_capacity(1 << 20, file))
-            }
-        };
+        // `las` needs `Seek`: a stream goes to a temporary file first (bounded memory).
+        let mut source: Box<dyn Source> =
+            Box::new(BufReader::with_capacity(1 << 20, input.into_file(&ctx)?));
         let len = source.seek(SeekFrom::End(0)).map_err(|e| ctx.io(e))?;
         source.seek(SeekFrom::Start(0)).map_err(|e| ctx.io(e))?;
         if len == 0 {

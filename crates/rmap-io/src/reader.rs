@@ -1,5 +1,5 @@
 use std::fs::File;
-use std::io::{BufRead, BufReader};
+use std::io::{BufRead, BufReader, Seek, SeekFrom};
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
@@ -280,6 +280,30 @@ impl Input {
             Input::Path(p) => Ok(Box::new(BufReader::with_capacity(1 << 20, open(&p, ctx)?))),
             Input::Stream(s) => Ok(s),
         }
+    }
+
+    /// The input as a seekable file, for formats read in more than one pass (graphs, LAS):
+    /// a path is opened; a stream is copied to a temporary file in the system's temporary
+    /// folder (`TMPDIR`), unlinked at once, so memory stays bounded and nothing is left
+    /// behind, even by a killed run.
+    pub(crate) fn into_file(self, ctx: &Ctx) -> Result<File> {
+        let mut stream = match self {
+            Input::Path(p) => return open(&p, ctx),
+            Input::Stream(s) => s,
+        };
+        let dir = std::env::temp_dir();
+        let why = |e: std::io::Error| {
+            let msg = format!("copying to a temporary file in {}: {e}", dir.display());
+            ctx.io(std::io::Error::new(e.kind(), msg))
+        };
+        let mut file = tempfile::Builder::new()
+            .prefix(".rmap-tmp-")
+            .tempfile_in(&dir)
+            .map_err(why)?
+            .into_file();
+        std::io::copy(&mut stream, &mut file).map_err(why)?;
+        file.seek(SeekFrom::Start(0)).map_err(why)?;
+        Ok(file)
     }
 }
 
