@@ -27,15 +27,6 @@ const OCTO_MAX: i64 = OCTOMAP_KEY_OFFSET as i64 - 1;
 /// The most cells an OctoMap tree is expanded into (16 bytes each while loading).
 const MAX_EXPANDED_CELLS: u128 = 1 << 27;
 
-/// Spread the low 16 bits of `v` so that bit i lands at bit 3i.
-fn spread16(v: u32) -> u64 {
-    let mut out = 0u64;
-    for i in 0..16 {
-        out |= ((v as u64 >> i) & 1) << (3 * i);
-    }
-    out
-}
-
 /// A leaf in OctoMap's key space: Morton code of its minimum cell, level, value.
 #[derive(Debug, Clone, Copy)]
 struct Leaf {
@@ -80,8 +71,9 @@ fn collect_leaves(
             }
             if b.level < OCTOMAP_DEPTH && inside([OCTO_MIN; 3], [OCTO_MAX; 3]) {
                 if inside(crop_lo, crop_hi) {
+                    // The Morton code of OctoMap's (unsigned, 16-bit) key: rmap-geom's.
                     let u = lo.map(|x| (x - OCTO_MIN) as u32);
-                    let code = spread16(u[0]) | spread16(u[1]) << 1 | spread16(u[2]) << 2;
+                    let code = CellKey::from_unsigned(u).morton();
                     leaves.push(Leaf { code, level: b.level, value: v });
                     continue;
                 }
