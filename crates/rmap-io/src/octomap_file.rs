@@ -39,6 +39,18 @@ impl OctomapFormat {
             _ => None,
         }
     }
+
+    /// True when `path` names an OctoMap file: by extension, or by its first bytes (both
+    /// headers start `# Octomap OcTree`), so a map under another name is still told apart.
+    pub fn is_octomap_file(path: &std::path::Path) -> bool {
+        if OctomapFormat::from_path(path).is_some() {
+            return true;
+        }
+        let mut head = [0u8; 16];
+        std::fs::File::open(path)
+            .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))
+            .is_ok_and(|()| OT_HEADER.as_bytes().starts_with(&head))
+    }
 }
 
 /// The tree types rmap reads.

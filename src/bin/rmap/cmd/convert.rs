@@ -41,8 +41,9 @@ pub enum MapFile {
 
 /// Read a map file of any kind rmap knows (OctoMap's told by name or first line).
 pub fn read_map_file(path: &Path) -> anyhow::Result<MapFile> {
+    let octomap = OctomapFormat::is_octomap_file(path);
     let bytes = std::fs::read(path).with_context(|| path.display().to_string())?;
-    if OctomapFormat::from_path(path).is_some() || bytes.starts_with(b"# Octomap") {
+    if octomap {
         let (tree, _) = rmap_io::read_octomap(&bytes, &path.display().to_string())?;
         return Ok(MapFile::Octomap(tree));
     }

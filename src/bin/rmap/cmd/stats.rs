@@ -150,7 +150,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     let mut map_csv_header = false;
     for (i, path) in args.paths.iter().enumerate() {
-        if is_octomap_file(path) {
+        if rmap_io::OctomapFormat::is_octomap_file(path) {
             let stats = collect_octomap(path)?;
             match args.format {
                 OutFormat::Json => writeln!(out, "{}", serde_json::to_string(&stats)?)?,
@@ -263,17 +263,6 @@ fn write_table(out: &mut impl Write, s: &Stats) -> std::io::Result<()> {
         }
     }
     Ok(())
-}
-
-/// A `.bt`/`.ot` name, or a file that starts as OctoMap's do.
-fn is_octomap_file(path: &Path) -> bool {
-    if rmap_io::OctomapFormat::from_path(path).is_some() {
-        return true;
-    }
-    let mut head = [0u8; 9];
-    std::fs::File::open(path)
-        .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))
-        .is_ok_and(|()| &head == b"# Octomap")
 }
 
 /// The statistics of an OctoMap map file.
