@@ -59,7 +59,11 @@ pub use plots::{Line, Panel, draw_figure, plots_available};
 pub use rng::SeededRng;
 pub use scene::{Hit, Kind, Primitive, Scene, Shape, UrbanParams};
 pub use subject::{Subject, SubjectFactory, SubjectStats};
-pub use workload::{UrbanSpec, WorkScan, Workload, random_workload, real_workload, urban_workload};
+pub use workload::{
+    UrbanSpec, WorkScan, Workload, random_workload, real_workload, real_workload_with,
+    urban_workload,
+};
 pub use writers::{
-    ScanFormat, atomic_write, pose_from_uos, pose_to_uos, stage, to_uos, write_scans,
+    ScanFormat, ScanFrame, atomic_write, pose_from_uos, pose_to_uos, stage, to_uos, write_scans,
+    write_scans_in,
 };

@@ -173,14 +173,19 @@ pub fn urban_workload(spec: &UrbanSpec) -> Result<Workload> {
 /// Real inputs, read through `rmap_io` with their poses. Each scan keeps the
 /// name of the input it came from, so results are reported per file and in total.
 pub fn real_workload(paths: &[PathBuf]) -> Result<Workload> {
+    real_workload_with(paths, &vec![rmap_io::ReadOptions::default(); paths.len()])
+}
+
+/// [`real_workload`] with each input's own read options (`rmap compare --poses` gives each
+/// its share of a trajectory); `opts` pairs with `paths` in order.
+pub fn real_workload_with(paths: &[PathBuf], opts: &[rmap_io::ReadOptions]) -> Result<Workload> {
     if paths.is_empty() {
         return Err(Error::Invalid("the real workload needs at least one input".into()));
     }
     let mut scans = Vec::new();
-    for path in paths {
+    for (path, opts) in paths.iter().zip(opts) {
         let input = display_name(path);
-        let read = rmap_io::read_all(path, &rmap_io::ReadOptions::default())
-            .map_err(|e| Error::Input(e.to_string()))?;
+        let read = rmap_io::read_all(path, opts).map_err(|e| Error::Input(e.to_string()))?;
         for s in read {
             // Rays where the input says where its sensor stood (a pose, a PCD viewpoint, a
             // KITTI frame's sensor frame), as `rmap insert` casts them; endpoints otherwise.

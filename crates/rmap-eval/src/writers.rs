@@ -40,9 +40,43 @@ impl ScanFormat {
     }
 }
 
+/// The frame PLY and PCD scans are written in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ScanFrame {
+    /// The world frame, each file saying where its sensor stood (PLY `comment
+    /// sensor_origin`, PCD `VIEWPOINT`).
+    #[default]
+    World,
+    /// Each scan in its sensor's frame, carrying no pose; the trajectory beside them in
+    /// `poses.tum` and `poses.kitti` (read them with `--poses`).
+    Sensor,
+}
+
+/// The trajectory files written beside scans in their sensor frame.
+pub const POSES_FILES: [&str; 2] = ["poses.tum", "poses.kitti"];
+
 /// Write `scans` into folder `dir` (created if missing) in `format`; returns
 /// the files written, in scan order. All files appear together, or none does.
 pub fn write_scans(dir: &Path, scans: &[SimScan], format: ScanFormat) -> Result<Vec<PathBuf>> {
+    write_scans_in(dir, scans, format, ScanFrame::World)
+}
+
+/// [`write_scans`] in a chosen frame. In [`ScanFrame::Sensor`] the trajectory is written
+/// too, as `poses.tum` (timestamp = scan number, in seconds) and `poses.kitti` (each
+/// scan's sensor → world pose as the 3×4 `[R | t]`, to read without `--calib`), after the
+/// scans. 3DTK scans are always in the sensor frame with their own pose files.
+pub fn write_scans_in(
+    dir: &Path,
+    scans: &[SimScan],
+    format: ScanFormat,
+    frame: ScanFrame,
+) -> Result<Vec<PathBuf>> {
+    if format == ScanFormat::Uos && frame == ScanFrame::Sensor {
+        return Err(Error::Invalid(
+            "3DTK scans are always written in the sensor frame, with their .pose files".into(),
+        ));
+    }
+    let sensor = frame == ScanFrame::Sensor;
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let mut written = Vec::new();
     let mut files = Vec::new();
@@ -56,8 +90,8 @@ pub fn write_scans(dir: &Path, scans: &[SimScan], format: ScanFormat) -> Result<
     for s in scans {
         let stem = format!("scan{:03}", s.index);
         match format {
-            ScanFormat::Ply => add(dir.join(format!("{stem}.ply")), &|w| write_ply(w, s))?,
-            ScanFormat::Pcd => add(dir.join(format!("{stem}.pcd")), &|w| write_pcd(w, s))?,
+            ScanFormat::Ply => add(dir.join(format!("{stem}.ply")), &|w| write_ply(w, s, sensor))?,
+            ScanFormat::Pcd => add(dir.join(format!("{stem}.pcd")), &|w| write_pcd(w, s, sensor))?,
             ScanFormat::Uos => {
                 add(dir.join(format!("{stem}.3d")), &|w| write_3d(w, s))?;
                 add(dir.join(format!("{stem}.pose")), &|w| {
@@ -68,8 +102,24 @@ pub fn write_scans(dir: &Path, scans: &[SimScan], format: ScanFormat) -> Result<
             }
         }
     }
+    if sensor {
+        add(dir.join(POSES_FILES[0]), &|w| {
+            rmap_io::write_tum(w, scans.iter().map(|s| (s.index as f64, &s.pose)))
+        })?;
+        add(dir.join(POSES_FILES[1]), &|w| rmap_io::write_kitti(w, scans.iter().map(|s| &s.pose)))?;
+    }
     rmap_io::commit_all(files).map_err(|e| io_error(dir, e))?;
     Ok(written)
+}
+
+/// A scan's points in the frame it is written in.
+fn frame_points(s: &SimScan, sensor: bool) -> Vec<Point3> {
+    if sensor {
+        let inv = s.pose.inverse();
+        s.points.iter().map(|p| inv * p).collect()
+    } else {
+        s.points.clone()
+    }
 }
 
 /// An rmap-io error as this crate's (naming its file; `path` for any other error).
@@ -105,20 +155,22 @@ pub(crate) fn commit(out: rmap_io::AtomicFile, path: &Path) -> Result<()> {
     out.commit().map_err(|e| io_error(path, e))
 }
 
-fn write_ply(w: &mut dyn Write, s: &SimScan) -> std::io::Result<()> {
+fn write_ply(w: &mut dyn Write, s: &SimScan, sensor: bool) -> std::io::Result<()> {
     let o = s.origin();
+    let frame = if sensor {
+        "comment sensor frame: the pose is in poses.tum and poses.kitti\n".to_owned()
+    } else {
+        format!("comment sensor_origin {:.6} {:.6} {:.6}\n", o.x, o.y, o.z)
+    };
     write!(
         w,
         "ply\nformat binary_little_endian 1.0\ncomment rmap simulate scan {}\n\
-         comment sensor_origin {:.6} {:.6} {:.6}\nelement vertex {}\n\
+         {frame}element vertex {}\n\
          property double x\nproperty double y\nproperty double z\nend_header\n",
         s.index,
-        o.x,
-        o.y,
-        o.z,
         s.points.len()
     )?;
-    for p in &s.points {
+    for p in &frame_points(s, sensor) {
         for v in [p.x, p.y, p.z] {
             w.write_all(&v.to_le_bytes())?;
         }
@@ -126,9 +178,10 @@ fn write_ply(w: &mut dyn Write, s: &SimScan) -> std::io::Result<()> {
     Ok(())
 }
 
-fn write_pcd(w: &mut dyn Write, s: &SimScan) -> std::io::Result<()> {
-    let t = s.pose.translation.vector;
-    let q = s.pose.rotation;
+fn write_pcd(w: &mut dyn Write, s: &SimScan, sensor: bool) -> std::io::Result<()> {
+    let pose = if sensor { Pose::identity() } else { s.pose };
+    let t = pose.translation.vector;
+    let q = pose.rotation;
     let n = s.points.len();
     write!(
         w,
@@ -136,7 +189,7 @@ fn write_pcd(w: &mut dyn Write, s: &SimScan) -> std::io::Result<()> {
          WIDTH {n}\nHEIGHT 1\nVIEWPOINT {:.6} {:.6} {:.6} {:.9} {:.9} {:.9} {:.9}\nPOINTS {n}\nDATA binary\n",
         s.index, t.x, t.y, t.z, q.w, q.i, q.j, q.k
     )?;
-    for p in &s.points {
+    for p in &frame_points(s, sensor) {
         for v in [p.x, p.y, p.z] {
             w.write_all(&v.to_le_bytes())?;
         }

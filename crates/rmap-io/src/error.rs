@@ -46,6 +46,16 @@ pub enum Error {
         /// What is wrong.
         msg: String,
     },
+    /// A poses file (`--poses`, `--calib`) is wrong, or does not fit the scans.
+    #[error("{name}{at}: {problem}")]
+    Poses {
+        /// The poses file.
+        name: String,
+        /// Where the problem is.
+        at: Location,
+        /// What is wrong.
+        problem: crate::PoseProblem,
+    },
     /// The format could not be told from the name.
     #[error(
         "{name}: cannot tell the format from the name; name it with --input-format (one of {known})"

@@ -192,9 +192,10 @@ impl Backend for FilesBackend {
             if cur.read_chunk(chunk, max)? {
                 let index = self.scans.len() - 1;
                 chunk.scan = index;
-                // This backend says its points are in the world frame: pose them here.
-                if let Some(pose) = self.scans[index].pose.filter(|_| !cur.points_in_world_frame())
-                {
+                // This backend says its points are in the world frame: pose them here
+                // (unless `--poses` places them: the reader does, from the file's frame).
+                let own = self.scans[index].pose.filter(|_| self.opts.poses.is_none());
+                if let Some(pose) = own.filter(|_| !cur.points_in_world_frame()) {
                     for p in &mut chunk.points {
                         *p = pose * *p;
                     }
@@ -223,6 +224,10 @@ impl Backend for FilesBackend {
     // `--scans` picks files by the numbers in their names, when listing them.
     fn applies_scan_range(&self) -> bool {
         true
+    }
+
+    fn scans_known(&self) -> Option<usize> {
+        Some(self.files.len())
     }
 }
 

@@ -318,6 +318,10 @@ impl Backend for GraphBackend {
         Some(self.node_count)
     }
 
+    fn scans_known(&self) -> Option<usize> {
+        Some(self.scans.len())
+    }
+
     fn details(&self) -> Details {
         vec![
             ("nodes".to_owned(), self.nodes.len().to_string()),
@@ -486,6 +490,11 @@ impl Backend for GraphLogBackend {
 
     fn scans_in_input(&self) -> Option<usize> {
         Some(self.node.map_or(0, |(p, _)| p + 1))
+    }
+
+    // Nodes are met as the text is read.
+    fn scans_known(&self) -> Option<usize> {
+        None
     }
 
     fn details(&self) -> Details {

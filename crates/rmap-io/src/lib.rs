@@ -6,6 +6,8 @@ Point-cloud input and output for rmap.
   `.bin`, 3DTK/Osnabrück scan folders, OctoMap scan graphs — in [`Chunk`]s, so a huge file
   never sits in memory whole. Points come out in metres, right-handed, z up, in the world
   frame (each scan's pose applied), and each scan keeps its sensor origin ([`ScanInfo`]).
+* [`Trajectory`] reads TUM, KITTI and Stanford `.conf` poses files; [`pair_inputs`] gives
+  each input the [`ReadOptions::poses`] that place its scans by them (`--poses`).
 * [`read_all`] collects an input into whole [`Scan`]s.
 * [`read_octomap`] and [`OctomapTree`] read and write OctoMap's own `.bt` and `.ot` map
   files byte for byte.
@@ -40,6 +42,7 @@ mod las;
 mod octomap_file;
 mod pcd;
 mod ply;
+mod poses;
 mod reader;
 mod riegl;
 mod text;
@@ -54,6 +57,11 @@ pub use octomap_file::{
     BT_HEADER, OCTOMAP_DEPTH, OCTOMAP_KEY_OFFSET, OT_HEADER, OctomapCounts, OctomapFormat,
     OctomapLeaf, OctomapNode, OctomapTree, OctomapTreeId, cpp_double, default_clamping,
     read_octomap,
+};
+pub use poses::{
+    MIN_QUATERNION_NORM, ORTHONORMAL_TOLERANCE, PoseProblem, PoseRecord, PosesFormat, RawPose,
+    RawRecord, ScanPoses, Trajectory, count_scans, pair_inputs, parse_poses, read_kitti_calib,
+    write_kitti, write_tum,
 };
 pub use reader::{
     BinLayout, Chunk, Details, ReadOptions, Reader, Scan, ScanInfo, ScanIter, locate_point,

@@ -27,6 +27,10 @@ pub struct ReadOptions {
     /// Keep each point's line or byte offset in [`Chunk::locations`]. Off by default: the
     /// callers that report a point by its place re-read the input with it on the error path.
     pub locate: bool,
+    /// Place the scans by these poses instead of the input's own (`--poses`): each scan's
+    /// points are taken as the format stores them (its sensor frame) and moved by its pose;
+    /// its origin is the pose's translation. See [`crate::pair_inputs`].
+    pub poses: Option<crate::ScanPoses>,
 }
 
 impl Default for ReadOptions {
@@ -39,6 +43,7 @@ impl Default for ReadOptions {
             bin_layout: None,
             keep_units: false,
             locate: false,
+            poses: None,
         }
     }
 }
@@ -360,6 +365,11 @@ pub(crate) trait Backend: Send {
     fn scans_in_input(&self) -> Option<usize> {
         None
     }
+    /// How many scans will be read, when known before reading: 1 for a single-scan
+    /// input (the default for backends that do not pick scans themselves).
+    fn scans_known(&self) -> Option<usize> {
+        (!self.applies_scan_range()).then_some(1)
+    }
 }
 
 /// Reads any supported point-cloud input, in chunks, in the world frame.
@@ -388,6 +398,11 @@ pub struct Reader {
     /// The range excludes the one scan of a single-scan input: nothing is read.
     excluded: bool,
     locate: bool,
+    /// `ReadOptions::poses`, and the scans with those poses in place of the backend's.
+    poses: Option<crate::ScanPoses>,
+    posed: Vec<ScanInfo>,
+    /// Whether the warning that `--poses` replaces the input's own poses was given.
+    replaced_warned: bool,
 }
 
 impl Reader {
@@ -429,7 +444,7 @@ impl Reader {
         let backend = crate::backends::open(format, input, ctx, opts)?;
         let excluded =
             !backend.applies_scan_range() && opts.scans.as_ref().is_some_and(|r| !r.contains(&0));
-        Ok(Reader {
+        let mut reader = Reader {
             backend,
             format,
             name,
@@ -440,7 +455,47 @@ impl Reader {
             range: opts.scans.clone(),
             excluded,
             locate: opts.locate,
-        })
+            poses: opts.poses.clone(),
+            posed: Vec::new(),
+            replaced_warned: false,
+        };
+        reader.sync_poses()?;
+        Ok(reader)
+    }
+
+    /// With [`ReadOptions::poses`]: give the scans the backend has met since the last call
+    /// their poses from the trajectory.
+    fn sync_poses(&mut self) -> Result<()> {
+        let Some(poses) = &self.poses else { return Ok(()) };
+        let met = self.backend.scans();
+        for info in &met[self.posed.len()..] {
+            let k = self.posed.len();
+            let pose = poses.pose(k, &info.name)?;
+            // The input's own pose, or an origin other than its sensor frame's, is replaced.
+            let own = info.pose.is_some() || (info.origin_known && info.origin != Point3::origin());
+            if own && !self.replaced_warned {
+                self.replaced_warned = true;
+                let scan =
+                    if info.name == self.name { String::new() } else { format!("{}: ", info.name) };
+                self.warnings.push(format!(
+                    "{}: {scan}--poses replaces the pose the input gives (for every scan of it)",
+                    self.name
+                ));
+            }
+            self.posed.push(ScanInfo {
+                origin: pose.translation.vector.into(),
+                pose: Some(pose),
+                origin_known: true,
+                ..info.clone()
+            });
+        }
+        Ok(())
+    }
+
+    /// How many scans the input holds, when its reader knows before reading them (a
+    /// single-scan file, a folder's listed files, a `.graph`'s nodes).
+    pub fn scans_known(&self) -> Option<usize> {
+        if self.excluded { Some(0) } else { self.backend.scans_known() }
     }
 
     /// The format being read.
@@ -455,7 +510,13 @@ impl Reader {
 
     /// The scans met so far (all once [`Reader::read_chunk`] has returned `false`).
     pub fn scans(&self) -> &[ScanInfo] {
-        if self.excluded { &[] } else { self.backend.scans() }
+        if self.excluded {
+            &[]
+        } else if self.poses.is_some() {
+            &self.posed
+        } else {
+            self.backend.scans()
+        }
     }
 
     /// Format details (header fields, encodings, scale and offset...).
@@ -539,8 +600,16 @@ impl Reader {
             break;
         }
         self.points += chunk.points.len() as u64;
-        let pose = self.backend.scans().get(chunk.scan).and_then(|s| s.pose);
-        if let Some(pose) = pose.filter(|_| !self.backend.points_in_world_frame()) {
+        // Poses from `--poses` move the points as the backend gives them (every backend
+        // leaves them unposed then); the backend's own only when it has not applied them.
+        let pose = if self.poses.is_some() {
+            self.sync_poses()?;
+            self.posed.get(chunk.scan).and_then(|s| s.pose)
+        } else {
+            let own = self.backend.scans().get(chunk.scan).and_then(|s| s.pose);
+            own.filter(|_| !self.backend.points_in_world_frame())
+        };
+        if let Some(pose) = pose {
             for p in &mut chunk.points {
                 *p = pose * *p;
             }

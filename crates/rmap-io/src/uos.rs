@@ -379,6 +379,10 @@ impl<T: ScanText> Backend for ScanFolder<T> {
         self.folder
     }
 
+    fn scans_known(&self) -> Option<usize> {
+        Some(self.scans.len())
+    }
+
     fn details(&self) -> Details {
         let mut d = vec![("scans".to_owned(), self.scans.len().to_string())];
         let poses: Vec<String> = self
@@ -468,9 +472,15 @@ pub(crate) fn open_uos(input: Input, ctx: Ctx, opts: &ReadOptions) -> Result<Uos
         Input::Path(path) if path.is_dir() => {
             b.folder = true;
             for scan in list_scans(&path, "3d", opts.scans.as_ref())? {
-                let pose = find_pose(&scan)?.ok_or_else(|| missing_pose(&scan.sibling("pose")))?;
+                // With `--poses` the scans are placed by those: no pose file is needed.
+                let pose = match find_pose(&scan)? {
+                    None if opts.poses.is_none() => {
+                        return Err(missing_pose(&scan.sibling("pose")));
+                    }
+                    pose => pose,
+                };
                 let name = scan.path.display().to_string();
-                b.push_scan(Input::Path(scan.path.clone()), name, scan.stem(), Some(pose));
+                b.push_scan(Input::Path(scan.path.clone()), name, scan.stem(), pose);
             }
         }
         Input::Path(path) => {

@@ -7,10 +7,10 @@ use std::time::Instant;
 
 use rmap_approx::{Approx3dParams, FileFormat, RectSet, approximate3d, check_epsilon_omega};
 use rmap_geom::{Aabb3, Point3};
-use rmap_io::{AtomicFile, Chunk, Reader};
+use rmap_io::{AtomicFile, Chunk, ReadOptions, Reader};
 use serde::Serialize;
 
-use super::common::{InputArgs, end_of_input};
+use super::common::{InputArgs, PoseArgs, end_of_input};
 use crate::usage;
 
 /// Arguments of `rmap approximate3d`.
@@ -21,6 +21,8 @@ pub struct Args {
     pub inputs: Vec<PathBuf>,
     #[command(flatten)]
     pub input: InputArgs,
+    #[command(flatten)]
+    pub poses: PoseArgs,
     /// Approximation threshold ε in [0, 1): β = initial density / (1 − ε); higher is finer.
     #[arg(long, default_value_t = 0.98, allow_negative_numbers = true)]
     pub epsilon: f64,
@@ -71,11 +73,15 @@ pub(crate) fn output_format(
 
 /// Read and merge every input's points (world frame).
 pub(crate) fn read_points(inputs: &[PathBuf], input: &InputArgs) -> anyhow::Result<Vec<Point3>> {
-    let opts = input.read_options();
+    read_points_with(inputs, &vec![input.read_options(); inputs.len()])
+}
+
+/// [`read_points`] with each input's own options (`--poses` gives each its share).
+fn read_points_with(inputs: &[PathBuf], opts: &[ReadOptions]) -> anyhow::Result<Vec<Point3>> {
     let mut points = Vec::new();
     let mut chunk = Chunk::default();
-    for path in inputs {
-        let mut reader = Reader::from_path(path, &opts)?;
+    for (path, opts) in inputs.iter().zip(opts) {
+        let mut reader = Reader::from_path(path, opts)?;
         while reader.read_chunk(&mut chunk)? {
             points.extend_from_slice(&chunk.points);
         }
@@ -169,7 +175,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let rect_file = outputs.open_opt("--out", args.out.as_deref())?;
     let undef_file = outputs.open_opt("--undefined", args.undefined.as_deref())?;
 
-    let points = read_points(&args.inputs, &args.input)?;
+    let read_opts = args.poses.read_options(&args.inputs, args.input.read_options())?;
+    let points = read_points_with(&args.inputs, &read_opts)?;
     let names: Vec<String> = args.inputs.iter().map(|p| p.display().to_string()).collect();
     if points.is_empty() {
         anyhow::bail!("{}: the point cloud is empty (no finite point)", names.join(", "));

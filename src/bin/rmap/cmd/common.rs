@@ -1,9 +1,12 @@
 //! Flags and helpers shared by the subcommands that read point clouds.
 
 use std::ops::Range;
+use std::path::{Path, PathBuf};
 
 use indicatif::{ProgressBar, ProgressStyle};
-use rmap_io::{BinLayout, Format, ReadOptions, Reader};
+use rmap_io::{BinLayout, Format, PosesFormat, ReadOptions, Reader, Trajectory};
+
+use crate::usage;
 
 /// How inputs are read (shared by every subcommand that takes point clouds).
 #[derive(Debug, Clone, clap::Args)]
@@ -45,6 +48,45 @@ impl InputArgs {
             keep_units: self.keep_units,
             ..ReadOptions::default()
         }
+    }
+}
+
+/// A trajectory that places the scans (`--poses`; insert, stats, approximate3d, compare).
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct PoseArgs {
+    /// Place the scans by this poses file instead of their own poses: TUM
+    /// (`timestamp tx ty tz qx qy qz qw`), KITTI odometry (12 numbers a line) or Stanford
+    /// `.conf` (`bmesh FILE tx ty tz qx qy qz qw`). TUM and KITTI poses pair with the scans
+    /// in input order (a folder's in numeric order), a .conf by file name; each scan's
+    /// points are read in its sensor frame and its origin is its pose's translation.
+    #[arg(long, value_name = "FILE")]
+    pub poses: Option<PathBuf>,
+    /// The poses file's format (tum, kitti, conf), overriding detection by its content.
+    #[arg(long, value_name = "FORMAT", requires = "poses")]
+    pub poses_format: Option<PosesFormat>,
+    /// KITTI poses: the calibration file (calib.txt) whose `Tr` (velodyne to camera)
+    /// turns each camera pose P into the velodyne's, Tr⁻¹·P·Tr. Without it KITTI poses are
+    /// taken as they are.
+    #[arg(long, value_name = "FILE", requires = "poses")]
+    pub calib: Option<PathBuf>,
+}
+
+impl PoseArgs {
+    /// One set of reader options per input: `base`, with `--poses` paired with the
+    /// inputs' scans (their counts are checked against the poses before any work).
+    pub fn read_options(
+        &self,
+        inputs: &[impl AsRef<Path>],
+        base: ReadOptions,
+    ) -> anyhow::Result<Vec<ReadOptions>> {
+        let Some(path) = &self.poses else { return Ok(vec![base; inputs.len()]) };
+        if base.scans.is_some() {
+            usage!(
+                "--poses pairs its poses with all the scans of the inputs: --scans cannot pick some of them (cut the poses file instead)"
+            );
+        }
+        let trajectory = Trajectory::read(path, self.poses_format, self.calib.as_deref())?;
+        Ok(rmap_io::pair_inputs(trajectory, inputs, &base)?)
     }
 }
 

@@ -10,9 +10,10 @@ use anyhow::Context;
 use rmap_eval::{
     ApproxPlan, Integration, MapFactory, OccupancyPlan, Progress, RmapApproximator, Silent,
     SubjectFactory, Summary, UrbanSpec, Workload, measure_approx, measure_occupancy,
-    random_workload, real_workload, urban_workload,
+    random_workload, real_workload_with, urban_workload,
 };
 
+use super::common::PoseArgs;
 use super::simulate::UrbanArgs;
 use crate::usage;
 
@@ -22,6 +23,9 @@ pub struct Args {
     /// Real inputs (files or scan folders rmap reads): adds the `real` workload, measured
     /// per file and in total.
     pub inputs: Vec<PathBuf>,
+    /// Poses for the real inputs' scans (see `rmap insert --help`).
+    #[command(flatten)]
+    pub poses: PoseArgs,
     /// Workloads to run, comma-separated: urban, random, real [default: urban,random; real
     /// alone when inputs are given].
     #[arg(long, value_delimiter = ',')]
@@ -316,7 +320,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                         .join(" "),
                 );
                 parameters.insert("real_resolutions".into(), join(&res));
-                let wl = real_workload(&args.inputs)?;
+                let read_opts =
+                    args.poses.read_options(&args.inputs, rmap_io::ReadOptions::default())?;
+                let wl = real_workload_with(&args.inputs, &read_opts)?;
                 let plan = OccupancyPlan {
                     workload: wl.clone(),
                     extent: None,

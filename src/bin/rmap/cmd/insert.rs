@@ -14,7 +14,7 @@ use rmap_map::{
     FreeSpace, InsertOptions, MapParams, OccupancyMap, RTreeAnchor, SensorModel, Structure,
 };
 
-use super::common::{InputArgs, end_of_input, parse_floats, parse_vec3, progress};
+use super::common::{InputArgs, PoseArgs, end_of_input, parse_floats, parse_vec3, progress};
 use super::outputs::{self, Outputs};
 use crate::usage;
 
@@ -26,6 +26,8 @@ pub struct Args {
     pub inputs: Vec<PathBuf>,
     #[command(flatten)]
     pub input: InputArgs,
+    #[command(flatten)]
+    pub poses: PoseArgs,
     /// Storage structure [default: octree].
     #[arg(long, value_parser = parse_structure)]
     pub structure: Option<Structure>,
@@ -328,11 +330,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let metrics_file = outputs.open_opt("--metrics", args.metrics.as_deref())?;
     let pool = rmap_map::thread_pool(args.threads).context("starting worker threads")?;
     let origin = args.origin.map(Point3::from);
+    let read_opts = args.poses.read_options(&args.inputs, args.input.read_options())?;
 
     let mut insert_secs = 0.0;
     let (mut scans, mut points) = (0u64, 0u64);
-    for path in &args.inputs {
-        let reader = Reader::from_path(path, &args.input.read_options())?;
+    for (path, read_opts) in args.inputs.iter().zip(&read_opts) {
+        let reader = Reader::from_path(path, read_opts)?;
         let name = reader.name().to_owned();
         let bar = progress(reader.scans().len() as u64, "insert");
         let mut scan_iter = reader.scans_iter();

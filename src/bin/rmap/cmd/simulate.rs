@@ -4,7 +4,7 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use rmap_eval::{ScanFormat, UrbanSpec, write_scans};
+use rmap_eval::{ScanFormat, ScanFrame, UrbanSpec, write_scans_in};
 
 use crate::usage;
 
@@ -18,8 +18,21 @@ pub struct Args {
     /// or 3dtk (scanNNN.3d + scanNNN.pose, cm, 3DTK's frame).
     #[arg(long, default_value = "3dtk")]
     pub format: String,
+    /// ply and pcd: `sensor` writes each scan in its sensor's frame without its pose, and
+    /// the trajectory beside the scans as poses.tum and poses.kitti (for `--poses`).
+    #[arg(long, value_enum, default_value_t = FrameArg::World)]
+    pub frame: FrameArg,
     #[command(flatten)]
     pub urban: UrbanArgs,
+}
+
+/// The frame `rmap simulate` writes PLY and PCD scans in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum FrameArg {
+    /// The world frame, each file carrying its sensor origin (PLY) or pose (PCD).
+    World,
+    /// The sensor frame; the poses in poses.tum and poses.kitti.
+    Sensor,
 }
 
 /// The flags describing the simulated city, sensor and drive (shared with `rmap compare`,
@@ -121,13 +134,22 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Ok(f) => f,
         Err(e) => usage!("--format: {e}"),
     };
+    let frame = match args.frame {
+        FrameArg::World => ScanFrame::World,
+        FrameArg::Sensor if format == ScanFormat::Uos => {
+            usage!(
+                "--frame sensor: 3DTK scans are always in the sensor frame, with their .pose files"
+            )
+        }
+        FrameArg::Sensor => ScanFrame::Sensor,
+    };
     let base = UrbanSpec::preset("street")?;
     let spec = args.urban.spec(base)?;
     // The folder is made (so checked) before the simulation, not after it.
     std::fs::create_dir_all(&args.out)
         .map_err(|e| anyhow::anyhow!("{}: {e}", args.out.display()))?;
     let scans = spec.simulate()?;
-    let files = write_scans(&args.out, &scans, format)?;
+    let files = write_scans_in(&args.out, &scans, format, frame)?;
     let mut out = super::outputs::stdout();
     writeln!(out, "scan,x,y,z,heading_deg,rays,misses,points")?;
     let mut total = 0;

@@ -6,10 +6,10 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use rmap_geom::{Aabb3, Point3, Vector3};
-use rmap_io::{Chunk, Reader};
+use rmap_io::{Chunk, ReadOptions, Reader};
 use serde::Serialize;
 
-use super::common::{InputArgs, print_warnings, progress, warn_skipped};
+use super::common::{InputArgs, PoseArgs, print_warnings, progress, warn_skipped};
 
 /// Arguments of `rmap stats`.
 #[derive(Debug, clap::Args)]
@@ -19,6 +19,8 @@ pub struct Args {
     pub paths: Vec<PathBuf>,
     #[command(flatten)]
     pub input: InputArgs,
+    #[command(flatten)]
+    pub poses: PoseArgs,
     /// Output: a table for people, one JSON object per input per line, or CSV rows.
     #[arg(long, value_enum, default_value_t = OutFormat::Table)]
     pub format: OutFormat,
@@ -77,8 +79,8 @@ fn vec_arr(v: &Vector3) -> [f64; 3] {
     [v.x, v.y, v.z]
 }
 
-fn collect(path: &Path, input: &InputArgs) -> anyhow::Result<Stats> {
-    let mut reader = Reader::from_path(path, &input.read_options())?;
+fn collect(path: &Path, opts: &ReadOptions) -> anyhow::Result<Stats> {
+    let mut reader = Reader::from_path(path, opts)?;
     let len = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
     let bar = progress(len, "reading");
     let mut bbox = Aabb3::empty();
@@ -149,6 +151,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         writeln!(out, "{}", CSV_HEADER)?;
     }
     let mut map_csv_header = false;
+    // `--poses` pairs with the point-cloud inputs' scans, not with OctoMap trees.
+    let clouds: Vec<&PathBuf> =
+        args.paths.iter().filter(|p| !rmap_io::OctomapFormat::is_octomap_file(p)).collect();
+    let mut read_opts = args.poses.read_options(&clouds, args.input.read_options())?.into_iter();
     for (i, path) in args.paths.iter().enumerate() {
         if rmap_io::OctomapFormat::is_octomap_file(path) {
             let stats = collect_octomap(path)?;
@@ -171,7 +177,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             out.flush()?;
             continue;
         }
-        let stats = collect(path, &args.input)?;
+        let opts = read_opts.next().unwrap_or_else(|| args.input.read_options());
+        let stats = collect(path, &opts)?;
         match args.format {
             OutFormat::Json => writeln!(out, "{}", serde_json::to_string(&stats)?)?,
             OutFormat::Csv => writeln!(out, "{}", csv_row(&stats))?,
