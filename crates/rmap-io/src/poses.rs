@@ -166,7 +166,7 @@ impl fmt::Display for PoseProblem {
             PoseProblem::NonFinite => f.write_str("non-finite number (NaN or Inf) in a pose"),
             PoseProblem::ShortQuaternion { norm } => write!(
                 f,
-                "quaternion of norm {norm:e} (below {MIN_QUATERNION_NORM:e}) is no rotation"
+                "quaternion of norm {norm} (below {MIN_QUATERNION_NORM}) is no rotation"
             ),
             PoseProblem::NotOrthonormal { deviation } => write!(
                 f,
