@@ -35,6 +35,7 @@ fn differing(a: &str, b: &str) -> (usize, usize) {
 #[track_caller]
 fn same_map(what: &str, want: &str, got: &str) {
     if want == got {
+        eprintln!("{what}: equal bytes");
         return;
     }
     let (diff, cells) = differing(want, got);
