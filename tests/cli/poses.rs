@@ -293,3 +293,59 @@ fn bad_poses_files_are_one_line_errors_naming_file_and_line() {
         assert!(!out.exists());
     }
 }
+
+#[test]
+fn the_real_workload_of_compare_is_placed_by_the_poses() {
+    let d = TestDir::new();
+    let a = d.create("a.xyz", "1 0 0\n0 1 0\n0 0 1\n1 1 1\n");
+    let b = d.create("b.xyz", "2 0 0\n2 1 0\n2 0 1\n3 1 1\n");
+    let two = d.create("two.tum", "0 0 0 0 0 0 0 1\n1 5 0 0 0 0 0 1\n");
+    let (a, b, two) = (a.to_str().unwrap(), b.to_str().unwrap(), two.to_str().unwrap());
+    let cells = |out: &str, extra: &[&str]| {
+        let out = d.join(out);
+        let mut args = vec![
+            "compare",
+            a,
+            b,
+            "--workload",
+            "real",
+            "--structures",
+            "hash",
+            "--res",
+            "0.5",
+            "--repeat",
+            "1",
+            "--no-plots",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        ok(&rmap(&args));
+        let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+        let row = csv
+            .lines()
+            .find(|l| l.starts_with("occupancy,real,all,hash,") && l.contains(",cells,"));
+        row.unwrap().rsplit(',').next().unwrap().parse::<usize>().unwrap()
+    };
+    // Without poses a text cloud has no sensor: endpoints only, one cell each (8 points, 8
+    // cells at 0.5 m). With them the rays from (0,0,0) and (5,0,0) clear space too.
+    assert_eq!(cells("plain", &[]), 8);
+    assert!(cells("posed", &["--poses", two]) > 8);
+    // A count that differs: the error, and no output folder.
+    let out = d.join("bad");
+    fails(
+        &rmap(&[
+            "compare",
+            a,
+            "--poses",
+            two,
+            "--workload",
+            "real",
+            "--out",
+            out.to_str().unwrap(),
+        ]),
+        1,
+        &["2 poses for 1 scan"],
+    );
+    assert!(!out.exists());
+}

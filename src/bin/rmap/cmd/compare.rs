@@ -154,6 +154,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if workloads.iter().any(|w| w == "real") && args.inputs.is_empty() {
         usage!("the real workload needs inputs: rmap compare FILE... --workload real");
     }
+    if args.poses.poses.is_some() && !workloads.iter().any(|w| w == "real") {
+        usage!("--poses places the real workload's scans: add --workload real");
+    }
+    // Read and paired before the output folder is made: a bad poses file writes nothing.
+    let read_opts = args.poses.read_options(&args.inputs, rmap_io::ReadOptions::default())?;
     let mut model = rmap_map::SensorModel::octomap();
     if let Some(c) = &args.clamp {
         let parsed = c
@@ -320,8 +325,6 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                         .join(" "),
                 );
                 parameters.insert("real_resolutions".into(), join(&res));
-                let read_opts =
-                    args.poses.read_options(&args.inputs, rmap_io::ReadOptions::default())?;
                 let wl = real_workload_with(&args.inputs, &read_opts)?;
                 let plan = OccupancyPlan {
                     workload: wl.clone(),
