@@ -104,3 +104,66 @@ fn stanford_conf_registers_the_bunny_views() {
         assert!(other_overlap < 0.1, "{}: {other_overlap}", VIEWS[k]);
     }
 }
+
+#[test]
+fn scans_are_counted_before_reading_and_pair_across_inputs_in_order() {
+    let Some(uos) = data("uos_3dtk") else { return };
+    let Some(graph) = data("octomap/spherical_scan.graph") else { return };
+    let opts = ReadOptions::default();
+    assert_eq!(rmap_io::count_scans(&uos, &opts).unwrap(), 3);
+    assert_eq!(rmap_io::count_scans(&graph, &opts).unwrap(), 1);
+    assert_eq!(rmap_io::count_scans("-", &opts).unwrap(), 1);
+    let stdin_graph =
+        ReadOptions { format: Some(rmap_io::Format::Graph), ..ReadOptions::default() };
+    assert!(rmap_io::count_scans("-", &stdin_graph).is_err());
+    // Four poses: the graph's node takes the first, the folder's scans the next three.
+    let dir = tempfile::tempdir().unwrap();
+    let tum = dir.path().join("p.tum");
+    std::fs::write(&tum, "0 0 0 0 0 0 0 1\n1 10 0 0 0 0 0 1\n2 20 0 0 0 0 0 1\n3 30 0 0 0 0 0 1\n")
+        .unwrap();
+    let t = Trajectory::read(&tum, None, None).unwrap();
+    let inputs = [graph.clone(), uos.clone()];
+    let opts = pair_inputs(t, &inputs, &ReadOptions::default()).unwrap();
+    let g = read_all(&graph, &opts[0]).unwrap();
+    assert_eq!(g[0].info.origin, Point3::origin());
+    let u = read_all(&uos, &opts[1]).unwrap();
+    let origins: Vec<f64> = u.iter().map(|s| s.info.origin.x).collect();
+    assert_eq!(origins, [10.0, 20.0, 30.0]);
+    // The points are the scans' sensor-frame points moved by the given pose only.
+    let raw = read_all(&uos, &ReadOptions::default()).unwrap();
+    for (own, placed) in raw.iter().zip(&u) {
+        let inv = own.info.pose.unwrap().inverse();
+        let t = placed.info.origin.coords;
+        for (p, q) in own.points.iter().zip(&placed.points).step_by(997) {
+            assert!((inv * p + t - q).norm() < 1e-9);
+        }
+    }
+}
+
+#[test]
+fn a_pcd_viewpoint_is_replaced_with_a_warning() {
+    let dir = tempfile::tempdir().unwrap();
+    let pcd = dir.path().join("v.pcd");
+    std::fs::write(
+        &pcd,
+        "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 1\nHEIGHT 1\n\
+         VIEWPOINT 1 2 3 1 0 0 0\nPOINTS 1\nDATA ascii\n1 0 0\n",
+    )
+    .unwrap();
+    let tum = dir.path().join("p.tum");
+    // 90° about z, at (0, 0, 5).
+    let s = std::f64::consts::FRAC_1_SQRT_2;
+    std::fs::write(&tum, format!("0 0 0 5 0 0 {s} {s}\n")).unwrap();
+    let opts =
+        pair_inputs(Trajectory::read(&tum, None, None).unwrap(), &[&pcd], &ReadOptions::default())
+            .unwrap();
+    let mut reader = rmap_io::Reader::from_path(&pcd, &opts[0]).unwrap();
+    let mut chunk = rmap_io::Chunk::default();
+    assert!(reader.read_chunk(&mut chunk).unwrap());
+    // The stored point (1, 0, 0), turned to (0, 1, 0) and lifted: the VIEWPOINT plays no part.
+    assert!((chunk.points[0] - Point3::new(0.0, 1.0, 5.0)).norm() < 1e-12);
+    assert_eq!(reader.scans()[0].origin, Point3::new(0.0, 0.0, 5.0));
+    let warnings = reader.take_warnings();
+    assert_eq!(warnings.len(), 1, "{warnings:?}");
+    assert!(warnings[0].contains("--poses replaces the pose"), "{warnings:?}");
+}
