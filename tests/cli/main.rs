@@ -8,6 +8,7 @@ mod bad_corpus;
 mod bad_input;
 mod compare;
 mod insert;
+mod merge;
 mod octomap;
 mod origins;
 mod outputs;

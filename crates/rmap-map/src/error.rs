@@ -57,6 +57,14 @@ pub enum Error {
         /// What is wrong.
         reason: String,
     },
+    /// A map cannot be merged with the ones before it (`rmap merge`).
+    #[error("{}: {reason}", path.display())]
+    Merge {
+        /// The input that does not fit.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
     /// An OctoMap file could not be read or written.
     #[error(transparent)]
     OctomapFile(#[from] rmap_io::Error),

@@ -4,11 +4,12 @@
 //! ```text
 //! offset  size  field
 //!      0     8  magic "RMAPOCC\0"
-//!      8     4  version (u32) = 2
+//!      8     4  version (u32) = 2, or 3 for a tile's map
 //!     12     1  structure code (1 octree, 2 hash, 3 kdtree, 4 rtree)
 //!     13     1  R-tree anchor (0 grid, 1 point)
 //!     14     1  free-space model (0 full, 1 dynamic: `rmap insert --free-space`)
-//!     15     1  reserved (0)
+//!     15     1  tile split (0 whole map; version 3: the prefix depth 1–18, bit 7 set for
+//!               the xy split: `rmap insert --tile`)
 //!     16    24  cell size x, y, z (f64)
 //!     40    40  p_hit, p_miss, clamp_min, clamp_max, occupied_threshold (f64)
 //!     80     8  scans integrated (u64)
@@ -20,8 +21,10 @@
 //! 128+16n    4  CRC-32 (IEEE) of all preceding bytes
 //! ```
 //!
-//! Version 1 files (no offset: the cell count at 96, the cells at 104) still load, with
-//! offset 0. The byte layout ([`OccupancyMap::to_bytes`], [`OccupancyMap::from_bytes`]) is
+//! Version 3 is a tile's map: version 2's layout with the tile index (u64) at 120, so the
+//! cell count at 128 and the cells at 136 (one reserved byte cannot hold the index). Maps of
+//! the whole key space are still written as version 2, byte for byte as before. Version 1
+//! files (no offset: the cell count at 96, the cells at 104) still load, with offset 0. The byte layout ([`OccupancyMap::to_bytes`], [`OccupancyMap::from_bytes`]) is
 //! kept apart from the file I/O ([`OccupancyMap::save`], [`OccupancyMap::load`]).
 
 use std::io::Write;
@@ -32,12 +35,17 @@ use rmap_geom::{CellKey, Grid, Vector3};
 use crate::map::OccupancyMap;
 use crate::model::SensorModel;
 use crate::structure::{FreeSpace, MapParams, RTreeAnchor, Structure};
+use crate::tile::Tile;
 use crate::{Error, Result};
 
 const MAGIC: &[u8; 8] = b"RMAPOCC\0";
 const VERSION: u32 = 2;
-/// Header bytes of version 2 (the one written) and of version 1 (read only).
+/// The version of a tile's map: version 2 with the tile index before the cell count.
+const VERSION_TILE: u32 = 3;
+/// Header bytes of version 2 (the one written), of version 3 (a tile's) and of version 1
+/// (read only).
 const HEADER: usize = 128;
+const HEADER_TILE: usize = 136;
 const HEADER_V1: usize = 104;
 const CELL: usize = 16;
 
@@ -50,9 +58,10 @@ impl OccupancyMap {
     pub fn to_bytes(&self) -> Vec<u8> {
         let cells = self.cells_sorted();
         let p = self.params();
-        let mut b = Vec::with_capacity(HEADER + CELL * cells.len() + 4);
+        let mut b = Vec::with_capacity(HEADER_TILE + CELL * cells.len() + 4);
         b.extend_from_slice(MAGIC);
-        b.extend_from_slice(&VERSION.to_le_bytes());
+        let version = if self.tile().is_some() { VERSION_TILE } else { VERSION };
+        b.extend_from_slice(&version.to_le_bytes());
         b.push(p.structure.code());
         b.push(match p.rtree_anchor {
             RTreeAnchor::Grid => 0,
@@ -62,7 +71,7 @@ impl OccupancyMap {
             FreeSpace::Full => 0,
             FreeSpace::Dynamic => 1,
         });
-        b.push(0);
+        b.push(self.tile().map_or(0, |t| t.split_code()));
         for s in p.grid.cell_size() {
             b.extend_from_slice(&s.to_le_bytes());
         }
@@ -74,6 +83,9 @@ impl OccupancyMap {
         b.extend_from_slice(&self.points().to_le_bytes());
         for o in self.offset().iter() {
             b.extend_from_slice(&o.to_le_bytes());
+        }
+        if let Some(t) = self.tile() {
+            b.extend_from_slice(&t.index().to_le_bytes());
         }
         b.extend_from_slice(&(cells.len() as u64).to_le_bytes());
         for (k, v) in &cells {
@@ -132,10 +144,11 @@ impl OccupancyMap {
         let (header, count_at) = match version {
             1 => (HEADER_V1, 96),
             VERSION => (HEADER, 120),
+            VERSION_TILE => (HEADER_TILE, 128),
             _ => {
                 return Err(bad(
                     8,
-                    format!("unsupported version {version} (this build reads 1 and {VERSION})"),
+                    format!("unsupported version {version} (this build reads 1 to {VERSION_TILE})"),
                 ));
             }
         };
@@ -200,6 +213,19 @@ impl OccupancyMap {
             }
             o
         };
+        // Byte 15 was reserved (written 0) before it named a tile's split (version 3).
+        let tile = match (version, b[15]) {
+            (VERSION_TILE, code) => Some(
+                Tile::from_code(code, u64_at(120)).map_err(|e| bad(15, format!("tile: {e}")))?,
+            ),
+            (_, 0) => None,
+            (_, c) => {
+                return Err(bad(
+                    15,
+                    format!("reserved byte is {c}, not 0 (a tile needs version 3)"),
+                ));
+            }
+        };
         let params = MapParams { structure, grid, model, rtree_anchor, free_space };
         let mut cells = Vec::with_capacity(n as usize);
         let mut prev: Option<CellKey> = None;
@@ -220,6 +246,14 @@ impl OccupancyMap {
             if !v.is_finite() {
                 return Err(bad(off + 12, format!("cell {i}: log-odds {v} is not finite")));
             }
+            if let Some(t) = tile
+                && !t.contains(k)
+            {
+                return Err(bad(
+                    off,
+                    format!("cell {i}: key {:?} lies outside the map's tile {t}", k.to_array()),
+                ));
+            }
             if prev.is_some_and(|p| p >= k) {
                 return Err(bad(off, format!("cell {i}: keys not strictly increasing")));
             }
@@ -228,7 +262,9 @@ impl OccupancyMap {
         }
         let mut store = structure.create(&params)?;
         store.set_cells(&cells);
-        Ok(OccupancyMap::from_parts(params, store, scans, points, offset))
+        let mut map = OccupancyMap::from_parts(params, store, scans, points, offset);
+        map.set_loaded_tile(tile);
+        Ok(map)
     }
 }
 
@@ -291,10 +327,10 @@ mod tests {
         flipped[HEADER + 20] ^= 0x10;
         let e = OccupancyMap::from_bytes(&flipped, p).unwrap_err().to_string();
         assert!(e.contains("checksum mismatch") && e.contains("m.rmap"), "{e}");
-        let mut v3 = b.clone();
-        v3[8] = 3;
-        let e = OccupancyMap::from_bytes(&v3, p).unwrap_err().to_string();
-        assert!(e.contains("byte 8") && e.contains("version 3"), "{e}");
+        let mut v4 = b.clone();
+        v4[8] = 4;
+        let e = OccupancyMap::from_bytes(&v4, p).unwrap_err().to_string();
+        assert!(e.contains("byte 8") && e.contains("version 4"), "{e}");
         let e = OccupancyMap::from_bytes(b"PLY\n not a map", p).unwrap_err().to_string();
         assert!(e.contains("bad magic"), "{e}");
     }
@@ -358,6 +394,55 @@ mod tests {
         bad[n..].copy_from_slice(&crc.to_le_bytes());
         let e = OccupancyMap::from_bytes(&bad, Path::new("o.rmap")).unwrap_err().to_string();
         assert!(e.contains("byte 96") && e.contains("offset"), "{e}");
+    }
+
+    /// Re-checksum `b` after an edit.
+    fn reseal(b: &mut [u8]) {
+        let n = b.len() - 4;
+        let crc = crc32fast::hash(&b[..n]);
+        b[n..].copy_from_slice(&crc.to_le_bytes());
+    }
+
+    #[test]
+    fn a_tile_is_stored_in_version_3_and_checked() {
+        let whole = sample(Structure::Hash);
+        // The sample's cells lie in tile 7 of 8 (x, y, z ≥ 0) and tile 5 (x, z ≥ 0, y < 0).
+        let tile = crate::Tile::new(7, 8, crate::TileSplit::Octants).unwrap();
+        let grid = Grid::cuboid([0.1, 0.2, 0.3]).unwrap();
+        let mut m = OccupancyMap::new(MapParams::new(Structure::Hash, grid)).unwrap();
+        m.set_tile(Some(tile)).unwrap();
+        let pts: Vec<Point3> = (0..200)
+            .map(|i| Point3::new(3.0 + (i % 7) as f64 * 0.13, -2.0 + i as f64 * 0.021, 0.4))
+            .collect();
+        m.insert_scan(&Point3::new(0.0, 0.0, 1.0), &pts, &InsertOptions::default()).unwrap();
+        m.insert_scan(&Point3::new(-1.0, 0.5, 0.0), &pts, &InsertOptions::default()).unwrap();
+        let want: Vec<_> =
+            whole.cells_sorted().into_iter().filter(|c| tile.contains(c.0)).collect();
+        assert!(!want.is_empty() && want.len() < whole.cells_sorted().len());
+        assert_eq!(m.cells_sorted(), want);
+        let b = m.to_bytes();
+        assert_eq!(u32::from_le_bytes(b[8..12].try_into().unwrap()), 3);
+        assert_eq!((b[15], b.len()), (1, HEADER_TILE + CELL * want.len() + 4));
+        let back = OccupancyMap::from_bytes(&b, Path::new("t.rmap")).unwrap();
+        assert_eq!(back.tile(), Some(tile));
+        assert_eq!(back.to_bytes(), b);
+        // A cell outside the recorded tile, a bad split code, a stray byte 15 in version 2.
+        let mut other = b.clone();
+        other[120] = 6;
+        reseal(&mut other);
+        let e = OccupancyMap::from_bytes(&other, Path::new("t.rmap")).unwrap_err().to_string();
+        assert!(e.contains("outside the map's tile 6/8") && e.contains("byte 136"), "{e}");
+        let mut code = b.clone();
+        code[15] = 40;
+        reseal(&mut code);
+        let e = OccupancyMap::from_bytes(&code, Path::new("t.rmap")).unwrap_err().to_string();
+        assert!(e.contains("byte 15"), "{e}");
+        let mut v2 = whole.to_bytes();
+        assert_eq!(v2[15], 0);
+        v2[15] = 1;
+        reseal(&mut v2);
+        let e = OccupancyMap::from_bytes(&v2, Path::new("w.rmap")).unwrap_err().to_string();
+        assert!(e.contains("byte 15"), "{e}");
     }
 
     #[test]

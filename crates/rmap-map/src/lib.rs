@@ -15,6 +15,8 @@ log-odds.
   octree adds answers at coarse depths ([`OccupancyStore::for_each_coarse`]).
 * [`Structure`] picks a backend; [`OccupancyMap`] puts it together with its
   [`MapParams`] and offers queries, map files ([`OccupancyMap::save`]) and dumps.
+* [`Tile`]: one of `N` parts of the key space a process builds alone;
+  [`Merger`] merges maps (tiles exactly) under a [`MergePolicy`].
 * [`testkit::conformance`] is the test suite every backend passes.
 
 # Example
@@ -41,6 +43,7 @@ mod hash;
 mod hashing;
 mod kdtree;
 mod map;
+mod merge;
 mod model;
 mod octomap;
 mod octree;
@@ -50,11 +53,13 @@ mod scan;
 mod store;
 mod structure;
 pub mod testkit;
+mod tile;
 
 pub use error::{Error, Result};
 pub use hash::{BlockHash, PlainHash};
 pub use kdtree::KdTreeStore;
 pub use map::{CellCounts, OccupancyMap, RayCast, ScanStats};
+pub use merge::{MergePolicy, Merger};
 pub use model::{CellState, SensorModel, Update, logodds, probability};
 pub use octomap::octomap_bytes;
 pub use octree::Octree;
@@ -65,3 +70,4 @@ pub use scan::{
 };
 pub use store::{CoarseKey, OccupancyStore};
 pub use structure::{FreeSpace, MapParams, Structure};
+pub use tile::{MAX_TILE_DEPTH, Tile, TileSplit};

@@ -10,6 +10,7 @@ use crate::scan::{
 };
 use crate::store::{CoarseKey, OccupancyStore};
 use crate::structure::{FreeSpace, MapParams};
+use crate::tile::Tile;
 use crate::{Error, Result};
 
 /// What one scan did.
@@ -59,6 +60,8 @@ pub struct OccupancyMap {
     points: u64,
     /// World coordinates minus this are the grid's (map-frame) coordinates.
     offset: Vector3,
+    /// Only the cells of this tile are built (`rmap insert --tile`).
+    tile: Option<Tile>,
 }
 
 impl OccupancyMap {
@@ -66,7 +69,14 @@ impl OccupancyMap {
     pub fn new(params: MapParams) -> Result<Self> {
         params.model.validate()?;
         let store = params.structure.create(&params)?;
-        Ok(OccupancyMap { params, store, scans: 0, points: 0, offset: Vector3::zeros() })
+        Ok(OccupancyMap {
+            params,
+            store,
+            scans: 0,
+            points: 0,
+            offset: Vector3::zeros(),
+            tile: None,
+        })
     }
 
     /// A map from its parts (the file loader).
@@ -77,7 +87,7 @@ impl OccupancyMap {
         points: u64,
         offset: Vector3,
     ) -> Self {
-        OccupancyMap { params, store, scans, points, offset }
+        OccupancyMap { params, store, scans, points, offset, tile: None }
     }
 
     /// The world offset: a world point `w` is stored in the grid at `w − offset`
@@ -152,6 +162,44 @@ impl OccupancyMap {
         out
     }
 
+    /// The tile this map builds (`None`: the whole key space).
+    pub fn tile(&self) -> Option<Tile> {
+        self.tile
+    }
+
+    /// Build only the cells of `tile` from now on. Only an empty map takes one (its cells
+    /// outside the tile would stay otherwise), and the R-tree's point anchors, which let
+    /// a hit update a cuboid of another cell, cannot be split.
+    pub fn set_tile(&mut self, tile: Option<Tile>) -> Result<()> {
+        if tile == self.tile {
+            return Ok(());
+        }
+        if self.scans > 0 || !self.store.is_empty() {
+            return Err(Error::InvalidParameter {
+                name: "tile",
+                reason: "a map that holds cells keeps its tile".into(),
+            });
+        }
+        if tile.is_some()
+            && self.params.structure == crate::Structure::RTree
+            && self.params.rtree_anchor == crate::RTreeAnchor::Point
+        {
+            return Err(Error::InvalidParameter {
+                name: "tile",
+                reason: "an R-tree with point anchors cannot be built in tiles (a hit may \
+                         update a cuboid of a neighbouring tile's cell); use --rtree-anchor grid"
+                    .into(),
+            });
+        }
+        self.tile = tile;
+        Ok(())
+    }
+
+    /// The tile a loaded map file records (no checks: the loader checked its cells).
+    pub(crate) fn set_loaded_tile(&mut self, tile: Option<Tile>) {
+        self.tile = tile;
+    }
+
     /// The parameters.
     pub fn params(&self) -> &MapParams {
         &self.params
@@ -202,6 +250,11 @@ impl OccupancyMap {
     ) -> Result<ScanStats> {
         let (mut update, ends) =
             compute_scan_update_and_ends(&self.params.grid, origin, points, opts)?;
+        if let Some(tile) = self.tile {
+            // A cell's value depends on its own updates only: the tile's cells of the whole
+            // update are what the whole map holds there.
+            update.retain_blocks(|code| tile.contains_block(code));
+        }
         if self.params.free_space == FreeSpace::Dynamic {
             let known = self.known_masks(&update);
             update.retain_known_free(|code| known.get(&code).copied().unwrap_or_default());

@@ -149,6 +149,15 @@ impl ScanUpdate {
         self.free = free;
     }
 
+    /// Keep only the blocks whose Morton code passes `keep` (a tile's blocks, see
+    /// [`crate::Tile`]): whole blocks go, free and occupied alike.
+    pub fn retain_blocks(&mut self, mut keep: impl FnMut(u64) -> bool) {
+        self.blocks.retain(|b| keep(b.code));
+        let count = |m: &BlockMask| m.iter().map(|w| w.count_ones() as usize).sum::<usize>();
+        self.free = self.blocks.iter().map(|b| count(&b.free)).sum();
+        self.occupied = self.blocks.iter().map(|b| count(&b.occupied)).sum();
+    }
+
     /// Visit every updated cell in Morton order with `true` for occupied.
     #[inline]
     pub fn for_each(&self, mut visit: impl FnMut(CellKey, bool)) {

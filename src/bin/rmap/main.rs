@@ -45,6 +45,8 @@ enum Command {
     Convert(cmd::convert::Args),
     /// Compare two maps cell by cell (exit 0 agree, 1 differ, 2 bad input).
     Diff(cmd::diff::Args),
+    /// Merge maps of one resolution (sum, max or newer per cell; tiles exactly).
+    Merge(cmd::merge::Args),
 }
 
 /// On SIGINT, SIGTERM or SIGHUP: remove the temporary files of the outputs being
@@ -92,6 +94,7 @@ fn main() -> ExitCode {
         Command::Simulate(a) => cmd::simulate::run(a),
         Command::Convert(a) => cmd::convert::run(a),
         Command::Diff(a) => cmd::diff::run(a),
+        Command::Merge(a) => cmd::merge::run(a),
     };
     match result {
         Ok(code) => code,

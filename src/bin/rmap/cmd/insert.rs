@@ -109,6 +109,42 @@ pub struct Args {
     /// Write a metrics row (CSV) here; appended when the file already has the same header.
     #[arg(long, value_name = "FILE")]
     pub metrics: Option<PathBuf>,
+    /// Build only tile I of N (I from 0; N a power of 8, or of 4 with `--tile-split xy`):
+    /// the cells whose key has tile I's prefix. Run the N tiles as independent processes
+    /// over the same inputs, then `rmap merge` them. Stored in the map (a `.rmap`).
+    #[arg(long, value_name = "I/N")]
+    pub tile: Option<String>,
+    /// How `--tile` cuts the key space: `xyz` (octree nodes, the default) or `xy` (columns
+    /// through all heights, for flat maps).
+    #[arg(long, value_name = "xyz|xy", requires = "tile")]
+    pub tile_split: Option<rmap_map::TileSplit>,
+}
+
+/// `--tile` on a new map, or checked against the tile an appended map records.
+fn apply_tile(args: &Args, map: &mut OccupancyMap) -> anyhow::Result<()> {
+    let tile = match &args.tile {
+        None => None,
+        Some(t) => match rmap_map::Tile::parse(t, args.tile_split.unwrap_or_default()) {
+            Ok(t) => Some(t),
+            Err(e) => usage!("--tile {t}: {e}"),
+        },
+    };
+    if args.append {
+        let have = map.tile();
+        if tile.is_some() && tile != have {
+            let had = have.map_or("the whole key space".to_owned(), |t| format!("tile {t}"));
+            usage!(
+                "--append: {} holds {had}, not tile {}",
+                args.out.as_deref().unwrap_or(Path::new("")).display(),
+                args.tile.as_deref().unwrap_or("")
+            );
+        }
+        return Ok(());
+    }
+    if let Err(e) = map.set_tile(tile) {
+        usage!("--tile: {e}");
+    }
+    Ok(())
 }
 
 /// How `--voxels` colours the cubes.
@@ -275,6 +311,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         usage!("--voxel-depth: 0 to 21");
     }
     let octomap_out = args.out.as_deref().is_some_and(|p| OctomapFormat::from_path(p).is_some());
+    if args.tile.is_some() && octomap_out {
+        usage!("--tile: the map must be a .rmap file (it records the tile; OctoMap's cannot)");
+    }
     if args.append && octomap_out {
         usage!("--append: the map to extend must be a .rmap file");
     }
@@ -313,6 +352,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
         map
     };
+    apply_tile(&args, &mut map)?;
     // `auto` on a new map: set from the first point read.
     let mut offset_pending = !args.append && args.offset == Some(OffsetArg::Auto);
     let opts = InsertOptions {

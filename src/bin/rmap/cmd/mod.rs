@@ -7,6 +7,7 @@ pub mod compare;
 pub mod convert;
 pub mod diff;
 pub mod insert;
+pub mod merge;
 pub mod outputs;
 pub mod query;
 pub mod rect_query;

@@ -1,0 +1,72 @@
+//! `rmap merge`: maps of one resolution into one, cell by cell (tiles exactly).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use rmap_io::OctomapFormat;
+use rmap_map::{MergePolicy, Merger, Structure};
+
+use super::convert::read_map_file;
+use crate::usage;
+
+/// Arguments of `rmap merge`.
+#[derive(Debug, clap::Args)]
+#[command(after_help = "Examples:
+  rmap merge day1.rmap day2.rmap --out both.rmap
+  rmap merge tile-*.rmap --out city.rmap          # the tiles of rmap insert --tile I/N
+  rmap merge old.bt new.rmap --policy newer --out map.ot")]
+pub struct Args {
+    /// The maps: `.rmap`, or OctoMap's `.bt`/`.ot`, all of one resolution.
+    #[arg(required = true, num_args = 2.., value_name = "MAP")]
+    pub inputs: Vec<PathBuf>,
+    /// Write the merged map here, atomically (format by extension: `.rmap`, `.bt`, `.ot`).
+    #[arg(long, value_name = "FILE", required = true)]
+    pub out: PathBuf,
+    /// A cell two maps know: `sum` adds the log-odds, then clamps; `max` keeps the larger;
+    /// `newer` takes the later argument's.
+    #[arg(long, value_name = "sum|max|newer", default_value = "sum")]
+    pub policy: MergePolicy,
+    /// Structure of the merged map [default: the first input's; octree for an OctoMap file].
+    #[arg(long, value_parser = parse_structure)]
+    pub structure: Option<Structure>,
+}
+
+fn parse_structure(s: &str) -> Result<Structure, String> {
+    Structure::from_name(s)
+        .ok_or_else(|| format!("unknown structure {s:?} (octree, hash, kdtree, rtree)"))
+}
+
+/// Run `rmap merge`.
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let out_format = OctomapFormat::from_path(&args.out);
+    let is_rmap = args.out.extension().is_some_and(|e| e.eq_ignore_ascii_case("rmap"));
+    if out_format.is_none() && !is_rmap {
+        usage!("--out {}: the output must end in .rmap, .bt or .ot", args.out.display());
+    }
+    let mut merger = Merger::new(args.policy);
+    for path in &args.inputs {
+        // One input at a time: what is held is the merge so far and this map.
+        let map = read_map_file(path)?.into_map(args.structure.unwrap_or(Structure::Octree))?;
+        merger.add(path, map)?;
+    }
+    if let Some((count, missing)) = merger.missing_tiles()
+        && !missing.is_empty()
+    {
+        let list: Vec<String> = missing.iter().take(8).map(u64::to_string).collect();
+        let more = if missing.len() > 8 { ", ..." } else { "" };
+        eprintln!(
+            "rmap: warning: {}: merged {} of {count} tiles; the map lacks tile {}{more}",
+            args.out.display(),
+            count as usize - missing.len(),
+            list.join(", ")
+        );
+    }
+    let Some(map) = merger.finish(args.structure)? else {
+        usage!("no map to merge");
+    };
+    match out_format {
+        Some(_) => map.save_octomap(&args.out, None)?,
+        None => map.save(&args.out)?,
+    }
+    Ok(ExitCode::SUCCESS)
+}
