@@ -3,7 +3,7 @@
 //! Byte 0 picks how much of the file's own bookkeeping to repair first, so the fuzzer
 //! gets past the checks a random file never passes: bit 0 sets the cell count to what the
 //! length holds, bit 1 rewrites the CRC-32. A map that loads must write back the same bytes
-//! (but for the unchecked reserved field; its cells are strictly increasing, so the order is the file's own).
+//! (its cells are strictly increasing, so the order is the file's own).
 #![no_main]
 
 use std::path::Path;
@@ -26,15 +26,8 @@ libfuzzer_sys::fuzz_target!(|data: &[u8]| {
     }
     match rmap_map::OccupancyMap::from_bytes(&b, Path::new(rmap_fuzz::NAME)) {
         Ok(map) => {
-            // The reserved byte 15 is not checked on reading and is written as 0.
-            let mut want = b.clone();
-            if want[15] != 0 {
-                want[15] = 0;
-                let end = want.len() - 4;
-                let crc = crc32(&want[..end]);
-                want[end..].copy_from_slice(&crc.to_le_bytes());
-            }
-            assert!(map.to_bytes() == want, "a loaded map does not write back its own bytes");
+            // Byte 15 is checked too (0 in version 2, a tile's split in version 3).
+            assert!(map.to_bytes() == b, "a loaded map does not write back its own bytes");
         }
         Err(e) => rmap_fuzz::check_error(&e),
     }

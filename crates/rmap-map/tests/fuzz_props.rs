@@ -1,6 +1,6 @@
 //! The map file reader (`OccupancyMap::from_bytes`) on arbitrary and mutated bytes: never
 //! a panic; an error names the file and a byte; a file that loads writes back the same
-//! bytes (but for the unchecked reserved field). The mutated cases repair the cell count and CRC-32 so the checks behind them
+//! bytes. The mutated cases repair the cell count and CRC-32 so the checks behind them
 //! are reached (the `map_file` fuzz target does the same, see fuzz/README.md).
 
 use std::path::Path;
@@ -38,13 +38,8 @@ fn repair(b: &mut Vec<u8>) {
 fn check(b: &[u8]) {
     match OccupancyMap::from_bytes(b, Path::new("fuzz.rmap")) {
         Ok(map) => {
-            // The reserved byte 15 is not checked on reading and is written as 0.
-            let mut want = b.to_vec();
-            if want[15] != 0 {
-                want[15] = 0;
-                repair(&mut want);
-            }
-            assert!(map.to_bytes() == want, "a loaded map does not write back its bytes");
+            // Byte 15 is checked too (0 in version 2, a tile's split in version 3).
+            assert!(map.to_bytes() == b, "a loaded map does not write back its bytes");
         }
         Err(e) => {
             let msg = e.to_string();
