@@ -122,6 +122,15 @@ impl OccupancyMap {
 
     /// Parse a map file's bytes (`path` names it in errors).
     pub fn from_bytes(b: &[u8], path: &Path) -> Result<Self> {
+        let (mut map, cells) = Self::from_bytes_unstored(b, path)?;
+        map.store_mut().set_cells(&cells);
+        Ok(map)
+    }
+
+    /// [`OccupancyMap::from_bytes`] without building the store: the map with its header
+    /// and no cells, and the file's cells (checked, sorted by key `(z, y, x)`) beside it —
+    /// for a caller that wants the cells in order, not a structure (`rmap merge`).
+    pub fn from_bytes_unstored(b: &[u8], path: &Path) -> Result<(Self, Vec<(CellKey, f32)>)> {
         let bad = |offset: usize, reason: String| Error::BadMapFile {
             path: path.to_path_buf(),
             offset: offset as u64,
@@ -260,11 +269,10 @@ impl OccupancyMap {
             prev = Some(k);
             cells.push((k, v));
         }
-        let mut store = structure.create(&params)?;
-        store.set_cells(&cells);
+        let store = structure.create(&params)?;
         let mut map = OccupancyMap::from_parts(params, store, scans, points, offset);
         map.set_loaded_tile(tile);
-        Ok(map)
+        Ok((map, cells))
     }
 }
 

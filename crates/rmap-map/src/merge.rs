@@ -76,6 +76,18 @@ impl Merger {
     /// input's, or when tiles and whole maps mix, splits differ, a tile comes twice or tiles
     /// were built from different scans.
     pub fn add(&mut self, path: &Path, map: OccupancyMap) -> Result<()> {
+        let cells = map.cells_sorted();
+        self.add_cells(path, map, cells)
+    }
+
+    /// [`Merger::add`] for a map whose cells come apart from it, sorted by key `(z, y, x)`
+    /// (as [`OccupancyMap::from_bytes_unstored`] reads them; `map`'s own cells are ignored).
+    pub fn add_cells(
+        &mut self,
+        path: &Path,
+        map: OccupancyMap,
+        cells: Vec<(CellKey, f32)>,
+    ) -> Result<()> {
         let bad = |reason: String| Error::Merge { path: path.to_path_buf(), reason };
         let Some(first) = &self.first else {
             self.first = Some(First {
@@ -91,7 +103,7 @@ impl Merger {
             }
             self.scans = map.scans();
             self.points = map.points();
-            self.cells = map.cells_sorted();
+            self.cells = cells;
             return Ok(());
         };
         let (p, q) = (&first.params, map.params());
@@ -171,7 +183,7 @@ impl Merger {
         let (lo, hi) = (first.params.model.min_log(), first.params.model.max_log());
         let policy = self.policy;
         let old = std::mem::take(&mut self.cells);
-        let new = map.cells_sorted();
+        let new = cells;
         drop(map);
         let mut out = Vec::with_capacity(old.len() + new.len());
         let (mut i, mut j) = (0, 0);

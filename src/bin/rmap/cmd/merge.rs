@@ -3,8 +3,9 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use anyhow::Context;
 use rmap_io::OctomapFormat;
-use rmap_map::{MergePolicy, Merger, Structure};
+use rmap_map::{MergePolicy, Merger, OccupancyMap, Structure};
 
 use super::convert::read_map_file;
 use crate::usage;
@@ -45,9 +46,17 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     let mut merger = Merger::new(args.policy);
     for path in &args.inputs {
-        // One input at a time: what is held is the merge so far and this map.
-        let map = read_map_file(path)?.into_map(args.structure.unwrap_or(Structure::Octree))?;
-        merger.add(path, map)?;
+        // One input at a time: what is held is the merge so far and this map. A `.rmap`'s
+        // cells are taken as the file lists them (sorted), without building its structure.
+        if OctomapFormat::is_octomap_file(path) {
+            let map = read_map_file(path)?.into_map(args.structure.unwrap_or(Structure::Octree))?;
+            merger.add(path, map)?;
+        } else {
+            let bytes = std::fs::read(path).with_context(|| path.display().to_string())?;
+            let (map, cells) = OccupancyMap::from_bytes_unstored(&bytes, path)?;
+            drop(bytes);
+            merger.add_cells(path, map, cells)?;
+        }
     }
     if let Some((count, missing)) = merger.missing_tiles()
         && !missing.is_empty()
