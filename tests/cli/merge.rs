@@ -70,7 +70,7 @@ fn eight_kitti_tiles_by_xargs_merge_to_the_single_process_map() {
 }
 
 #[test]
-fn eight_3dtk_tiles_merge_to_the_single_process_map_and_xy_tiles_too() {
+fn eight_3dtk_tiles_merge_to_the_single_process_map_and_xy_and_dynamic_tiles_too() {
     let scans = need_data!("uos_3dtk");
     let dir = TestDir::new();
     let p = |n: &str| dir.join(n).to_string_lossy().into_owned();
@@ -80,21 +80,34 @@ fn eight_3dtk_tiles_merge_to_the_single_process_map_and_xy_tiles_too() {
     a.extend(common);
     a.extend(["--out", &whole]);
     ok(&rmap(&a));
-    let want = std::fs::read(&whole).unwrap();
-    for (split, n) in [("xyz", 8), ("xy", 4)] {
+    // RMAP's dynamic cells (a ray lowers only cells the map holds) split as exactly.
+    let dynamic = p("dynamic.rmap");
+    let mut a = vec!["insert"];
+    a.extend(common);
+    a.extend(["--free-space", "dynamic", "--structure", "octree", "--out", &dynamic]);
+    ok(&rmap(&a));
+    for (split, n, free_space, want) in
+        [("xyz", 8, "full", &whole), ("xy", 4, "full", &whole), ("xy", 4, "dynamic", &dynamic)]
+    {
+        let want = std::fs::read(want).unwrap();
         let mut merge = vec!["merge".to_owned()];
         for i in 0..n {
-            let t = p(&format!("{split}-{i}.rmap"));
+            let t = p(&format!("{split}-{free_space}-{i}.rmap"));
             let tile = format!("{i}/{n}");
             let mut a = vec!["insert"];
             a.extend(common);
-            a.extend(["--tile", &tile, "--tile-split", split, "--out", &t]);
+            a.extend(["--tile", &tile, "--tile-split", split, "--free-space", free_space]);
+            if free_space == "dynamic" {
+                a.extend(["--structure", "octree"]);
+            }
+            a.extend(["--out", &t]);
             ok(&rmap(&a));
             merge.push(t);
         }
         merge.extend(["--out".to_owned(), p("merged.rmap")]);
         ok(&rmap(&merge.iter().map(String::as_str).collect::<Vec<_>>()));
-        assert!(std::fs::read(p("merged.rmap")).unwrap() == want, "{split}: merge differs");
+        let got = std::fs::read(p("merged.rmap")).unwrap();
+        assert!(got == want, "{split} {free_space}: merge differs");
     }
 }
 
