@@ -495,3 +495,73 @@ fn dynamic_free_space_keeps_only_hit_cells_and_is_kept_by_the_map() {
     ok(&rmap(&["insert", s, "--origin", "0.05,0.05,0.05", "--append", "--out", m]));
     fails(&rmap(&["insert", s, "--free-space", "some"]), 2, &["--free-space"]);
 }
+
+#[test]
+fn rtree_builds_agree_with_the_hash_table_and_switch_under_append() {
+    let p = need_data!("uos_3dtk");
+    let dir = TestDir::new();
+    let path = |n: &str| dir.join(n).to_str().unwrap().to_owned();
+    let run = |extra: &[&str], name: &str| {
+        let mut a = vec!["insert", &p, "--res", "0.3", "--max-range", "15", "--dump-free"];
+        a.extend_from_slice(extra);
+        let (dump, map) = (path(&format!("{name}.csv")), path(&format!("{name}.rmap")));
+        a.extend(["--dump", &dump, "--out", &map]);
+        ok(&rmap(&a));
+        (std::fs::read(&dump).unwrap(), std::fs::read(&map).unwrap())
+    };
+    let (hash, _) = run(&["--structure", "hash"], "hash");
+    assert!(hash.len() > 100_000, "a real map");
+    let (bulk, bulk_map) = run(&["--structure", "rtree", "--rtree-build", "bulk"], "bulk");
+    let (star, star_map) = run(&["--structure", "rtree", "--rtree-build", "incremental"], "star");
+    assert!(bulk == hash, "bulk R-tree dump differs from the hash table's");
+    assert!(star == hash, "incremental R-tree dump differs from the hash table's");
+    assert_eq!(bulk_map, star_map, "the map file does not depend on the build");
+    // Scan 0 bulk-built, scans 1 and 2 appended one cuboid at a time: the same map.
+    ok(&rmap(&[
+        "insert",
+        &p,
+        "--scans",
+        "0",
+        "--res",
+        "0.3",
+        "--max-range",
+        "15",
+        "--structure",
+        "rtree",
+        "--out",
+        &path("mixed.rmap"),
+    ]));
+    ok(&rmap(&[
+        "insert",
+        &p,
+        "--scans",
+        "1..3",
+        "--max-range",
+        "15",
+        "--append",
+        "--rtree-build",
+        "incremental",
+        "--out",
+        &path("mixed.rmap"),
+    ]));
+    assert_eq!(std::fs::read(path("mixed.rmap")).unwrap(), bulk_map, "append across builds");
+    // Point-anchored cuboids cannot be bulk-built; an unknown build is a usage error too.
+    fails(
+        &rmap(&[
+            "insert",
+            &p,
+            "--structure",
+            "rtree",
+            "--rtree-anchor",
+            "point",
+            "--rtree-build",
+            "bulk",
+            "--out",
+            &path("x.rmap"),
+        ]),
+        2,
+        &["--rtree-build bulk"],
+    );
+    fails(&rmap(&["insert", &p, "--rtree-build", "str", "--out", &path("x.rmap")]), 2, &["str"]);
+    assert!(!dir.join("x.rmap").exists());
+}

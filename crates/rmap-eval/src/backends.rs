@@ -1,17 +1,16 @@
 //! The structures under test: rmap-map's four backends, approximate3d from
 //! rmap-approx, and (feature `octomap-peer`) OctoMap itself.
 //!
-//! The map backends are driven through rmap-map's public scan integration
-//! (`compute_scan_update` + `OccupancyStore::apply_scan`), the same code
-//! `OccupancyMap::insert_scan` runs, but holding each concrete store so its own
-//! depth (tree height) can be read.
+//! The map backends are driven through rmap-map's scan-integration driver
+//! (`integrate_scan`), the code `OccupancyMap::insert_scan` runs, but holding each
+//! concrete store so its own depth (tree height) can be read.
 
 use std::time::Instant;
 
 use rmap_geom::{Grid, Point3};
 use rmap_map::{
-    BlockHash, InsertOptions, KdTreeStore, OccupancyStore, Octree, RTreeAnchor, RTreeStore,
-    SensorModel,
+    BlockHash, InsertOptions, KdTreeStore, MapParams, OccupancyStore, Octree, RTreeAnchor,
+    RTreeBuild, RTreeStore, SensorModel, Structure,
 };
 
 use crate::error::{Error, Result};
@@ -45,6 +44,8 @@ pub const STRUCTURES: [&str; 4] = ["octree", "hash", "kdtree", "rtree"];
 pub struct MapFactory {
     /// How scans are integrated.
     pub integration: Integration,
+    /// How the R-tree takes in new cuboids (`compare --rtree-build`).
+    pub rtree_build: RTreeBuild,
 }
 
 impl SubjectFactory for MapFactory {
@@ -62,6 +63,7 @@ impl SubjectFactory for MapFactory {
         let i = self.integration;
         Ok(match structure {
             "octree" => Box::new(MapSubject::new(
+                Structure::Octree,
                 Octree::new(),
                 grid,
                 i,
@@ -69,6 +71,7 @@ impl SubjectFactory for MapFactory {
                 formula::octree_bytes,
             )),
             "hash" => Box::new(MapSubject::new(
+                Structure::Hash,
                 BlockHash::new(),
                 grid,
                 i,
@@ -76,6 +79,7 @@ impl SubjectFactory for MapFactory {
                 formula::hash_table_bytes,
             )),
             "kdtree" => Box::new(MapSubject::new(
+                Structure::KdTree,
                 KdTreeStore::new(),
                 grid,
                 i,
@@ -83,7 +87,8 @@ impl SubjectFactory for MapFactory {
                 |c| formula::kd_tree_bytes(c.len()),
             )),
             "rtree" => Box::new(MapSubject::new(
-                RTreeStore::new(grid, RTreeAnchor::Grid),
+                Structure::RTree,
+                RTreeStore::with_build(grid, RTreeAnchor::Grid, self.rtree_build),
                 grid,
                 i,
                 |s| Some(s.height() as u64),
@@ -104,6 +109,8 @@ impl SubjectFactory for MapFactory {
 struct MapSubject<S> {
     store: S,
     grid: Grid,
+    /// What `integrate_scan` builds the store's cells with.
+    params: MapParams,
     integration: Integration,
     threshold: f32,
     depth: fn(&S) -> Option<u64>,
@@ -112,6 +119,7 @@ struct MapSubject<S> {
 
 impl<S: OccupancyStore> MapSubject<S> {
     fn new(
+        structure: Structure,
         store: S,
         grid: Grid,
         integration: Integration,
@@ -119,7 +127,8 @@ impl<S: OccupancyStore> MapSubject<S> {
         formula: fn(&[[i32; 3]]) -> u64,
     ) -> Self {
         let threshold = integration.model.threshold_log();
-        MapSubject { store, grid, integration, threshold, depth, formula }
+        let params = MapParams { model: integration.model, ..MapParams::new(structure, grid) };
+        MapSubject { store, grid, params, integration, threshold, depth, formula }
     }
 
     fn fail(&self, e: impl std::fmt::Display) -> Error {
@@ -138,20 +147,8 @@ impl<S: OccupancyStore> Subject for MapSubject<S> {
             max_range: self.integration.max_range,
             ..InsertOptions::default()
         };
-        let update = rmap_map::compute_scan_update(&self.grid, &origin, &scan.points, &opts)
+        rmap_map::integrate_scan(&mut self.store, &self.params, &origin, &scan.points, &opts)
             .map_err(|e| self.fail(format!("{} {}: {e}", scan.input, scan.name)))?;
-        let (hit, miss) = (self.integration.model.hit(), self.integration.model.miss());
-        if self.store.wants_hit_points() {
-            let hits: Vec<Point3> = scan
-                .points
-                .iter()
-                .filter(|p| !rays || opts.max_range.is_none_or(|r| (*p - origin).norm() <= r))
-                .copied()
-                .collect();
-            self.store.apply_scan_hits(&update, &hits, &hit, &miss);
-        } else {
-            self.store.apply_scan(&update, &hit, &miss);
-        }
         Ok(())
     }
 

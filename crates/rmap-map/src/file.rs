@@ -200,7 +200,8 @@ impl OccupancyMap {
             }
             o
         };
-        let params = MapParams { structure, grid, model, rtree_anchor, free_space };
+        let params =
+            MapParams { model, rtree_anchor, free_space, ..MapParams::new(structure, grid) };
         let mut cells = Vec::with_capacity(n as usize);
         let mut prev: Option<CellKey> = None;
         for (i, c) in b[header..body].chunks_exact(CELL).enumerate() {

@@ -25,7 +25,7 @@ use rmap_geom::CellKey;
 
 use crate::model::Update;
 use crate::scan::ScanUpdate;
-use crate::store::OccupancyStore;
+use crate::store::{InPlaceOrBatch, OccupancyStore, apply_scan_in_place, set_cells_in_place};
 
 const NIL: u32 = u32::MAX;
 
@@ -252,20 +252,6 @@ impl KdTreeStore {
         root
     }
 
-    /// Adds cells known to be absent (distinct keys): one by one, or, when they are many
-    /// against the tree, by rebuilding the whole tree balanced with them.
-    fn add_fresh(&mut self, fresh: Vec<Node>) {
-        if fresh.len() * REBUILD_SHARE >= self.nodes.len() {
-            self.nodes.reserve_exact(fresh.len());
-            self.nodes.extend(fresh);
-            self.rebuild_all();
-        } else {
-            for n in fresh {
-                self.insert_absent(n.key, n.value);
-            }
-        }
-    }
-
     /// Rebuilds the whole tree balanced, in place: each range's median node is its root,
     /// so the array itself is the tree (no index indirection while building).
     fn rebuild_all(&mut self) {
@@ -303,6 +289,26 @@ fn build_in_place(nodes: &mut [Node], base: u32, axis: usize) -> u32 {
     base + mid as u32
 }
 
+impl InPlaceOrBatch for KdTreeStore {
+    fn value_mut(&mut self, key: CellKey) -> Option<&mut f32> {
+        self.find(key).map(|i| &mut self.nodes[i].value)
+    }
+
+    /// One by one, or, when they are many against the tree, by rebuilding the whole tree
+    /// balanced with them.
+    fn add_new(&mut self, fresh: Vec<(CellKey, f32)>) {
+        if fresh.len() * REBUILD_SHARE >= self.nodes.len() {
+            self.nodes.reserve_exact(fresh.len());
+            self.nodes.extend(fresh.into_iter().map(|(k, v)| Node::leaf(k, v)));
+            self.rebuild_all();
+        } else {
+            for (k, v) in fresh {
+                self.insert_absent(k, v);
+            }
+        }
+    }
+}
+
 impl OccupancyStore for KdTreeStore {
     fn name(&self) -> &'static str {
         "kdtree"
@@ -335,28 +341,11 @@ impl OccupancyStore for KdTreeStore {
     }
 
     fn apply_scan(&mut self, scan: &ScanUpdate, hit: &Update, miss: &Update) {
-        // Known cells are updated in place; new ones are gathered, then either inserted one
-        // by one or, when they are many, the whole tree is rebuilt balanced with them.
-        let mut fresh: Vec<Node> = Vec::new();
-        scan.for_each(|key, occupied| {
-            let u = if occupied { hit } else { miss };
-            match self.find(key) {
-                Some(i) => self.nodes[i].value = u.apply(Some(self.nodes[i].value)),
-                None => fresh.push(Node::leaf(key, u.apply(None))),
-            }
-        });
-        self.add_fresh(fresh);
+        apply_scan_in_place(self, scan, hit, miss);
     }
 
     fn set_cells(&mut self, cells: &[(CellKey, f32)]) {
-        let mut fresh: Vec<Node> = Vec::new();
-        for &(key, value) in cells {
-            match self.find(key) {
-                Some(i) => self.nodes[i].value = value,
-                None => fresh.push(Node::leaf(key, value)),
-            }
-        }
-        self.add_fresh(fresh);
+        set_cells_in_place(self, cells);
     }
 
     fn for_each_cell(&self, visit: &mut dyn FnMut(CellKey, f32)) {

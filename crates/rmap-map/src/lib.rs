@@ -54,11 +54,11 @@ pub mod testkit;
 pub use error::{Error, Result};
 pub use hash::{BlockHash, PlainHash};
 pub use kdtree::KdTreeStore;
-pub use map::{CellCounts, OccupancyMap, RayCast, ScanStats};
+pub use map::{CellCounts, OccupancyMap, RayCast, ScanStats, integrate_scan};
 pub use model::{CellState, SensorModel, Update, logodds, probability};
 pub use octomap::octomap_bytes;
 pub use octree::Octree;
-pub use rtree::{RTreeAnchor, RTreeStore};
+pub use rtree::{RTreeAnchor, RTreeBuild, RTreeStore};
 pub use scan::{
     BLOCK_CELLS, BLOCK_LEVEL, BlockMask, InsertOptions, ScanUpdate, UpdateBlock,
     compute_scan_update, discretize_points, thread_pool,

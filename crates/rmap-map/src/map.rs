@@ -9,7 +9,7 @@ use crate::scan::{
     BLOCK_CELLS, BLOCK_LEVEL, BlockMask, InsertOptions, ScanUpdate, compute_scan_update_and_ends,
 };
 use crate::store::{CoarseKey, OccupancyStore};
-use crate::structure::{FreeSpace, MapParams};
+use crate::structure::{FreeSpace, MapParams, RTreeAnchor, RTreeBuild, Structure};
 use crate::{Error, Result};
 
 /// What one scan did.
@@ -48,6 +48,66 @@ pub enum RayCast {
     Unknown(CellKey, f64),
     /// Nothing occupied within the range (or the extent).
     Nothing,
+}
+
+/// Integrate one scan into `store` as a map with `params` does: rays from `origin` through
+/// `points` (both in the grid's frame), free space as [`MapParams::free_space`] says, hit
+/// points carried in the update for the point-anchored R-tree. The one scan-integration path:
+/// [`OccupancyMap::insert_scan`] and compare's structures under test both run it.
+pub fn integrate_scan(
+    store: &mut dyn OccupancyStore,
+    params: &MapParams,
+    origin: &Point3,
+    points: &[Point3],
+    opts: &InsertOptions,
+) -> Result<ScanStats> {
+    let (mut update, ends) = compute_scan_update_and_ends(&params.grid, origin, points, opts)?;
+    if params.free_space == FreeSpace::Dynamic {
+        let known = known_masks(store, &update);
+        update.retain_known_free(|code| known.get(&code).copied().unwrap_or_default());
+    }
+    if params.structure == Structure::RTree && params.rtree_anchor == RTreeAnchor::Point {
+        // The R-tree anchors cuboids at the points the rays went to (discretized: the
+        // cells' centres).
+        let hits: Vec<Point3> = ends
+            .iter()
+            .filter(|p| opts.max_range.is_none_or(|r| (*p - origin).norm() <= r))
+            .copied()
+            .collect();
+        update = update.with_hit_points(hits);
+    }
+    store.apply_scan(&update, &params.model.hit(), &params.model.miss());
+    Ok(ScanStats { points: points.len(), free: update.free_len(), occupied: update.occupied_len() })
+}
+
+/// Per block of `update` that has free cells, which of its cells `store` holds now.
+/// A dynamic map is small (only cells points fell into), so listing it is usually
+/// cheaper than looking up every free cell; the cheaper of the two is taken.
+fn known_masks(store: &dyn OccupancyStore, update: &ScanUpdate) -> U64Map<BlockMask> {
+    let mut known: U64Map<BlockMask> = U64Map::default();
+    let mut mark = |k: CellKey| {
+        let m = k.morton();
+        let mask = known.entry(m >> (3 * BLOCK_LEVEL)).or_default();
+        let bit = (m & (BLOCK_CELLS as u64 - 1)) as usize;
+        mask[bit / 64] |= 1 << (bit % 64);
+    };
+    if store.len() <= update.free_len() {
+        store.for_each_cell(&mut |k, _| mark(k));
+    } else {
+        for b in update.blocks() {
+            for (w, &bits) in b.free.iter().enumerate() {
+                let mut bits = bits;
+                while bits != 0 {
+                    let k = b.key(w as u32 * 64 + bits.trailing_zeros());
+                    bits &= bits - 1;
+                    if store.get(k).is_some() {
+                        mark(k);
+                    }
+                }
+            }
+        }
+    }
+    known
 }
 
 /// A probabilistic occupancy map: parameters, a store, and what was integrated.
@@ -157,6 +217,21 @@ impl OccupancyMap {
         &self.params
     }
 
+    /// Take in new R-tree cuboids as `build` says from now on (`--append --rtree-build`: map
+    /// files do not store it). An R-tree map is rebuilt that way with the same cells.
+    pub fn set_rtree_build(&mut self, build: RTreeBuild) -> Result<()> {
+        if build == self.params.rtree_build {
+            return Ok(());
+        }
+        self.params.rtree_build = build;
+        if self.params.structure == Structure::RTree {
+            let mut store = self.params.structure.create(&self.params)?;
+            store.set_cells(&self.cells_sorted());
+            self.store = store;
+        }
+        Ok(())
+    }
+
     /// The store.
     pub fn store(&self) -> &dyn OccupancyStore {
         self.store.as_ref()
@@ -200,62 +275,10 @@ impl OccupancyMap {
         points: &[Point3],
         opts: &InsertOptions,
     ) -> Result<ScanStats> {
-        let (mut update, ends) =
-            compute_scan_update_and_ends(&self.params.grid, origin, points, opts)?;
-        if self.params.free_space == FreeSpace::Dynamic {
-            let known = self.known_masks(&update);
-            update.retain_known_free(|code| known.get(&code).copied().unwrap_or_default());
-        }
-        let (hit, miss) = (self.params.model.hit(), self.params.model.miss());
-        if self.store.wants_hit_points() {
-            // The R-tree anchors cuboids at the points the rays went to (discretized: the
-            // cells' centres).
-            let hits: Vec<Point3> = ends
-                .iter()
-                .filter(|p| opts.max_range.is_none_or(|r| (*p - origin).norm() <= r))
-                .copied()
-                .collect();
-            self.store.apply_scan_hits(&update, &hits, &hit, &miss);
-        } else {
-            self.store.apply_scan(&update, &hit, &miss);
-        }
+        let stats = integrate_scan(self.store.as_mut(), &self.params, origin, points, opts)?;
         self.scans += 1;
         self.points += points.len() as u64;
-        Ok(ScanStats {
-            points: points.len(),
-            free: update.free_len(),
-            occupied: update.occupied_len(),
-        })
-    }
-
-    /// Per block of `update` that has free cells, which of its cells the map holds now.
-    /// A dynamic map is small (only cells points fell into), so listing it is usually
-    /// cheaper than looking up every free cell; the cheaper of the two is taken.
-    fn known_masks(&self, update: &ScanUpdate) -> U64Map<BlockMask> {
-        let mut known: U64Map<BlockMask> = U64Map::default();
-        let mut mark = |k: CellKey| {
-            let m = k.morton();
-            let mask = known.entry(m >> (3 * BLOCK_LEVEL)).or_default();
-            let bit = (m & (BLOCK_CELLS as u64 - 1)) as usize;
-            mask[bit / 64] |= 1 << (bit % 64);
-        };
-        if self.store.len() <= update.free_len() {
-            self.store.for_each_cell(&mut |k, _| mark(k));
-        } else {
-            for b in update.blocks() {
-                for (w, &bits) in b.free.iter().enumerate() {
-                    let mut bits = bits;
-                    while bits != 0 {
-                        let k = b.key(w as u32 * 64 + bits.trailing_zeros());
-                        bits &= bits - 1;
-                        if self.store.get(k).is_some() {
-                            mark(k);
-                        }
-                    }
-                }
-            }
-        }
-        known
+        Ok(stats)
     }
 
     /// The key of the cell holding the world point `p`.

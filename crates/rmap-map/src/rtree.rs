@@ -1,5 +1,5 @@
-//! The `rtree` backend: the RMAP occupancy grid of the thesis (section 3.1), an rstar
-//! R*-tree of cell cuboids with their log-odds.
+//! The `rtree` backend: the RMAP occupancy grid of the thesis (section 3.1), an R-tree of
+//! cell cuboids with their log-odds.
 //!
 //! A cuboid that overlaps a stored one updates it instead of being added. Where a cuboid
 //! sits is the [`RTreeAnchor`]: by default it snaps to the grid (cell `k` spans
@@ -7,13 +7,31 @@
 //! k-d tree hold; with [`RTreeAnchor::Point`] each occupied cuboid is centred on its scan
 //! point, as in the thesis, and free cuboids stay on the grid cells the rays cross.
 //!
-//! With grid anchoring, the stored cuboids never overlap, so the cuboid of a cell is the one
-//! containing the cell's centre: a point query. A scan that brings many new cells at once
-//! (the first scan: all of them) rebuilds the tree with rstar's bulk loading (OMT) rather
-//! than inserting them one by one; later insertions use the R* heuristics.
+//! How new cuboids go in is the [`RTreeBuild`]:
+//! * [`RTreeBuild::Bulk`] (grid anchor): a packed R-tree of our own. Its leaves are the
+//!   cells in Morton order, sixteen to a leaf node, and every level above packs sixteen nodes
+//!   of the level below into one with their bounding box (space-filling-curve packing,
+//!   Kamel and Faloutsos 1993, with the Z curve). A scan's cells arrive in Morton order
+//!   too, so integrating a scan is one merge of two sorted lists (known cells updated, new
+//!   ones slotted in) and a repacking of the boxes, level by level in parallel: linear time,
+//!   no per-cell descent, no sequential partitioning. rstar cannot do this: its bulk load
+//!   (OMT) is sequential, and it offers no way to build a tree from nodes built elsewhere
+//!   (`ParentNode::new_parent` is crate-private in 0.14), so subtrees built on other threads
+//!   cannot be joined under one root. The boxes are in cell-key units (the cuboid of a leaf
+//!   is its cell), so the tree answers point and box queries by descending boxes as any
+//!   R-tree does.
+//! * [`RTreeBuild::Incremental`]: rstar's R*-tree, one cuboid at a time with its R*
+//!   insertion heuristics (choose-subtree, forced reinsertion, split), the tree the thesis
+//!   measured and blames for Fig. 3.3's growth. Point-anchored cuboids always go in this way:
+//!   whether a new cuboid overlaps a stored one depends on the cuboids added before it in
+//!   the same scan.
+//!
+//! With grid anchoring the stored cuboids never overlap, so the cuboid of a cell is the one
+//! containing the cell's centre: a point query.
 
 use std::collections::HashSet;
 
+use rayon::prelude::*;
 use rmap_geom::{Aabb3, CellKey, Grid, Point3};
 use rstar::{
     AABB, Envelope, ParentNode, PointDistance, RStarInsertionStrategy, RTree, RTreeNode,
@@ -21,14 +39,11 @@ use rstar::{
 };
 
 use crate::model::Update;
-use crate::scan::ScanUpdate;
-use crate::store::OccupancyStore;
+use crate::scan::{BLOCK_LEVEL, ScanUpdate};
+use crate::store::{InPlaceOrBatch, OccupancyStore, apply_scan_in_place, set_cells_in_place};
 
-/// A scan whose new cells number at least `1/REBUILD_SHARE` of the tree bulk-loads it anew.
-const REBUILD_SHARE: usize = 4;
-
-/// Node fan-out. rstar's default (at most 6 children) makes millions of tiny nodes for a
-/// LiDAR frame; 16 bulk-loads a 4.4 M-cell frame about 1.7× faster in less memory.
+/// rstar's node fan-out. Its default (at most 6 children) makes millions of tiny nodes for a
+/// LiDAR frame; 16 matches the packed tree's.
 #[derive(Debug, Clone, Copy)]
 struct CellParams;
 
@@ -145,11 +160,309 @@ fn arr(p: &Point3) -> [f64; 3] {
     [p.x, p.y, p.z]
 }
 
-/// An R*-tree of cell cuboids with their log-odds (see the module docs).
+/// How the R-tree takes in new cuboids (`rmap insert --rtree-build bulk|incremental`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum RTreeBuild {
+    /// Packed: every scan merged into a Morton-ordered, bulk-packed tree (see the module docs).
+    #[default]
+    Bulk,
+    /// One cuboid at a time with rstar's R* insertion (the thesis's R-tree).
+    Incremental,
+}
+
+impl RTreeBuild {
+    /// `bulk` or `incremental`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RTreeBuild::Bulk => "bulk",
+            RTreeBuild::Incremental => "incremental",
+        }
+    }
+}
+
+impl std::str::FromStr for RTreeBuild {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        match s {
+            "bulk" => Ok(RTreeBuild::Bulk),
+            "incremental" => Ok(RTreeBuild::Incremental),
+            other => Err(format!("unknown R-tree build '{other}' (expected bulk or incremental)")),
+        }
+    }
+}
+
+impl std::fmt::Display for RTreeBuild {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Children per node of the packed tree (rstar's `MAX_SIZE` here, for comparable trees).
+const FANOUT: usize = 16;
+
+/// A cell of the packed tree: its Morton code (the leaf order) and log-odds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Leaf {
+    code: u64,
+    value: f32,
+}
+
+/// A node's bounding box in cell keys, both corners inclusive.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct KeyBox {
+    lo: [i32; 3],
+    hi: [i32; 3],
+}
+
+impl KeyBox {
+    const EMPTY: KeyBox = KeyBox { lo: [i32::MAX; 3], hi: [i32::MIN; 3] };
+
+    fn add_key(&mut self, k: CellKey) {
+        let k = [k.x, k.y, k.z];
+        for a in 0..3 {
+            self.lo[a] = self.lo[a].min(k[a]);
+            self.hi[a] = self.hi[a].max(k[a]);
+        }
+    }
+
+    fn add_box(&mut self, b: &KeyBox) {
+        for a in 0..3 {
+            self.lo[a] = self.lo[a].min(b.lo[a]);
+            self.hi[a] = self.hi[a].max(b.hi[a]);
+        }
+    }
+
+    #[inline]
+    fn contains(&self, k: CellKey) -> bool {
+        (self.lo[0]..=self.hi[0]).contains(&k.x)
+            && (self.lo[1]..=self.hi[1]).contains(&k.y)
+            && (self.lo[2]..=self.hi[2]).contains(&k.z)
+    }
+
+    #[inline]
+    fn intersects(&self, lo: CellKey, hi: CellKey) -> bool {
+        self.lo[0] <= hi.x
+            && lo.x <= self.hi[0]
+            && self.lo[1] <= hi.y
+            && lo.y <= self.hi[1]
+            && self.lo[2] <= hi.z
+            && lo.z <= self.hi[2]
+    }
+}
+
+/// Below this many entries a level is packed on the current thread.
+const PARALLEL_PACK: usize = 1 << 14;
+
+/// The packed R-tree of grid cells (see the module docs).
+#[derive(Debug, Clone, Default)]
+struct PackedTree {
+    /// The cells, in increasing Morton code: leaf node `i` holds `cells[16 i .. 16 i + 16]`.
+    cells: Vec<Leaf>,
+    /// `levels[0][i]` bounds leaf node `i`; `levels[l][i]` bounds nodes `16 i .. 16 i + 16`
+    /// of level `l − 1`. The last level is the root (one box). Empty when there are no cells.
+    levels: Vec<Vec<KeyBox>>,
+}
+
+/// What a merged cell gets: a sensor update, or a value (loading a map file).
+#[derive(Clone, Copy)]
+enum Change<'a> {
+    Update(&'a Update),
+    Set(f32),
+}
+
+impl Change<'_> {
+    #[inline]
+    fn apply(self, old: Option<f32>) -> f32 {
+        match self {
+            Change::Update(u) => u.apply(old),
+            Change::Set(v) => v,
+        }
+    }
+}
+
+impl PackedTree {
+    /// Rebuilds the boxes of every level from the cells (parallel per level).
+    fn repack(&mut self) {
+        self.levels.clear();
+        if self.cells.is_empty() {
+            return;
+        }
+        let leaf_box = |chunk: &[Leaf]| {
+            let mut b = KeyBox::EMPTY;
+            for c in chunk {
+                b.add_key(CellKey::from_morton(c.code));
+            }
+            b
+        };
+        let level: Vec<KeyBox> = if self.cells.len() > PARALLEL_PACK {
+            self.cells.par_chunks(FANOUT).map(leaf_box).collect()
+        } else {
+            self.cells.chunks(FANOUT).map(leaf_box).collect()
+        };
+        self.levels.push(level);
+        loop {
+            let below = self.levels.last().map_or(&[][..], |l| l.as_slice());
+            if below.len() <= 1 {
+                break;
+            }
+            let node_box = |chunk: &[KeyBox]| {
+                let mut b = KeyBox::EMPTY;
+                chunk.iter().for_each(|c| b.add_box(c));
+                b
+            };
+            let level: Vec<KeyBox> = if below.len() > PARALLEL_PACK {
+                below.par_chunks(FANOUT).map(node_box).collect()
+            } else {
+                below.chunks(FANOUT).map(node_box).collect()
+            };
+            self.levels.push(level);
+        }
+    }
+
+    /// Merges `incoming` (strictly increasing codes) into the cells: a known cell gets its
+    /// change applied to its value, a new one is slotted in at its place. Then repacks.
+    fn merge<'a>(&mut self, incoming: impl Iterator<Item = (u64, Change<'a>)>, extra: usize) {
+        let old = std::mem::take(&mut self.cells);
+        let mut out: Vec<Leaf> = Vec::with_capacity(old.len() + extra);
+        let mut i = 0;
+        for (code, change) in incoming {
+            while i < old.len() && old[i].code < code {
+                out.push(old[i]);
+                i += 1;
+            }
+            if i < old.len() && old[i].code == code {
+                out.push(Leaf { code, value: change.apply(Some(old[i].value)) });
+                i += 1;
+            } else {
+                out.push(Leaf { code, value: change.apply(None) });
+            }
+        }
+        out.extend_from_slice(&old[i..]);
+        drop(old);
+        out.shrink_to_fit();
+        self.cells = out;
+        self.repack();
+    }
+
+    /// The index of `key`'s cell, found by descending the boxes that contain it.
+    fn find(&self, key: CellKey) -> Option<usize> {
+        let top = self.levels.len().checked_sub(1)?;
+        self.find_in(top, 0, key, key.morton())
+    }
+
+    fn find_in(&self, level: usize, node: usize, key: CellKey, code: u64) -> Option<usize> {
+        if !self.levels[level][node].contains(key) {
+            return None;
+        }
+        let first = node * FANOUT;
+        if level == 0 {
+            let last = (first + FANOUT).min(self.cells.len());
+            return (first..last).find(|&i| self.cells[i].code == code);
+        }
+        let last = (first + FANOUT).min(self.levels[level - 1].len());
+        (first..last).find_map(|c| self.find_in(level - 1, c, key, code))
+    }
+
+    fn for_each_in_box(&self, lo: CellKey, hi: CellKey, visit: &mut dyn FnMut(CellKey, f32)) {
+        if let Some(top) = self.levels.len().checked_sub(1) {
+            self.visit_box(top, 0, lo, hi, visit);
+        }
+    }
+
+    fn visit_box(
+        &self,
+        level: usize,
+        node: usize,
+        lo: CellKey,
+        hi: CellKey,
+        visit: &mut dyn FnMut(CellKey, f32),
+    ) {
+        if !self.levels[level][node].intersects(lo, hi) {
+            return;
+        }
+        let first = node * FANOUT;
+        if level == 0 {
+            let last = (first + FANOUT).min(self.cells.len());
+            for c in &self.cells[first..last] {
+                let k = CellKey::from_morton(c.code);
+                if (lo.x..=hi.x).contains(&k.x)
+                    && (lo.y..=hi.y).contains(&k.y)
+                    && (lo.z..=hi.z).contains(&k.z)
+                {
+                    visit(k, c.value);
+                }
+            }
+            return;
+        }
+        let last = (first + FANOUT).min(self.levels[level - 1].len());
+        for c in first..last {
+            self.visit_box(level - 1, c, lo, hi, visit);
+        }
+    }
+
+    /// One cell changed or added (a single update: the new cell is slotted in and the boxes
+    /// repacked, linear in the map; batches go through [`PackedTree::merge`]).
+    fn change_one(&mut self, key: CellKey, change: Change<'_>) -> f32 {
+        if let Some(i) = self.find(key) {
+            let v = change.apply(Some(self.cells[i].value));
+            self.cells[i].value = v;
+            return v;
+        }
+        let code = key.morton();
+        let at = self.cells.partition_point(|c| c.code < code);
+        let v = change.apply(None);
+        self.cells.insert(at, Leaf { code, value: v });
+        self.repack();
+        v
+    }
+
+    fn memory_bytes(&self) -> usize {
+        self.cells.capacity() * std::mem::size_of::<Leaf>()
+            + self.levels.capacity() * std::mem::size_of::<Vec<KeyBox>>()
+            + self
+                .levels
+                .iter()
+                .map(|l| l.capacity() * std::mem::size_of::<KeyBox>())
+                .sum::<usize>()
+    }
+}
+
+/// The cells of `scan` in increasing Morton code, with their change.
+fn scan_codes<'a>(
+    scan: &'a ScanUpdate,
+    hit: &'a Update,
+    miss: &'a Update,
+) -> impl Iterator<Item = (u64, Change<'a>)> + 'a {
+    scan.blocks().iter().flat_map(move |b| {
+        let base = b.code << (3 * BLOCK_LEVEL);
+        (0..b.free.len()).flat_map(move |w| {
+            let (occupied, mut bits) = (b.occupied[w], b.free[w] | b.occupied[w]);
+            std::iter::from_fn(move || {
+                if bits == 0 {
+                    return None;
+                }
+                let i = bits.trailing_zeros();
+                bits &= bits - 1;
+                let u = if occupied >> i & 1 == 1 { hit } else { miss };
+                Some((base | (w as u64 * 64 + i as u64), Change::Update(u)))
+            })
+        })
+    })
+}
+
+/// Where the cuboids live: the packed tree or rstar's R*-tree.
+enum Cells {
+    Packed(PackedTree),
+    RStar(CellTree),
+}
+
+/// An R-tree of cell cuboids with their log-odds (see the module docs).
 pub struct RTreeStore {
-    tree: CellTree,
+    cells: Cells,
     grid: Grid,
     anchor: RTreeAnchor,
+    build: RTreeBuild,
     /// Cuboids (by key) already updated in the current point-anchored scan.
     touched: HashSet<CellKey>,
 }
@@ -157,22 +470,40 @@ pub struct RTreeStore {
 impl std::fmt::Debug for RTreeStore {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("RTreeStore")
-            .field("cells", &self.tree.size())
+            .field("cells", &self.len())
             .field("grid", &self.grid)
             .field("anchor", &self.anchor)
+            .field("build", &self.build)
             .finish_non_exhaustive()
     }
 }
 
 impl RTreeStore {
-    /// An empty R-tree over `grid`'s cells, placing cuboids as `anchor` says.
+    /// An empty R-tree over `grid`'s cells, placing cuboids as `anchor` says, bulk-built.
     pub fn new(grid: Grid, anchor: RTreeAnchor) -> Self {
-        RTreeStore { tree: RTree::new_with_params(), grid, anchor, touched: HashSet::new() }
+        Self::with_build(grid, anchor, RTreeBuild::Bulk)
+    }
+
+    /// An empty R-tree that takes in new cuboids as `build` says. Point-anchored cuboids
+    /// always go in one at a time (see the module docs): `build` is then
+    /// [`RTreeBuild::Incremental`] whatever was asked.
+    pub fn with_build(grid: Grid, anchor: RTreeAnchor, build: RTreeBuild) -> Self {
+        let build = if anchor == RTreeAnchor::Point { RTreeBuild::Incremental } else { build };
+        let cells = match build {
+            RTreeBuild::Bulk => Cells::Packed(PackedTree::default()),
+            RTreeBuild::Incremental => Cells::RStar(RTree::new_with_params()),
+        };
+        RTreeStore { cells, grid, anchor, build, touched: HashSet::new() }
     }
 
     /// The anchoring in use.
     pub fn anchor(&self) -> RTreeAnchor {
         self.anchor
+    }
+
+    /// How new cuboids go in.
+    pub fn build(&self) -> RTreeBuild {
+        self.build
     }
 
     /// The grid the cuboids are sized (and, by default, placed) by.
@@ -193,16 +524,114 @@ impl RTreeStore {
                 .max()
                 .unwrap_or(0)
         }
-        if self.tree.size() == 0 { 0 } else { depth(self.tree.root()) }
+        match &self.cells {
+            Cells::Packed(p) => p.levels.len(),
+            Cells::RStar(t) => {
+                if t.size() == 0 {
+                    0
+                } else {
+                    depth(t.root())
+                }
+            }
+        }
     }
 
     /// The stored cuboids as (min corner, max corner, log-odds), sorted by cell key.
     pub fn cuboids(&self) -> Vec<(Point3, Point3, f32)> {
-        let mut all: Vec<&Cuboid> = self.tree.iter().collect();
-        all.sort_unstable_by_key(|c| c.key);
-        all.iter().map(|c| (Point3::from(c.min()), Point3::from(c.max()), c.value)).collect()
+        match &self.cells {
+            Cells::Packed(p) => {
+                let mut all: Vec<(CellKey, f32)> =
+                    p.cells.iter().map(|c| (CellKey::from_morton(c.code), c.value)).collect();
+                all.sort_unstable_by_key(|c| c.0);
+                all.iter()
+                    .map(|&(k, v)| {
+                        let b = self.grid.cell_box(k);
+                        (b.min, b.max, v)
+                    })
+                    .collect()
+            }
+            Cells::RStar(t) => {
+                let mut all: Vec<&Cuboid> = t.iter().collect();
+                all.sort_unstable_by_key(|c| c.key);
+                all.iter()
+                    .map(|c| (Point3::from(c.min()), Point3::from(c.max()), c.value))
+                    .collect()
+            }
+        }
     }
 
+    fn node_bytes(node: &ParentNode<Cuboid>) -> usize {
+        // rstar does not expose its node vectors' capacity, so each node is counted at its
+        // length: nodes made by insertion may hold up to MAX_SIZE + 1 slots. A lower bound;
+        // the benches show the live heap beside it.
+        let own = std::mem::size_of_val(node.children());
+        own + node
+            .children()
+            .iter()
+            .map(|c| match c {
+                RTreeNode::Leaf(_) => 0,
+                RTreeNode::Parent(p) => Self::node_bytes(p),
+            })
+            .sum::<usize>()
+    }
+
+    /// With [`RTreeAnchor::Point`] and the scan's hit points: every hit point updates the
+    /// stored cuboid it overlaps most, or adds a cuboid centred on it; then every free cell
+    /// updates the stored cuboid it overlaps most, or adds its grid cuboid. Each stored
+    /// cuboid changes at most once per scan and hits go first, so occupied wins.
+    fn apply_point_anchored(
+        &mut self,
+        scan: &ScanUpdate,
+        hits: &[Point3],
+        hit: &Update,
+        miss: &Update,
+    ) {
+        let mut touched = std::mem::take(&mut self.touched);
+        touched.clear();
+        let half = self.grid.cell_size().map(|s| s / 2.0);
+        let grid = self.grid;
+        let Cells::RStar(tree) = &mut self.cells else { return };
+        let mut t = RStarCells { tree, grid: &self.grid, anchor: self.anchor };
+        for p in hits {
+            let lo = [p.x - half[0], p.y - half[1], p.z - half[2]];
+            let hi = [p.x + half[0], p.y + half[1], p.z + half[2]];
+            if let Some(c) = t.best_overlapping(lo, hi) {
+                if touched.insert(c.key) {
+                    c.value = hit.apply(Some(c.value));
+                }
+                continue;
+            }
+            // The driver passes points inside the extent; one outside is skipped rather
+            // than given a wrapped key.
+            let Ok(key) = grid.key(p) else { continue };
+            t.tree.insert(Cuboid::from_corners(lo, hi, key, hit.apply(None)));
+            touched.insert(key);
+        }
+        for key in scan.free_keys() {
+            match t.cell_mut(key) {
+                Some(c) => {
+                    if touched.insert(c.key) {
+                        c.value = miss.apply(Some(c.value));
+                    }
+                }
+                None => {
+                    t.tree.insert(Cuboid::new(&grid.cell_box(key), key, miss.apply(None)));
+                    touched.insert(key);
+                }
+            }
+        }
+        self.touched = touched;
+    }
+}
+
+/// rstar's tree with what places its cuboids.
+struct RStarCells<'a> {
+    tree: &'a mut CellTree,
+    grid: &'a Grid,
+    anchor: RTreeAnchor,
+}
+
+impl RStarCells<'_> {
     /// The stored cuboid overlapping `[lo, hi]` the most (ties: the smallest key).
     fn best_overlapping(&mut self, lo: [f64; 3], hi: [f64; 3]) -> Option<&mut Cuboid> {
         let env = AABB::from_corners(lo, hi);
@@ -234,59 +663,40 @@ impl RTreeStore {
             }
         }
     }
+}
 
-    fn cell(&self, key: CellKey) -> Option<&Cuboid> {
-        match self.anchor {
-            RTreeAnchor::Grid => self.tree.locate_at_point(arr(&self.grid.center(key))),
-            RTreeAnchor::Point => {
-                let b = self.grid.cell_box(key);
-                let (lo, hi) = (arr(&b.min), arr(&b.max));
-                self.tree
-                    .locate_in_envelope_intersecting(AABB::from_corners(lo, hi))
-                    .filter(|c| c.overlap(&lo, &hi) > 0.0)
-                    .max_by(|a, b| {
-                        a.overlap(&lo, &hi)
-                            .total_cmp(&b.overlap(&lo, &hi))
-                            .then_with(|| b.key.cmp(&a.key))
-                    })
-            }
+impl InPlaceOrBatch for RStarCells<'_> {
+    fn value_mut(&mut self, key: CellKey) -> Option<&mut f32> {
+        self.cell_mut(key).map(|c| &mut c.value)
+    }
+
+    /// One by one, with the R* heuristics: the incremental build.
+    fn add_new(&mut self, fresh: Vec<(CellKey, f32)>) {
+        for (key, value) in fresh {
+            self.tree.insert(Cuboid::new(&self.grid.cell_box(key), key, value));
         }
     }
+}
 
-    fn grid_cuboid(&self, key: CellKey, value: f32) -> Cuboid {
-        Cuboid::new(&self.grid.cell_box(key), key, value)
-    }
-
-    /// Adds grid cuboids known to be absent: one by one with the R* heuristics, or, when
-    /// they are many against the tree, by bulk-loading the tree anew with them.
-    fn add_fresh(&mut self, mut fresh: Vec<Cuboid>) {
-        if fresh.len() * REBUILD_SHARE >= self.tree.size() {
-            let old = std::mem::take(&mut self.tree);
-            let mut all: Vec<Cuboid> = Vec::with_capacity(old.size() + fresh.len());
-            all.extend(old.iter().copied());
-            drop(old);
-            all.append(&mut fresh);
-            self.tree = RTree::bulk_load_with_params(all);
-        } else {
-            for c in fresh {
-                self.tree.insert(c);
-            }
+fn rstar_cell<'t>(
+    tree: &'t CellTree,
+    grid: &Grid,
+    anchor: RTreeAnchor,
+    key: CellKey,
+) -> Option<&'t Cuboid> {
+    match anchor {
+        RTreeAnchor::Grid => tree.locate_at_point(arr(&grid.center(key))),
+        RTreeAnchor::Point => {
+            let b = grid.cell_box(key);
+            let (lo, hi) = (arr(&b.min), arr(&b.max));
+            tree.locate_in_envelope_intersecting(AABB::from_corners(lo, hi))
+                .filter(|c| c.overlap(&lo, &hi) > 0.0)
+                .max_by(|a, b| {
+                    a.overlap(&lo, &hi)
+                        .total_cmp(&b.overlap(&lo, &hi))
+                        .then_with(|| b.key.cmp(&a.key))
+                })
         }
-    }
-
-    fn node_bytes(node: &ParentNode<Cuboid>) -> usize {
-        // rstar does not expose its node vectors' capacity, so each node is counted at its
-        // length: bulk-loaded nodes are allocated to fit, nodes made by insertion may hold up
-        // to MAX_SIZE + 1 slots. A lower bound; the benches show the live heap beside it.
-        let own = std::mem::size_of_val(node.children());
-        own + node
-            .children()
-            .iter()
-            .map(|c| match c {
-                RTreeNode::Leaf(_) => 0,
-                RTreeNode::Parent(p) => Self::node_bytes(p),
-            })
-            .sum::<usize>()
     }
 }
 
@@ -296,148 +706,129 @@ impl OccupancyStore for RTreeStore {
     }
 
     fn get(&self, key: CellKey) -> Option<f32> {
-        self.cell(key).map(|c| c.value)
+        match &self.cells {
+            Cells::Packed(p) => p.find(key).map(|i| p.cells[i].value),
+            Cells::RStar(t) => rstar_cell(t, &self.grid, self.anchor, key).map(|c| c.value),
+        }
     }
 
     fn set(&mut self, key: CellKey, value: f32) {
-        match self.cell_mut(key) {
-            Some(c) => c.value = value,
-            None => {
-                let c = self.grid_cuboid(key, value);
-                self.tree.insert(c);
-            }
-        }
+        self.change_one(key, Change::Set(value));
     }
 
     fn update(&mut self, key: CellKey, update: &Update) -> f32 {
-        match self.cell_mut(key) {
-            Some(c) => {
-                c.value = update.apply(Some(c.value));
-                c.value
-            }
-            None => {
-                let v = update.apply(None);
-                let c = self.grid_cuboid(key, v);
-                self.tree.insert(c);
-                v
-            }
-        }
+        self.change_one(key, Change::Update(update))
     }
 
+    /// Packed: one merge (see the module docs). rstar: known cuboids updated in place, new
+    /// ones inserted one by one; point-anchored with the scan's hit points, see
+    /// [`ScanUpdate::hit_points`] (without them hits go on the grid cells).
     fn apply_scan(&mut self, scan: &ScanUpdate, hit: &Update, miss: &Update) {
-        if self.anchor == RTreeAnchor::Point {
-            // Without the points, a point-anchored tree places hits on the grid cells.
-            scan.for_each(|key, occupied| {
-                self.update(key, if occupied { hit } else { miss });
-            });
+        if self.anchor == RTreeAnchor::Point
+            && let Some(hits) = scan.hit_points()
+        {
+            self.apply_point_anchored(scan, hits, hit, miss);
             return;
         }
-        let mut fresh: Vec<Cuboid> = Vec::new();
-        scan.for_each(|key, occupied| {
-            let u = if occupied { hit } else { miss };
-            match self.cell_mut(key) {
-                Some(c) => c.value = u.apply(Some(c.value)),
-                None => fresh.push(self.grid_cuboid(key, u.apply(None))),
+        match &mut self.cells {
+            Cells::Packed(p) => {
+                let new = scan.free_len() + scan.occupied_len();
+                p.merge(scan_codes(scan, hit, miss), new);
             }
-        });
-        self.add_fresh(fresh);
+            Cells::RStar(tree) => {
+                let mut t = RStarCells { tree, grid: &self.grid, anchor: self.anchor };
+                apply_scan_in_place(&mut t, scan, hit, miss);
+            }
+        }
     }
 
     fn set_cells(&mut self, cells: &[(CellKey, f32)]) {
-        if self.anchor == RTreeAnchor::Point {
-            for &(key, value) in cells {
-                self.set(key, value);
+        match &mut self.cells {
+            Cells::Packed(p) => {
+                let mut coded: Vec<(u64, f32)> =
+                    cells.iter().map(|&(k, v)| (k.morton(), v)).collect();
+                coded.par_sort_unstable_by_key(|c| c.0);
+                let n = coded.len();
+                p.merge(coded.into_iter().map(|(c, v)| (c, Change::Set(v))), n);
             }
-            return;
-        }
-        let mut fresh: Vec<Cuboid> = Vec::new();
-        for &(key, value) in cells {
-            match self.cell_mut(key) {
-                Some(c) => c.value = value,
-                None => fresh.push(self.grid_cuboid(key, value)),
-            }
-        }
-        self.add_fresh(fresh);
-    }
-
-    /// With [`RTreeAnchor::Point`]: every endpoint in `hits` (the scan's points that add a
-    /// hit, inside the grid's extent) updates the stored cuboid it overlaps most, or adds a
-    /// cuboid centred on it; then every free cell of `scan` updates the stored cuboid it
-    /// overlaps most, or adds its grid cuboid. Each stored cuboid changes at most once per
-    /// scan and hits go first, so occupied wins. With [`RTreeAnchor::Grid`] this is
-    /// [`OccupancyStore::apply_scan`] (the scan's occupied cells stand for the hits).
-    fn apply_scan_hits(&mut self, scan: &ScanUpdate, hits: &[Point3], hit: &Update, miss: &Update) {
-        if self.anchor == RTreeAnchor::Grid {
-            self.apply_scan(scan, hit, miss);
-            return;
-        }
-        let mut touched = std::mem::take(&mut self.touched);
-        touched.clear();
-        let half = self.grid.cell_size().map(|s| s / 2.0);
-        for p in hits {
-            let lo = [p.x - half[0], p.y - half[1], p.z - half[2]];
-            let hi = [p.x + half[0], p.y + half[1], p.z + half[2]];
-            if let Some(c) = self.best_overlapping(lo, hi) {
-                if touched.insert(c.key) {
-                    c.value = hit.apply(Some(c.value));
-                }
-                continue;
-            }
-            // The caller guarantees the point is inside the extent; one outside is skipped
-            // rather than given a wrapped key.
-            let Ok(key) = self.grid.key(p) else { continue };
-            self.tree.insert(Cuboid::from_corners(lo, hi, key, hit.apply(None)));
-            touched.insert(key);
-        }
-        for key in scan.free_keys() {
-            match self.cell_mut(key) {
-                Some(c) => {
-                    if touched.insert(c.key) {
-                        c.value = miss.apply(Some(c.value));
-                    }
-                }
-                None => {
-                    let c = self.grid_cuboid(key, miss.apply(None));
-                    self.tree.insert(c);
-                    touched.insert(key);
-                }
+            Cells::RStar(tree) => {
+                let mut t = RStarCells { tree, grid: &self.grid, anchor: self.anchor };
+                set_cells_in_place(&mut t, cells);
             }
         }
-        self.touched = touched;
-    }
-
-    fn wants_hit_points(&self) -> bool {
-        self.anchor == RTreeAnchor::Point
     }
 
     fn for_each_cell(&self, visit: &mut dyn FnMut(CellKey, f32)) {
-        for c in self.tree.iter() {
-            visit(c.key, c.value);
+        match &self.cells {
+            Cells::Packed(p) => {
+                for c in &p.cells {
+                    visit(CellKey::from_morton(c.code), c.value);
+                }
+            }
+            Cells::RStar(t) => {
+                for c in t.iter() {
+                    visit(c.key, c.value);
+                }
+            }
         }
     }
 
     fn len(&self) -> usize {
-        self.tree.size()
+        match &self.cells {
+            Cells::Packed(p) => p.cells.len(),
+            Cells::RStar(t) => t.size(),
+        }
     }
 
     fn memory_bytes(&self) -> usize {
-        // The root lives inside the RTree value; every other node inside its parent's slots.
+        let cells = match &self.cells {
+            Cells::Packed(p) => p.memory_bytes(),
+            // The root lives inside the RTree value; every other node inside its parent's slots.
+            Cells::RStar(t) => Self::node_bytes(t.root()),
+        };
         std::mem::size_of::<Self>()
-            + Self::node_bytes(self.tree.root())
+            + cells
             + self.touched.capacity() * (std::mem::size_of::<CellKey>() + 1)
     }
 
     fn for_each_in_box(&self, lo: CellKey, hi: CellKey, visit: &mut dyn FnMut(CellKey, f32)) {
+        let t = match &self.cells {
+            Cells::Packed(p) => return p.for_each_in_box(lo, hi, visit),
+            Cells::RStar(t) => t,
+        };
         let b_lo = self.grid.cell_box(lo);
         let b_hi = self.grid.cell_box(hi);
         let env = AABB::from_corners(arr(&b_lo.min), arr(&b_hi.max));
-        for c in self.tree.locate_in_envelope_intersecting(env) {
+        for c in t.locate_in_envelope_intersecting(env) {
             let k = c.key;
             if (lo.x..=hi.x).contains(&k.x)
                 && (lo.y..=hi.y).contains(&k.y)
                 && (lo.z..=hi.z).contains(&k.z)
             {
                 visit(k, c.value);
+            }
+        }
+    }
+}
+
+impl RTreeStore {
+    fn change_one(&mut self, key: CellKey, change: Change<'_>) -> f32 {
+        match &mut self.cells {
+            Cells::Packed(p) => p.change_one(key, change),
+            Cells::RStar(tree) => {
+                let grid = &self.grid;
+                let mut t = RStarCells { tree, grid, anchor: self.anchor };
+                match t.cell_mut(key) {
+                    Some(c) => {
+                        c.value = change.apply(Some(c.value));
+                        c.value
+                    }
+                    None => {
+                        let v = change.apply(None);
+                        t.tree.insert(Cuboid::new(&grid.cell_box(key), key, v));
+                        v
+                    }
+                }
             }
         }
     }
@@ -484,39 +875,120 @@ mod tests {
         let grid = Grid::cubic(0.1).unwrap();
         let mut t = RTreeStore::new(grid, RTreeAnchor::Point);
         let (hit, miss) = updates();
-        let scan = ScanUpdate::from_keys(&[], &[]);
+        let scan = |hits: &[Point3]| ScanUpdate::from_keys(&[], &[]).with_hit_points(hits.to_vec());
         // Two points 0.04 m apart: the second overlaps the first's cuboid, in the same scan
         // it is not updated twice.
         let p = [Point3::new(0.123, 0.0, 0.0), Point3::new(0.163, 0.0, 0.0)];
-        t.apply_scan_hits(&scan, &p, &hit, &miss);
+        t.apply_scan(&scan(&p), &hit, &miss);
         assert_eq!(t.len(), 1);
         let (lo, hi, v) = t.cuboids()[0];
         assert!((lo.x - 0.073).abs() < 1e-12 && (hi.x - 0.173).abs() < 1e-12);
         assert_eq!(v, hit.delta);
         // Next scan: the overlapping point updates it.
-        t.apply_scan_hits(&scan, &p[1..], &hit, &miss);
+        t.apply_scan(&scan(&p[1..]), &hit, &miss);
         assert_eq!(t.len(), 1);
         assert_eq!(t.cuboids()[0].2, hit.apply(Some(hit.delta)));
         // A free grid cell overlapping it is absorbed too; one that does not is added.
-        let free = ScanUpdate::from_keys(&[CellKey::new(0, 0, 0), CellKey::new(5, 0, 0)], &[]);
-        t.apply_scan_hits(&free, &[], &hit, &miss);
+        let free = ScanUpdate::from_keys(&[CellKey::new(0, 0, 0), CellKey::new(5, 0, 0)], &[])
+            .with_hit_points(Vec::new());
+        t.apply_scan(&free, &hit, &miss);
         assert_eq!(t.len(), 2);
         assert_eq!(t.get(CellKey::new(5, 0, 0)), Some(miss.delta));
     }
 
     #[test]
-    fn passes_the_conformance_suite_with_either_anchor() {
+    fn passes_the_conformance_suite_with_either_anchor_and_build() {
         let grid = Grid::cubic(0.1).unwrap();
-        crate::testkit::conformance(|| RTreeStore::new(grid, RTreeAnchor::Grid));
+        for build in [RTreeBuild::Bulk, RTreeBuild::Incremental] {
+            crate::testkit::conformance(|| RTreeStore::with_build(grid, RTreeAnchor::Grid, build));
+        }
         // Through the key-based trait calls every cuboid is a grid cell, whatever the anchor.
         crate::testkit::conformance(|| RTreeStore::new(grid, RTreeAnchor::Point));
     }
 
     #[test]
     fn set_cells_loads_in_bulk_and_overwrites() {
-        crate::testkit::set_cells_bulk_then_small(RTreeStore::new(
-            Grid::cubic(0.1).unwrap(),
-            RTreeAnchor::Grid,
-        ));
+        for build in [RTreeBuild::Bulk, RTreeBuild::Incremental] {
+            let grid = Grid::cubic(0.1).unwrap();
+            crate::testkit::set_cells_bulk_then_small(RTreeStore::with_build(
+                grid,
+                RTreeAnchor::Grid,
+                build,
+            ));
+        }
+    }
+
+    #[test]
+    fn build_parses_and_point_anchor_goes_in_one_at_a_time() {
+        assert_eq!("bulk".parse::<RTreeBuild>(), Ok(RTreeBuild::Bulk));
+        assert_eq!("incremental".parse::<RTreeBuild>(), Ok(RTreeBuild::Incremental));
+        assert!("str".parse::<RTreeBuild>().is_err());
+        assert_eq!(RTreeBuild::default().to_string(), "bulk");
+        let grid = Grid::cubic(0.1).unwrap();
+        let t = RTreeStore::with_build(grid, RTreeAnchor::Point, RTreeBuild::Bulk);
+        assert_eq!(t.build(), RTreeBuild::Incremental);
+    }
+
+    /// Every packed box is the tight bound of what it packs, and every level packs sixteen
+    /// of the one below, up to one root.
+    fn check_packed(p: &PackedTree) {
+        let mut below: Vec<KeyBox> = p
+            .cells
+            .iter()
+            .map(|c| {
+                let k = CellKey::from_morton(c.code);
+                KeyBox { lo: [k.x, k.y, k.z], hi: [k.x, k.y, k.z] }
+            })
+            .collect();
+        assert!(p.cells.windows(2).all(|w| w[0].code < w[1].code), "cells in Morton order");
+        for level in &p.levels {
+            assert_eq!(level.len(), below.len().div_ceil(FANOUT));
+            for (i, b) in level.iter().enumerate() {
+                let mut want = KeyBox::EMPTY;
+                below[i * FANOUT..((i + 1) * FANOUT).min(below.len())]
+                    .iter()
+                    .for_each(|c| want.add_box(c));
+                assert_eq!(*b, want, "box {i}");
+            }
+            below = level.clone();
+        }
+        assert_eq!(p.levels.last().map(Vec::len), (!p.cells.is_empty()).then_some(1));
+    }
+
+    #[test]
+    fn the_packed_tree_stays_tight_through_scans_and_single_updates() {
+        let grid = Grid::cubic(0.1).unwrap();
+        let mut t = RTreeStore::new(grid, RTreeAnchor::Grid);
+        let (hit, miss) = updates();
+        let packed = |t: &RTreeStore| match &t.cells {
+            Cells::Packed(p) => p.clone(),
+            Cells::RStar(_) => panic!("bulk build holds a packed tree"),
+        };
+        assert_eq!(t.height(), 0);
+        // A slab of 40 × 30 × 5 free cells and a wall of occupied ones: ~6000 cells, three
+        // levels of boxes.
+        let mut free = Vec::new();
+        for x in -20..20 {
+            for y in -15..15 {
+                for z in 0..5 {
+                    free.push(CellKey::new(x, y, z));
+                }
+            }
+        }
+        let wall: Vec<CellKey> = (-15..15).map(|y| CellKey::new(20, y, 2)).collect();
+        t.apply_scan(&ScanUpdate::from_keys(&free, &wall), &hit, &miss);
+        check_packed(&packed(&t));
+        assert_eq!(t.len(), free.len() + wall.len());
+        assert_eq!(t.height(), 4);
+        // A second scan over known and new cells, then a single new cell.
+        let more: Vec<CellKey> = (0..50).map(|x| CellKey::new(x, 40, -3)).collect();
+        t.apply_scan(&ScanUpdate::from_keys(&more, &free[..100]), &hit, &miss);
+        check_packed(&packed(&t));
+        assert_eq!(t.get(free[0]), Some(hit.apply(Some(miss.delta))));
+        assert_eq!(t.get(CellKey::new(49, 40, -3)), Some(miss.delta));
+        t.update(CellKey::new(-1000, 0, 0), &hit);
+        check_packed(&packed(&t));
+        assert_eq!(t.get(CellKey::new(-1000, 0, 0)), Some(hit.delta));
+        assert_eq!(t.get(CellKey::new(-999, 0, 0)), None);
     }
 }

@@ -107,18 +107,33 @@ impl UpdateBlock {
     }
 }
 
-/// The cells one scan updates, each once, free and occupied disjoint, in Morton order.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+/// The cells one scan updates, each once, free and occupied disjoint, in Morton order;
+/// and, for the stores that place cells by point, the hit points.
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct ScanUpdate {
     blocks: Vec<UpdateBlock>,
     free: usize,
     occupied: usize,
+    hits: Option<Vec<Point3>>,
 }
 
 impl ScanUpdate {
     /// Blocks in increasing Morton code.
     pub fn blocks(&self) -> &[UpdateBlock] {
         &self.blocks
+    }
+
+    /// The scan's points that add a hit (inside `--max-range`), in the map frame and in scan
+    /// order, when the update carries them (the point-anchored R-tree needs them; see
+    /// [`crate::integrate_scan`]).
+    pub fn hit_points(&self) -> Option<&[Point3]> {
+        self.hits.as_deref()
+    }
+
+    /// The update carrying `hits` as its [`ScanUpdate::hit_points`].
+    pub fn with_hit_points(mut self, hits: Vec<Point3>) -> Self {
+        self.hits = Some(hits);
+        self
     }
 
     /// Number of free cells.
@@ -245,7 +260,7 @@ impl ScanUpdate {
             .par_iter()
             .map(|b| (count(&b.free), count(&b.occupied)))
             .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
-        ScanUpdate { blocks, free, occupied }
+        ScanUpdate { blocks, free, occupied, hits: None }
     }
 }
 

@@ -1,6 +1,6 @@
 //! The storage trait every backend implements.
 
-use rmap_geom::{CellKey, KEY_MIN, Point3};
+use rmap_geom::{CellKey, KEY_MIN};
 
 use crate::model::Update;
 use crate::scan::ScanUpdate;
@@ -56,25 +56,13 @@ pub trait OccupancyStore: Send + Sync + std::fmt::Debug {
 
     /// Integrate one scan's updates: each free cell gets `miss`, each occupied cell `hit`,
     /// every cell at most once. The default calls [`OccupancyStore::update`] per cell in
-    /// Morton order; backends override it to batch.
+    /// Morton order; backends override it to batch. A store that places cells by point
+    /// rather than by grid cell (the point-anchored R-tree) reads the scan's
+    /// [`ScanUpdate::hit_points`].
     fn apply_scan(&mut self, scan: &ScanUpdate, hit: &Update, miss: &Update) {
         scan.for_each(|key, occupied| {
             self.update(key, if occupied { hit } else { miss });
         });
-    }
-
-    /// Integrate one scan given also its hit points (the endpoints that add a hit, in the
-    /// map frame): for stores that place cells by point rather than by grid cell (the
-    /// R-tree's point anchor). The default ignores `hits` and calls
-    /// [`OccupancyStore::apply_scan`].
-    fn apply_scan_hits(&mut self, scan: &ScanUpdate, hits: &[Point3], hit: &Update, miss: &Update) {
-        let _ = hits;
-        self.apply_scan(scan, hit, miss);
-    }
-
-    /// True when [`OccupancyStore::apply_scan_hits`] needs the hit points (default false).
-    fn wants_hit_points(&self) -> bool {
-        false
     }
 
     /// Visit every known finest-level cell once, in any order. A cell that a structure
@@ -137,4 +125,47 @@ pub trait OccupancyStore: Send + Sync + std::fmt::Debug {
             visit(k, v);
         }
     }
+}
+
+/// The stores that update a known cell in place and take a scan's new cells as one batch
+/// (the k-d tree, and the R-tree inserting one cuboid at a time): one shared path for scans
+/// ([`apply_scan_in_place`]) and map files ([`set_cells_in_place`]).
+pub(crate) trait InPlaceOrBatch {
+    /// The log-odds of a known cell, to update in place; `None` when unknown.
+    fn value_mut(&mut self, key: CellKey) -> Option<&mut f32>;
+
+    /// Add cells known to be absent (distinct keys, in the order they were met): one by
+    /// one, or by rebuilding, as the store sees fit.
+    fn add_new(&mut self, fresh: Vec<(CellKey, f32)>);
+}
+
+/// A scan through an [`InPlaceOrBatch`] store: known cells updated in place, new ones
+/// collected (in Morton order) and handed over at the end.
+pub(crate) fn apply_scan_in_place(
+    store: &mut impl InPlaceOrBatch,
+    scan: &ScanUpdate,
+    hit: &Update,
+    miss: &Update,
+) {
+    let mut fresh = Vec::new();
+    scan.for_each(|key, occupied| {
+        let u = if occupied { hit } else { miss };
+        match store.value_mut(key) {
+            Some(v) => *v = u.apply(Some(*v)),
+            None => fresh.push((key, u.apply(None))),
+        }
+    });
+    store.add_new(fresh);
+}
+
+/// Map-file cells through an [`InPlaceOrBatch`] store, as [`apply_scan_in_place`] does.
+pub(crate) fn set_cells_in_place(store: &mut impl InPlaceOrBatch, cells: &[(CellKey, f32)]) {
+    let mut fresh = Vec::new();
+    for &(key, value) in cells {
+        match store.value_mut(key) {
+            Some(v) => *v = value,
+            None => fresh.push((key, value)),
+        }
+    }
+    store.add_new(fresh);
 }

@@ -3,7 +3,7 @@
 use rmap_geom::Grid;
 
 use crate::model::SensorModel;
-pub use crate::rtree::RTreeAnchor;
+pub use crate::rtree::{RTreeAnchor, RTreeBuild};
 use crate::store::OccupancyStore;
 use crate::{Error, Result};
 
@@ -61,9 +61,11 @@ impl Structure {
             Structure::Octree => Box::new(crate::octree::Octree::new()),
             Structure::Hash => Box::new(crate::hash::BlockHash::new()),
             Structure::KdTree => Box::new(crate::kdtree::KdTreeStore::new()),
-            Structure::RTree => {
-                Box::new(crate::rtree::RTreeStore::new(params.grid, params.rtree_anchor))
-            }
+            Structure::RTree => Box::new(crate::rtree::RTreeStore::with_build(
+                params.grid,
+                params.rtree_anchor,
+                params.rtree_build,
+            )),
         })
     }
 }
@@ -95,6 +97,9 @@ pub struct MapParams {
     pub model: SensorModel,
     /// R-tree only: where cuboids sit.
     pub rtree_anchor: RTreeAnchor,
+    /// R-tree only: how new cuboids go in. Not stored in map files (the cells are the same
+    /// either way): a loaded map is bulk-built.
+    pub rtree_build: RTreeBuild,
     /// Which cells a ray updates: all it crosses (OctoMap) or only those already in the map
     /// (RMAP's dynamic cells).
     pub free_space: FreeSpace,
@@ -151,6 +156,7 @@ impl MapParams {
             grid,
             model: SensorModel::default(),
             rtree_anchor: RTreeAnchor::Grid,
+            rtree_build: RTreeBuild::Bulk,
             free_space: FreeSpace::Full,
         }
     }

@@ -6,7 +6,7 @@ use std::collections::HashMap;
 use rmap_geom::{CellKey, Grid, Point3};
 use rmap_map::{
     BlockHash, InsertOptions, KdTreeStore, MapParams, OccupancyMap, OccupancyStore, Octree,
-    RTreeAnchor, RTreeStore, ScanUpdate, SensorModel, Structure, compute_scan_update,
+    RTreeAnchor, RTreeBuild, RTreeStore, ScanUpdate, SensorModel, Structure, compute_scan_update,
 };
 use rmap_testdata::data_dir;
 
@@ -71,12 +71,19 @@ fn kdtree_and_rtree_agree_with_a_plain_map_on_three_kitti_frames() {
 
     let mut kd = KdTreeStore::new();
     let mut rt = RTreeStore::new(grid, RTreeAnchor::Grid);
+    // The thesis's R-tree: one cuboid at a time with the R* heuristics.
+    let mut rt_star = RTreeStore::with_build(grid, RTreeAnchor::Grid, RTreeBuild::Incremental);
     for s in &scans {
         kd.apply_scan(s, &hit, &miss);
         rt.apply_scan(s, &hit, &miss);
+        rt_star.apply_scan(s, &hit, &miss);
     }
     assert_same("kdtree", &sorted_cells(&kd), &want);
-    assert_same("rtree", &sorted_cells(&rt), &want);
+    assert_same("rtree bulk", &sorted_cells(&rt), &want);
+    assert_same("rtree incremental", &sorted_cells(&rt_star), &want);
+    for (k, v) in want.iter().step_by(9973) {
+        assert_eq!(rt_star.get(*k), Some(*v));
+    }
     // ...and so the same as the octree and the hash table.
     let mut octree = Octree::new();
     let mut hash = BlockHash::new();
@@ -96,7 +103,8 @@ fn kdtree_and_rtree_agree_with_a_plain_map_on_three_kitti_frames() {
     }
     // Capacity-based memory covers at least the cells themselves.
     assert!(kd.memory_bytes() >= want.len() * 24);
-    assert!(rt.memory_bytes() >= want.len() * 64);
+    assert!(rt.memory_bytes() >= want.len() * 16);
+    assert!(rt_star.memory_bytes() >= want.len() * 64);
 }
 
 #[test]
@@ -139,7 +147,7 @@ fn point_anchored_rtree_covers_every_hit_with_disjoint_cuboids() {
     let hits: Vec<Point3> = points.iter().filter(|p| p.coords.norm() <= RANGE).copied().collect();
     let model = SensorModel::default();
     let mut rt = RTreeStore::new(grid, RTreeAnchor::Point);
-    rt.apply_scan_hits(&scan, &hits, &model.hit(), &model.miss());
+    rt.apply_scan(&scan.with_hit_points(hits.clone()), &model.hit(), &model.miss());
     assert_eq!(rt.len(), map.cells_sorted().len(), "the map went through the same path");
 
     let cuboids = rt.cuboids();

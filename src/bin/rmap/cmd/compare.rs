@@ -13,6 +13,8 @@ use rmap_eval::{
     random_workload, real_workload, urban_workload,
 };
 
+use rmap_map::RTreeBuild;
+
 use super::simulate::UrbanArgs;
 use crate::usage;
 
@@ -62,6 +64,10 @@ pub struct Args {
     /// The thesis's clamping 0.05,0.95 instead of OctoMap's 0.1192,0.971.
     #[arg(long, value_name = "MIN,MAX")]
     pub clamp: Option<String>,
+    /// How the R-tree takes in new cuboids: `bulk` (packed, the default) or `incremental` (one
+    /// at a time with rstar's R* insertion, the thesis's Fig. 3.3).
+    #[arg(long, value_name = "bulk|incremental", default_value_t = RTreeBuild::Bulk)]
+    pub rtree_build: RTreeBuild,
     /// Repeats per measurement (median, min and max are reported).
     #[arg(long, default_value_t = 3)]
     pub repeat: u32,
@@ -164,6 +170,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     let factory = MapFactory {
         integration: Integration { rays: !args.no_rays, max_range: args.max_range, model },
+        rtree_build: args.rtree_build,
     };
     let known = factory.structures();
     let structures = or_default(&args.structures, &known);
@@ -227,6 +234,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         ),
     );
     parameters.insert("full".into(), full.to_string());
+    parameters.insert("rtree_build".into(), args.rtree_build.to_string());
 
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;

@@ -11,7 +11,8 @@ use rmap_io::{
     AtomicFile, Column, ColumnType, OctomapFormat, Reader, TableWriter, Value, WriteFormat,
 };
 use rmap_map::{
-    FreeSpace, InsertOptions, MapParams, OccupancyMap, RTreeAnchor, SensorModel, Structure,
+    FreeSpace, InsertOptions, MapParams, OccupancyMap, RTreeAnchor, RTreeBuild, SensorModel,
+    Structure,
 };
 
 use super::common::{InputArgs, end_of_input, parse_floats, parse_vec3, progress};
@@ -61,6 +62,11 @@ pub struct Args {
     /// R-tree only: cuboids on the grid (default) or centred on their points (thesis §3.1).
     #[arg(long, value_name = "grid|point")]
     pub rtree_anchor: Option<RTreeAnchor>,
+    /// R-tree only: new cuboids `bulk`-packed (default: every scan merged into a packed tree,
+    /// parallel) or `incremental` (one at a time with rstar's R* insertion, the thesis's).
+    /// Not stored in the map: the cells are the same.
+    #[arg(long, value_name = "bulk|incremental")]
+    pub rtree_build: Option<RTreeBuild>,
     /// Free space: `full` (OctoMap's, the default: every cell a ray crosses is updated, and
     /// created when unknown) or `dynamic` (RMAP's, thesis §3.1: a ray lowers only cells that
     /// points fell into before; cells nothing hit stay unknown). Stored in the map.
@@ -195,6 +201,11 @@ fn params_from_flags(args: &Args, base: Option<&MapParams>) -> anyhow::Result<Ma
     {
         usage!("--max-range {r}: must be a positive finite number of metres");
     }
+    if args.rtree_build == Some(RTreeBuild::Bulk)
+        && args.rtree_anchor.or(base.map(|b| b.rtree_anchor)) == Some(RTreeAnchor::Point)
+    {
+        usage!("--rtree-build bulk: point-anchored cuboids go in one at a time (incremental)");
+    }
     if args.threads == Some(0) {
         usage!("--threads 0: need at least one thread");
     }
@@ -209,6 +220,7 @@ fn params_from_flags(args: &Args, base: Option<&MapParams>) -> anyhow::Result<Ma
             grid: grid.unwrap_or(Grid::cubic(0.1)?),
             model,
             rtree_anchor: args.rtree_anchor.unwrap_or_default(),
+            rtree_build: args.rtree_build.unwrap_or_default(),
             free_space: args.free_space.unwrap_or_default(),
         }),
         Some(b) => {
@@ -236,7 +248,7 @@ fn params_from_flags(args: &Args, base: Option<&MapParams>) -> anyhow::Result<Ma
             {
                 usage!("--append: the map's free space is {}, not {f}", b.free_space);
             }
-            Ok(MapParams { model, ..*b })
+            Ok(MapParams { model, rtree_build: args.rtree_build.unwrap_or_default(), ..*b })
         }
     }
 }
@@ -285,11 +297,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     };
     let mut map = if args.append {
         let out = args.out.as_deref().unwrap_or(Path::new(""));
-        let map = OccupancyMap::load(out).context("--append")?;
+        let mut map = OccupancyMap::load(out).context("--append")?;
         let params = params_from_flags(&args, Some(map.params()))?;
         if params.model != map.params().model {
             usage!("--append: sensor-model flags differ from the map's; the map keeps its own");
         }
+        map.set_rtree_build(params.rtree_build)?;
         if let Some(OffsetArg::Fixed(o)) = args.offset
             && Vector3::from(o) != map.offset()
         {
