@@ -370,3 +370,33 @@ fn bad_simulate_flags_are_usage_errors() {
     fails(&rmap(&["simulate", "--out", o, "--fov", "10,-10"]), 2, &["field of view"]);
     assert!(!d.join("s").exists() || std::fs::read_dir(d.join("s")).unwrap().next().is_none());
 }
+
+#[test]
+fn rtree_builds_give_the_same_cells_and_the_report_names_the_build() {
+    let d = TestDir::new();
+    let cells = |dir: &str| -> Vec<String> {
+        let csv = std::fs::read_to_string(d.join(dir).join("results.csv")).unwrap();
+        csv.lines()
+            .filter(|l| l.contains(",cells,") || l.contains(",occupied,"))
+            .map(str::to_owned)
+            .collect()
+    };
+    for build in ["bulk", "incremental"] {
+        let mut args = tiny(&d.join(build).to_string_lossy(), "1");
+        args.extend(
+            ["--no-plots", "--no-approx", "--structures", "rtree", "--rtree-build", build]
+                .map(String::from),
+        );
+        run(&args);
+        let report = std::fs::read_to_string(d.join(build).join("report.md")).unwrap();
+        assert!(report.contains(&format!("- rtree_build: {build}\n")), "report names the build");
+    }
+    let bulk = cells("bulk");
+    assert!(bulk.len() >= 4, "cell rows: {bulk:?}");
+    eqnice(&bulk.join("\n"), &cells("incremental").join("\n"));
+    fails(
+        &rmap(&["compare", "--rtree-build", "str", "--out", &d.join("x").to_string_lossy()]),
+        2,
+        &["str"],
+    );
+}
