@@ -1,19 +1,18 @@
 //! The structures under test: rmap-map's four backends, approximate3d from
 //! rmap-approx, and (feature `octomap-peer`) OctoMap itself.
 //!
-//! The map backends are driven through rmap-map's public scan integration
-//! (`compute_scan_update` + `OccupancyStore::apply_scan`), the same code
-//! `OccupancyMap::insert_scan` runs, but holding each concrete store so its own
-//! depth (tree height) can be read.
+//! The map backends are driven through [`OccupancyMap::insert_scan`], the code
+//! `rmap insert` runs (rays, `--max-range`, `--free-space`, the R-tree's anchor), so
+//! compare measures the maps insert builds.
 
 use std::time::Instant;
 
-use rmap_geom::{Grid, Point3};
+use rmap_geom::{Grid, KEY_BITS, Point3};
 use rmap_map::{
-    BlockHash, InsertOptions, KdTreeStore, OccupancyStore, Octree, RTreeAnchor, RTreeStore,
-    SensorModel,
+    FreeSpace, InsertOptions, MapParams, OccupancyMap, RTreeAnchor, SensorModel, Structure,
 };
 
+use crate::alloc::CountingAlloc;
 use crate::error::{Error, Result};
 use crate::formula;
 use crate::measure::{ApproxOutcome, Approximator};
@@ -29,11 +28,21 @@ pub struct Integration {
     pub max_range: Option<f64>,
     /// The sensor model.
     pub model: SensorModel,
+    /// Which cells a ray updates (`rmap insert --free-space`).
+    pub free_space: FreeSpace,
+    /// Where the R-tree's cuboids sit (`rmap insert --rtree-anchor`).
+    pub rtree_anchor: RTreeAnchor,
 }
 
 impl Default for Integration {
     fn default() -> Self {
-        Integration { rays: true, max_range: None, model: SensorModel::octomap() }
+        Integration {
+            rays: true,
+            max_range: None,
+            model: SensorModel::octomap(),
+            free_space: FreeSpace::Full,
+            rtree_anchor: RTreeAnchor::Grid,
+        }
     }
 }
 
@@ -47,10 +56,21 @@ pub struct MapFactory {
     pub integration: Integration,
 }
 
+impl MapFactory {
+    /// Why `structure` cannot be run with this factory's integration, if it cannot.
+    pub fn unavailable(&self, structure: &str) -> Option<String> {
+        (structure == "octomap" && self.integration.free_space == FreeSpace::Dynamic).then(|| {
+            "OctoMap has no dynamic free space (every crossed cell is updated): run it with \
+             --free-space full"
+                .to_owned()
+        })
+    }
+}
+
 impl SubjectFactory for MapFactory {
     fn structures(&self) -> Vec<String> {
         let mut v: Vec<String> = STRUCTURES.iter().map(|s| s.to_string()).collect();
-        if cfg!(feature = "octomap-peer") {
+        if cfg!(feature = "octomap-peer") && self.unavailable("octomap").is_none() {
             v.push("octomap".into());
         }
         v
@@ -60,75 +80,66 @@ impl SubjectFactory for MapFactory {
         let grid = Grid::cubic(resolution)
             .map_err(|e| Error::Invalid(format!("resolution {resolution}: {e}")))?;
         let i = self.integration;
-        Ok(match structure {
-            "octree" => Box::new(MapSubject::new(
-                Octree::new(),
-                grid,
-                i,
-                |_| Some(rmap_geom::KEY_BITS as u64),
-                formula::octree_bytes,
-            )),
-            "hash" => Box::new(MapSubject::new(
-                BlockHash::new(),
-                grid,
-                i,
-                |_| None,
-                formula::hash_table_bytes,
-            )),
-            "kdtree" => Box::new(MapSubject::new(
-                KdTreeStore::new(),
-                grid,
-                i,
-                |s| Some(s.height() as u64),
-                |c| formula::kd_tree_bytes(c.len()),
-            )),
-            "rtree" => Box::new(MapSubject::new(
-                RTreeStore::new(grid, RTreeAnchor::Grid),
-                grid,
-                i,
-                |s| Some(s.height() as u64),
-                |c| formula::r_tree_bytes(c.len()),
-            )),
-            #[cfg(feature = "octomap-peer")]
-            "octomap" => Box::new(peer::OctoSubject::new(resolution, i)?),
-            _ => {
-                return Err(Error::Invalid(format!(
-                    "unknown structure {structure:?} (expected {})",
-                    self.structures().join(", ")
-                )));
-            }
-        })
+        if let Some(why) = self.unavailable(structure) {
+            return Err(Error::Invalid(why));
+        }
+        #[cfg(feature = "octomap-peer")]
+        if structure == "octomap" {
+            return Ok(Box::new(peer::OctoSubject::new(resolution, i)?));
+        }
+        let Some(s) = Structure::from_name(structure) else {
+            return Err(Error::Invalid(format!(
+                "unknown structure {structure:?} (expected {})",
+                self.structures().join(", ")
+            )));
+        };
+        let params = MapParams {
+            structure: s,
+            grid,
+            model: i.model,
+            rtree_anchor: i.rtree_anchor,
+            free_space: i.free_space,
+        };
+        let map = OccupancyMap::new(params).map_err(|e| Error::Structure {
+            structure: structure.to_owned(),
+            message: e.to_string(),
+        })?;
+        Ok(Box::new(MapSubject { map, integration: i, threshold: i.model.threshold_log() }))
     }
 }
 
-struct MapSubject<S> {
-    store: S,
-    grid: Grid,
+struct MapSubject {
+    map: OccupancyMap,
     integration: Integration,
     threshold: f32,
-    depth: fn(&S) -> Option<u64>,
-    formula: fn(&[[i32; 3]]) -> u64,
 }
 
-impl<S: OccupancyStore> MapSubject<S> {
-    fn new(
-        store: S,
-        grid: Grid,
-        integration: Integration,
-        depth: fn(&S) -> Option<u64>,
-        formula: fn(&[[i32; 3]]) -> u64,
-    ) -> Self {
-        let threshold = integration.model.threshold_log();
-        MapSubject { store, grid, integration, threshold, depth, formula }
-    }
-
+impl MapSubject {
     fn fail(&self, e: impl std::fmt::Display) -> Error {
-        Error::Structure { structure: self.store.name().to_owned(), message: e.to_string() }
+        Error::Structure { structure: self.map.store().name().to_owned(), message: e.to_string() }
+    }
+
+    /// Levels from the root to the deepest cell, as built: the trees' own height; the
+    /// octree's from its lowest leaf (a pruned leaf sits `level` levels above the cells).
+    fn depth(&self) -> Option<u64> {
+        let store = self.map.store();
+        match self.map.params().structure {
+            Structure::Octree => {
+                let mut lowest: Option<u32> = None;
+                store.for_each_leaf(&mut |k, _| {
+                    lowest = Some(lowest.map_or(k.level, |l| l.min(k.level)));
+                });
+                Some(lowest.map_or(0, |l| u64::from(KEY_BITS.saturating_sub(l))))
+            }
+            _ => store.tree_height().map(|h| h as u64),
+        }
     }
 }
 
-impl<S: OccupancyStore> Subject for MapSubject<S> {
+impl Subject for MapSubject {
     fn insert(&mut self, scan: &WorkScan) -> Result<()> {
+        // As `rmap insert` does: rays from the scan's origin when it has one (and rays are
+        // asked for), else the endpoints only.
         let (origin, rays) = match scan.origin {
             Some(o) if self.integration.rays => (o, true),
             _ => (scan.points.first().copied().unwrap_or_else(Point3::origin), false),
@@ -138,28 +149,18 @@ impl<S: OccupancyStore> Subject for MapSubject<S> {
             max_range: self.integration.max_range,
             ..InsertOptions::default()
         };
-        let update = rmap_map::compute_scan_update(&self.grid, &origin, &scan.points, &opts)
+        self.map
+            .insert_scan(&origin, &scan.points, &opts)
             .map_err(|e| self.fail(format!("{} {}: {e}", scan.input, scan.name)))?;
-        let (hit, miss) = (self.integration.model.hit(), self.integration.model.miss());
-        if self.store.wants_hit_points() {
-            let hits: Vec<Point3> = scan
-                .points
-                .iter()
-                .filter(|p| !rays || opts.max_range.is_none_or(|r| (*p - origin).norm() <= r))
-                .copied()
-                .collect();
-            self.store.apply_scan_hits(&update, &hits, &hit, &miss);
-        } else {
-            self.store.apply_scan(&update, &hit, &miss);
-        }
         Ok(())
     }
 
     fn lookup(&self, points: &[Point3]) -> Result<u64> {
         let mut occupied = 0;
+        let (grid, store) = (&self.map.params().grid, self.map.store());
         for p in points {
-            let key = self.grid.key(p).map_err(|e| self.fail(e))?;
-            occupied += u64::from(self.store.get(key).is_some_and(|l| l >= self.threshold));
+            let key = grid.key(p).map_err(|e| self.fail(e))?;
+            occupied += u64::from(store.get(key).is_some_and(|l| l >= self.threshold));
         }
         Ok(occupied)
     }
@@ -167,24 +168,34 @@ impl<S: OccupancyStore> Subject for MapSubject<S> {
     fn visit_occupied(&self) -> Result<u64> {
         let mut n = 0;
         let t = self.threshold;
-        self.store.for_each_cell(&mut |_, l| n += u64::from(l >= t));
+        self.map.store().for_each_cell(&mut |_, l| n += u64::from(l >= t));
         Ok(n)
     }
 
     fn stats(&self) -> Result<SubjectStats> {
-        let mut keys = Vec::with_capacity(self.store.len());
+        let store = self.map.store();
+        let mut keys = Vec::with_capacity(store.len());
         let mut occupied = 0;
         let t = self.threshold;
-        self.store.for_each_cell(&mut |k, l| {
+        store.for_each_cell(&mut |k, l| {
             keys.push(k.to_array());
             occupied += u64::from(l >= t);
         });
+        let formula_bytes = match self.map.params().structure {
+            Structure::Octree => formula::octree_bytes(&keys),
+            Structure::Hash => formula::hash_table_bytes(&keys),
+            Structure::KdTree => formula::kd_tree_bytes(keys.len()),
+            Structure::RTree => formula::r_tree_bytes(keys.len()),
+        };
+        let fitted_depth = (self.map.params().structure == Structure::Octree)
+            .then(|| formula::octree_fitted_depth(&keys));
         Ok(SubjectStats {
             cells: keys.len() as u64,
             occupied,
-            memory_bytes: self.store.memory_bytes() as u64,
-            depth: (self.depth)(&self.store),
-            formula_bytes: Some((self.formula)(&keys)),
+            memory_bytes: store.memory_bytes() as u64,
+            depth: self.depth(),
+            fitted_depth,
+            formula_bytes: Some(formula_bytes),
         })
     }
 }
@@ -205,15 +216,18 @@ impl Approximator for RmapApproximator {
             message: e.to_string(),
         })?;
         let approx_s = t.elapsed().as_secs_f64();
+        let live_before = CountingAlloc::live();
         let t = Instant::now();
         let set = rmap_approx::RectSet::new(a.cuboids.iter().map(|c| c.bounds).collect());
         let rtree_s = t.elapsed().as_secs_f64();
+        let heap = CountingAlloc::live().saturating_sub(live_before);
         Ok(ApproxOutcome {
             approx_s,
             rtree_s,
             rectangles: set.len() as u64,
             undefined: a.undefined.len() as u64,
             memory_bytes: set.memory_bytes() as u64,
+            heap_bytes: CountingAlloc::is_active().then_some(heap as u64),
         })
     }
 }
@@ -260,6 +274,11 @@ mod peer {
     }
 
     impl Subject for OctoSubject {
+        fn heap_counted(&self) -> bool {
+            // liboctomap allocates through C++'s operator new, past Rust's global allocator.
+            false
+        }
+
         fn insert(&mut self, scan: &WorkScan) -> Result<()> {
             let opts =
                 InsertOptions { max_range: self.integration.max_range, ..InsertOptions::default() };
@@ -304,7 +323,10 @@ mod peer {
                 cells: c.occupied + c.free,
                 occupied: c.occupied,
                 memory_bytes: self.map.memory_usage() as u64,
-                depth: Some(u64::from(self.map.tree_depth())),
+                // OctoMap's depth is its fixed 16-level key; the shim does not expose the
+                // leaves, so no depth reached is reported rather than that constant.
+                depth: None,
+                fitted_depth: None,
                 formula_bytes: None,
             })
         }

@@ -31,6 +31,22 @@ fn lines(
     out
 }
 
+/// Memory lines: the live heap where it was counted (rmap's structures), else what the
+/// structure reports of itself (OctoMap's `memoryUsage()`).
+fn memory_lines(
+    series: &[Series],
+    keep: &dyn Fn(&Series) -> bool,
+    x_of: &dyn Fn(&Series) -> Option<f64>,
+) -> Vec<Line> {
+    let mut out = lines(series, "heap_bytes", keep, x_of);
+    for l in lines(series, "memory_bytes", keep, x_of) {
+        if !out.iter().any(|h| h.name == l.name) {
+            out.push(l);
+        }
+    }
+    out
+}
+
 fn distinct<T: PartialEq + Clone>(it: impl Iterator<Item = T>) -> Vec<T> {
     let mut v = Vec::new();
     for x in it {
@@ -83,7 +99,7 @@ pub fn draw_figures(dir: &Path, series: &[Series]) -> Result<Vec<(String, String
                     "s",
                     lines(&random, "visit_s", &keep, &x),
                 ),
-                panel("(d) Memory", "points", "bytes", lines(&random, "memory_bytes", &keep, &x)),
+                panel("(d) Memory", "points", "bytes", memory_lines(&random, &keep, &x)),
             ];
             let stem = format!("random_points_cube{e}_res{r}");
             out.push((title.clone(), draw_figure(dir, &stem, &title, &panels, false)?));
@@ -114,12 +130,7 @@ pub fn draw_figures(dir: &Path, series: &[Series]) -> Result<Vec<(String, String
                     "s",
                     lines(&random, "lookup_s", &keep, &x),
                 ),
-                panel(
-                    "(c) Memory",
-                    "resolution (m)",
-                    "bytes",
-                    lines(&random, "memory_bytes", &keep, &x),
-                ),
+                panel("(c) Memory", "resolution (m)", "bytes", memory_lines(&random, &keep, &x)),
             ];
             let stem = format!("random_resolution_cube{e}_n{n}");
             out.push((title.clone(), draw_figure(dir, &stem, &title, &panels, false)?));
@@ -155,12 +166,7 @@ pub fn draw_figures(dir: &Path, series: &[Series]) -> Result<Vec<(String, String
                     "s",
                     lines(&scans, "visit_s", &keep, &x),
                 ),
-                panel(
-                    "(d) Memory",
-                    "resolution (m)",
-                    "bytes",
-                    lines(&scans, "memory_bytes", &keep, &x),
-                ),
+                panel("(d) Memory", "resolution (m)", "bytes", memory_lines(&scans, &keep, &x)),
             ];
             out.push((
                 title.clone(),
@@ -229,12 +235,28 @@ pub fn draw_figures(dir: &Path, series: &[Series]) -> Result<Vec<(String, String
         let only = |metric: &str| {
             lines(&approx, metric, &|s| keep(s) && s.epsilon.is_some(), &|s| s.epsilon)
         };
+        // The live heap where it was counted, else what the structures report.
+        let memory = if approx.iter().any(|s| keep(s) && s.metric == "heap_bytes") {
+            "heap_bytes"
+        } else {
+            "memory_bytes"
+        };
         let title = format!("approximate3d on the {wl} cloud against ε");
         let panels = [
             panel("(a) Approximation time", "ε", "s", only("approx_s")),
             panel("(b) Rectangles", "ε", "count", only("rectangles")),
-            panel("(c) Undefined points", "ε", "count", only("undefined")),
-            panel("(d) Memory", "ε", "bytes", only("memory_bytes")),
+            panel(
+                "(c) Undefined points (share of the cloud)",
+                "ε",
+                "share",
+                only("undefined_share"),
+            ),
+            panel(
+                "(d) Memory",
+                "ε",
+                "bytes",
+                memory_lines(&approx, &|s| keep(s) && s.epsilon.is_some(), &|s| s.epsilon),
+            ),
         ];
         out.push((
             title.clone(),
@@ -250,7 +272,7 @@ pub fn draw_figures(dir: &Path, series: &[Series]) -> Result<Vec<(String, String
                     "count",
                     with_grid("rectangles", "rectangles"),
                 ),
-                panel("(c) Memory", "ε", "bytes", with_grid("memory_bytes", "memory_bytes")),
+                panel("(c) Memory", "ε", "bytes", with_grid(memory, memory)),
             ];
             out.push((
                 title.clone(),

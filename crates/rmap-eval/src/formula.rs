@@ -26,13 +26,17 @@ pub fn octree_bytes(cells: &[[i32; 3]]) -> u64 {
     80 * inner + 8 * leaves + 16
 }
 
-/// Inner and leaf nodes of the unpruned octree over `cells` (root cube fitted to them).
-pub fn octree_nodes(cells: &[[i32; 3]]) -> (u64, u64) {
-    if cells.is_empty() {
-        return (0, 0);
-    }
-    let mut lo = [i32::MAX; 3];
-    let mut hi = [i32::MIN; 3];
+/// Levels of the unpruned octree over `cells` whose root cube just covers them
+/// (`⌈log2 span⌉`, the longest axis's span in cells): the depth the thesis's tree had.
+pub fn octree_fitted_depth(cells: &[[i32; 3]]) -> u64 {
+    fitted(cells).map_or(0, |(_, depth)| u64::from(depth))
+}
+
+/// The minimum corner and the depth of the root cube fitted to `cells`.
+fn fitted(cells: &[[i32; 3]]) -> Option<([i32; 3], u32)> {
+    let first = cells.first()?;
+    let mut lo = *first;
+    let mut hi = *first;
     for c in cells {
         for a in 0..3 {
             lo[a] = lo[a].min(c[a]);
@@ -40,7 +44,12 @@ pub fn octree_nodes(cells: &[[i32; 3]]) -> (u64, u64) {
         }
     }
     let span = (0..3).map(|a| (i64::from(hi[a]) - i64::from(lo[a]) + 1) as u64).max().unwrap_or(1);
-    let depth = 64 - (span - 1).leading_zeros().min(64); // ⌈log2 span⌉
+    Some((lo, 64 - (span - 1).leading_zeros().min(64))) // ⌈log2 span⌉
+}
+
+/// Inner and leaf nodes of the unpruned octree over `cells` (root cube fitted to them).
+pub fn octree_nodes(cells: &[[i32; 3]]) -> (u64, u64) {
+    let Some((lo, depth)) = fitted(cells) else { return (0, 0) };
     let mut keys: Vec<[u64; 3]> = cells
         .iter()
         .map(|c| [0, 1, 2].map(|a| (i64::from(c[a]) - i64::from(lo[a])) as u64))
@@ -94,6 +103,10 @@ mod tests {
         // Two far-apart cells: a path of inner nodes to each below the common root.
         let (inner, leaves) = octree_nodes(&[[0, 0, 0], [7, 0, 0]]);
         assert_eq!((inner, leaves), (1 + 2 + 2, 2));
+        assert_eq!(octree_fitted_depth(&cube), 1);
+        assert_eq!(octree_fitted_depth(&[[0, 0, 0], [7, 0, 0]]), 3);
+        assert_eq!(octree_fitted_depth(&[[5, 5, 5]]), 0);
+        assert_eq!(octree_fitted_depth(&[]), 0);
         assert_eq!(r_tree_bytes(6), 18 + 6 * 28);
         assert_eq!(r_tree_bytes(7), (18 + 6 * 36) + 2 * (18 + 6 * 28));
     }

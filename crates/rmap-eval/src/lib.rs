@@ -44,16 +44,18 @@ pub use backends::{Integration, MapFactory, RmapApproximator, STRUCTURES};
 pub use error::{Error, Result};
 pub use figures::draw_figures;
 pub use formula::{
-    R_TREE_BRANCHES, hash_table_bytes, kd_tree_bytes, octree_bytes, octree_nodes, r_tree_bytes,
+    R_TREE_BRANCHES, hash_table_bytes, kd_tree_bytes, octree_bytes, octree_fitted_depth,
+    octree_nodes, r_tree_bytes,
 };
 pub use lidar::{DriveParams, LidarParams, SimScan, Trajectory, poses, simulate};
 pub use measure::{
-    ApproxOutcome, ApproxPlan, Approximator, COLUMNS, OccupancyPlan, Progress, Row, Silent, Spread,
-    TIMING_METRICS, fmt_num, fmt_opt, measure_approx, measure_occupancy, series_key,
+    ApproxOutcome, ApproxPlan, Approximator, COLUMNS, OccupancyPlan, Progress, Row, RowSink,
+    Silent, Spread, TIMING_METRICS, fmt_num, fmt_opt, measure_approx, measure_occupancy,
+    series_key,
 };
 pub use output::{
-    Machine, Series, Summary, human, series, stage_report, stage_results_csv, stage_summary,
-    write_report, write_results_csv, write_summary,
+    Machine, Series, StreamingCsv, Summary, human, series, stage_report, stage_results_csv,
+    stage_summary, write_report, write_results_csv, write_summary,
 };
 pub use plots::{Line, Panel, draw_figure, plots_available};
 pub use rng::SeededRng;

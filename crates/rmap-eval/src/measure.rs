@@ -32,7 +32,7 @@ pub struct Row {
     pub epsilon: Option<f64>,
     /// What was measured.
     pub metric: &'static str,
-    /// `s`, `bytes` or `count`.
+    /// `s`, `bytes`, `count` or `share` (a fraction of 1).
     pub unit: &'static str,
     /// Repeat number, from 1.
     pub repeat: u32,
@@ -98,8 +98,10 @@ pub struct ApproxOutcome {
     pub rectangles: u64,
     /// Undefined points.
     pub undefined: u64,
-    /// Bytes of the rectangle set in its R-tree.
+    /// Bytes of the rectangle set in its R-tree, as it reports them.
     pub memory_bytes: u64,
+    /// Live heap bytes the rectangle set holds, when the counting allocator is registered.
+    pub heap_bytes: Option<u64>,
 }
 
 /// Runs the rectangle approximation.
@@ -114,6 +116,22 @@ pub trait Progress {
     fn stage(&mut self, name: &str, units: u64);
     /// One unit done.
     fn tick(&mut self);
+    /// What the next unit is (`rtree 0.1 m, repeat 2`); shown beside the bar.
+    fn note(&mut self, _what: &str) {}
+}
+
+/// Where finished rows go: a `Vec`, or a sink that writes them out as they come (so an
+/// interrupted run keeps what it measured).
+pub trait RowSink {
+    /// Take the rows of one finished measurement.
+    fn put(&mut self, rows: Vec<Row>) -> Result<()>;
+}
+
+impl RowSink for Vec<Row> {
+    fn put(&mut self, rows: Vec<Row>) -> Result<()> {
+        self.extend(rows);
+        Ok(())
+    }
 }
 
 /// Progress that reports nothing.
@@ -131,7 +149,7 @@ pub fn measure_occupancy(
     factory: &dyn SubjectFactory,
     repeat: u32,
     progress: &mut dyn Progress,
-    rows: &mut Vec<Row>,
+    sink: &mut dyn RowSink,
 ) -> Result<()> {
     let w = &plan.workload;
     let all_points = w.merged_points();
@@ -168,6 +186,8 @@ pub fn measure_occupancy(
                     repeat: r,
                     value,
                 };
+                progress.note(&format!("{structure} {} m, repeat {r}/{repeat}", fmt_num(res)));
+                let mut rows = Vec::new();
                 let live_before = CountingAlloc::live();
                 let mut subject = factory.create(structure, res)?;
                 let mut per_input: BTreeMap<&str, f64> = BTreeMap::new();
@@ -188,6 +208,7 @@ pub fn measure_occupancy(
                 let visited = subject.visit_occupied()?;
                 let visit_s = t.elapsed().as_secs_f64();
                 let stats = subject.stats()?;
+                let heap_counted = heap_counted && subject.heap_counted();
                 drop(subject);
                 if visited != stats.occupied {
                     return Err(Error::Structure {
@@ -233,6 +254,10 @@ pub fn measure_occupancy(
                 if let Some(d) = stats.depth {
                     rows.push(row("all", n, "depth", "count", d as f64));
                 }
+                if let Some(d) = stats.fitted_depth {
+                    rows.push(row("all", n, "fitted_depth", "count", d as f64));
+                }
+                sink.put(rows)?;
                 progress.tick();
             }
         }
@@ -247,7 +272,7 @@ pub fn measure_approx(
     factory: &dyn SubjectFactory,
     repeat: u32,
     progress: &mut dyn Progress,
-    rows: &mut Vec<Row>,
+    sink: &mut dyn RowSink,
 ) -> Result<()> {
     let w = &plan.workload;
     let points = w.merged_points();
@@ -258,6 +283,7 @@ pub fn measure_approx(
     );
     for &eps in &plan.epsilons {
         for r in 1..=repeat {
+            progress.note(&format!("ε {}, repeat {r}/{repeat}", fmt_num(eps)));
             let o = approximator.approximate(&points, eps, plan.omega)?;
             let row = |metric: &'static str, unit: &'static str, value: f64| Row {
                 experiment: "approx3d",
@@ -273,17 +299,30 @@ pub fn measure_approx(
                 repeat: r,
                 value,
             };
-            rows.push(row("approx_s", "s", o.approx_s));
-            rows.push(row("rtree_s", "s", o.rtree_s));
-            rows.push(row("rectangles", "count", o.rectangles as f64));
-            rows.push(row("undefined", "count", o.undefined as f64));
-            rows.push(row("memory_bytes", "bytes", o.memory_bytes as f64));
+            // The undefined share beside every box count: at ε near 1 on a sparse cloud most
+            // points end up undefined and the box count falls with them.
+            let share = if n == 0 { 0.0 } else { o.undefined as f64 / n as f64 };
+            sink.put(
+                vec![
+                    row("approx_s", "s", o.approx_s),
+                    row("rtree_s", "s", o.rtree_s),
+                    row("rectangles", "count", o.rectangles as f64),
+                    row("undefined", "count", o.undefined as f64),
+                    row("undefined_share", "share", share),
+                    row("memory_bytes", "bytes", o.memory_bytes as f64),
+                ]
+                .into_iter()
+                .chain(o.heap_bytes.map(|h| row("heap_bytes", "bytes", h as f64)))
+                .collect(),
+            )?;
             progress.tick();
         }
     }
     if let Some((structure, res)) = &plan.grid {
         // The occupancy grid of the same cloud: its cells are its rectangles (Fig. 3.14).
         for r in 1..=repeat {
+            progress.note(&format!("grid {structure} {} m, repeat {r}/{repeat}", fmt_num(*res)));
+            let live_before = CountingAlloc::live();
             let mut subject = factory.create(structure, *res)?;
             let t = Instant::now();
             for s in &w.scans {
@@ -292,7 +331,9 @@ pub fn measure_approx(
             }
             subject.finish()?;
             let secs = t.elapsed().as_secs_f64();
+            let heap = CountingAlloc::live().saturating_sub(live_before);
             let stats = subject.stats()?;
+            let heap_counted = CountingAlloc::is_active() && subject.heap_counted();
             let row = |metric: &'static str, unit: &'static str, value: f64| Row {
                 experiment: "approx3d",
                 workload: w.kind,
@@ -307,10 +348,16 @@ pub fn measure_approx(
                 repeat: r,
                 value,
             };
-            rows.push(row("insert_s", "s", secs));
-            rows.push(row("rectangles", "count", stats.occupied as f64));
-            rows.push(row("cells", "count", stats.cells as f64));
-            rows.push(row("memory_bytes", "bytes", stats.memory_bytes as f64));
+            let mut rows = vec![
+                row("insert_s", "s", secs),
+                row("rectangles", "count", stats.occupied as f64),
+                row("cells", "count", stats.cells as f64),
+                row("memory_bytes", "bytes", stats.memory_bytes as f64),
+            ];
+            if heap_counted {
+                rows.push(row("heap_bytes", "bytes", heap as f64));
+            }
+            sink.put(rows)?;
             progress.tick();
         }
     }

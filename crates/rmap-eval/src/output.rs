@@ -1,10 +1,10 @@
 //! The outputs of `compare`: `results.csv`, `summary.json`, `report.md`.
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
-use crate::measure::{COLUMNS, Row, Spread, fmt_num, fmt_opt, series_key};
+use crate::measure::{COLUMNS, Row, RowSink, Spread, fmt_num, fmt_opt, series_key};
 use crate::writers::{commit, stage};
 
 /// Write the tidy rows, columns in [`COLUMNS`] order, rows in measurement order.
@@ -37,6 +37,33 @@ pub fn stage_results_csv(path: &Path, rows: &[Row]) -> Result<rmap_io::AtomicFil
         }
         Ok(())
     })
+}
+
+/// `results.csv` rewritten (atomically: a temporary file renamed over it) after every
+/// finished measurement, so an interrupted or failed run keeps every row it measured.
+#[derive(Debug)]
+pub struct StreamingCsv {
+    path: PathBuf,
+    rows: Vec<Row>,
+}
+
+impl StreamingCsv {
+    /// A sink writing to `path` (nothing is written before the first rows).
+    pub fn new(path: &Path) -> StreamingCsv {
+        StreamingCsv { path: path.to_path_buf(), rows: Vec::new() }
+    }
+
+    /// The rows so far, in measurement order.
+    pub fn rows(&self) -> &[Row] {
+        &self.rows
+    }
+}
+
+impl RowSink for StreamingCsv {
+    fn put(&mut self, rows: Vec<Row>) -> Result<()> {
+        self.rows.extend(rows);
+        write_results_csv(&self.path, &self.rows)
+    }
 }
 
 /// Quote a field when it holds a comma, quote or newline (file names may).
@@ -197,8 +224,33 @@ pub fn human(v: f64, unit: &str) -> String {
         "bytes" if v >= 1024.0 * 1024.0 => format!("{:.2} MiB", v / (1024.0 * 1024.0)),
         "bytes" if v >= 1024.0 => format!("{:.1} KiB", v / 1024.0),
         "bytes" => format!("{v} B"),
+        "share" => format!("{:.1} %", v * 100.0),
         _ => fmt_num(v),
     }
+}
+
+/// Share of undefined points above which an ε ≥ 0.95 run is flagged in the report.
+pub const UNDEFINED_FLAG_SHARE: f64 = 0.1;
+
+/// The approximate3d runs at ε ≥ 0.95 whose median undefined share is at least
+/// [`UNDEFINED_FLAG_SHARE`], as `workload ε: share`.
+fn sparse_regime(series: &[Series]) -> Vec<String> {
+    series
+        .iter()
+        .filter(|s| {
+            s.metric == "undefined_share"
+                && s.epsilon.is_some_and(|e| e >= 0.95)
+                && s.spread.median >= UNDEFINED_FLAG_SHARE
+        })
+        .map(|s| {
+            format!(
+                "{} at ε {}: {} undefined",
+                s.workload,
+                fmt_opt(s.epsilon),
+                human(s.spread.median, s.unit)
+            )
+        })
+        .collect()
 }
 
 /// Write `report.md`: machine, parameters, seed, the plots and tables of medians (min–max).
@@ -240,9 +292,25 @@ pub fn stage_report(
     }
     md.push_str(
         "\nTimings are noisy on a shared machine: compare structures within one run, as ratios.\n\
+         Memory: `heap_bytes` is the live heap the structure holds (counted by the allocator) and \
+         is what the plots show where it was counted (OctoMap's C++ heap is not: its own \
+         `memoryUsage()` is plotted); `memory_bytes` is what the structure reports of itself; \
          `formula_bytes` is the thesis's memory formula (§2.3, §3.1) for the same cells — an estimate \
-         of the thesis's C implementations, not of rmap's.\n",
+         of the thesis's C implementations, not of rmap's.\n\
+         `depth` is measured on each built tree: levels from the root to the deepest cell (octree: \
+         21 less the lowest leaf's level; k-d tree: nodes on the longest path; R-tree: node levels \
+         above the cuboids). `fitted_depth` is the depth of an octree whose root just covers the \
+         cells, as the thesis sized its tree.\n",
     );
+    let flagged = sparse_regime(&summary.series);
+    if !flagged.is_empty() {
+        md.push_str(&format!(
+            "\n**ε ≥ 0.95 on a sparse cloud:** approximate3d leaves many points undefined there, and \
+             the rectangle count falls with them rather than because the cloud is covered by fewer \
+             boxes: {}. Read the rectangle counts beside `undefined_share`.\n",
+            flagged.join("; ")
+        ));
+    }
     if !plots.is_empty() {
         md.push_str("\n## Plots\n\n");
         for (title, file) in plots {

@@ -15,8 +15,12 @@ pub struct SubjectStats {
     pub occupied: u64,
     /// Bytes the structure reports it holds (capacity-based).
     pub memory_bytes: u64,
-    /// Tree height or depth, for the structures that have one.
+    /// Levels from the root to the deepest cell, measured on the built structure (the
+    /// trees: octree, k-d tree, R-tree).
     pub depth: Option<u64>,
+    /// The octree only: the depth of an octree whose root cube just covers the cells (how
+    /// the thesis sized its tree), beside rmap's fixed 21-level key.
+    pub fitted_depth: Option<u64>,
     /// The thesis's formula estimate for the same cells, where it gives one.
     pub formula_bytes: Option<u64>,
 }
@@ -25,6 +29,12 @@ pub struct SubjectStats {
 pub trait Subject {
     /// Integrate one scan: rays from its origin when it has one, else endpoints only.
     fn insert(&mut self, scan: &WorkScan) -> Result<()>;
+
+    /// Whether the counting allocator sees this structure's allocations (not so for a
+    /// C++ library's).
+    fn heap_counted(&self) -> bool {
+        true
+    }
 
     /// Work done once after the last scan (pruning, inner nodes); timed with insertion.
     fn finish(&mut self) -> Result<()> {

@@ -304,6 +304,10 @@ fn build_in_place(nodes: &mut [Node], base: u32, axis: usize) -> u32 {
 }
 
 impl OccupancyStore for KdTreeStore {
+    fn tree_height(&self) -> Option<usize> {
+        Some(self.height())
+    }
+
     fn name(&self) -> &'static str {
         "kdtree"
     }

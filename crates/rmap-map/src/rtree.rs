@@ -291,6 +291,10 @@ impl RTreeStore {
 }
 
 impl OccupancyStore for RTreeStore {
+    fn tree_height(&self) -> Option<usize> {
+        Some(self.height())
+    }
+
     fn name(&self) -> &'static str {
         "rtree"
     }

@@ -103,6 +103,14 @@ pub trait OccupancyStore: Send + Sync + std::fmt::Debug {
     /// Bytes the structure holds: its own size plus the capacity of its allocations.
     fn memory_bytes(&self) -> usize;
 
+    /// Levels from the root to the deepest cell, measured on the tree as built (k-d tree:
+    /// nodes on the longest path; R-tree: nodes above the cuboids); `None` for the others.
+    /// The octree's depth follows from its leaves ([`OccupancyStore::for_each_leaf`]):
+    /// 21 levels less the lowest leaf's `level`.
+    fn tree_height(&self) -> Option<usize> {
+        None
+    }
+
     /// Visit the known cells with `lo ≤ key ≤ hi` on every axis, in any order.
     /// The default filters [`OccupancyStore::for_each_cell`]; spatial structures override it.
     fn for_each_in_box(&self, lo: CellKey, hi: CellKey, visit: &mut dyn FnMut(CellKey, f32)) {

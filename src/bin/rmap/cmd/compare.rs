@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use rmap_eval::{
-    ApproxPlan, Integration, MapFactory, OccupancyPlan, Progress, RmapApproximator, Silent,
+    ApproxPlan, Integration, MapFactory, OccupancyPlan, Progress, RmapApproximator, RowSink,
     SubjectFactory, Summary, UrbanSpec, Workload, measure_approx, measure_occupancy,
     random_workload, real_workload, urban_workload,
 };
@@ -29,11 +29,11 @@ pub struct Args {
     /// Structures, comma-separated [default: octree,hash,kdtree,rtree (+octomap with the peer)].
     #[arg(long, value_delimiter = ',')]
     pub structures: Vec<String>,
-    /// Cell sizes (m) for the urban and real workloads, comma-separated [default: 0.25,0.5;
-    /// --full: 0.05,0.1,0.2,0.5].
+    /// Cell sizes (m) for the urban and real workloads, comma-separated [default: 0.25,0.5,1;
+    /// --full: 0.1,0.2,0.5,1].
     #[arg(long, value_delimiter = ',')]
     pub res: Vec<f64>,
-    /// Random workload: numbers of points [default: 30000,100000; --full: the thesis's
+    /// Random workload: numbers of points [default: 10000,30000,100000; --full: the thesis's
     /// 30k,70k,100k,300k,500k].
     #[arg(long, value_delimiter = ',')]
     pub points: Vec<usize>,
@@ -59,6 +59,15 @@ pub struct Args {
     /// Rays longer than this clear space up to it and add no hit (m).
     #[arg(long)]
     pub max_range: Option<f64>,
+    /// Free space: `full` (OctoMap's: every cell a ray crosses is updated, created when
+    /// unknown) or `dynamic` (RMAP's, thesis §3.1: rays lower only cells points fell into),
+    /// for every structure, as `rmap insert --free-space` [default: full].
+    #[arg(long, value_name = "full|dynamic")]
+    pub free_space: Option<rmap_map::FreeSpace>,
+    /// R-tree only: cuboids on the grid or centred on their points (thesis §3.1), as `rmap
+    /// insert --rtree-anchor` [default: grid].
+    #[arg(long, value_name = "grid|point")]
+    pub rtree_anchor: Option<rmap_map::RTreeAnchor>,
     /// The thesis's clamping 0.05,0.95 instead of OctoMap's 0.1192,0.971.
     #[arg(long, value_name = "MIN,MAX")]
     pub clamp: Option<String>,
@@ -83,15 +92,43 @@ struct Bar {
     bar: Option<indicatif::ProgressBar>,
 }
 
+/// Progress without a terminal: one stderr line per finished stage, so a long run under
+/// `nohup` or CI shows where it is.
+struct Lines {
+    stage: Option<(String, Instant)>,
+}
+
+impl Lines {
+    fn finish(&mut self) {
+        if let Some((name, t)) = self.stage.take() {
+            eprintln!("rmap compare: {name} done ({:.1} s)", t.elapsed().as_secs_f64());
+        }
+    }
+}
+
+impl Progress for Lines {
+    fn stage(&mut self, name: &str, _units: u64) {
+        self.finish();
+        self.stage = Some((name.to_owned(), Instant::now()));
+    }
+    fn tick(&mut self) {}
+}
+
+impl Drop for Lines {
+    fn drop(&mut self) {
+        self.finish();
+    }
+}
+
 impl Progress for Bar {
     fn stage(&mut self, name: &str, units: u64) {
         if let Some(b) = self.bar.take() {
             b.finish_and_clear();
         }
         let b = indicatif::ProgressBar::new(units);
-        if let Ok(style) =
-            indicatif::ProgressStyle::with_template("{prefix:>24} [{bar:30}] {pos}/{len} {elapsed}")
-        {
+        if let Ok(style) = indicatif::ProgressStyle::with_template(
+            "{prefix:>24} [{bar:30}] {pos}/{len} {elapsed} {msg}",
+        ) {
             b.set_style(style.progress_chars("=> "));
         }
         b.set_prefix(name.to_owned());
@@ -100,6 +137,11 @@ impl Progress for Bar {
     fn tick(&mut self) {
         if let Some(b) = &self.bar {
             b.inc(1);
+        }
+    }
+    fn note(&mut self, what: &str) {
+        if let Some(b) = &self.bar {
+            b.set_message(what.to_owned());
         }
     }
 }
@@ -111,6 +153,10 @@ impl Drop for Bar {
         }
     }
 }
+
+/// `--full`'s cell sizes for the urban and real workloads: at 5 cm the block city's free
+/// space alone is hundreds of millions of cells (see docs/GUIDE.md), so the grid stops at 10 cm.
+const FULL_URBAN_RES: [f64; 4] = [0.1, 0.2, 0.5, 1.0];
 
 /// The default urban workload of `compare`: one street, a light sensor, a few scans.
 fn small_urban() -> anyhow::Result<UrbanSpec> {
@@ -162,22 +208,34 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             usage!("--clamp: {e}");
         }
     }
-    let factory = MapFactory {
-        integration: Integration { rays: !args.no_rays, max_range: args.max_range, model },
+    let integration = Integration {
+        rays: !args.no_rays,
+        max_range: args.max_range,
+        model,
+        free_space: args.free_space.unwrap_or_default(),
+        rtree_anchor: args.rtree_anchor.unwrap_or_default(),
     };
+    let factory = MapFactory { integration };
     let known = factory.structures();
     let structures = or_default(&args.structures, &known);
     for s in &structures {
+        if let Some(why) = factory.unavailable(s) {
+            usage!("--structures {s}: {why}");
+        }
         if !known.contains(s) {
             usage!("--structures {s:?}: expected one of {}", known.join(", "));
         }
     }
     let full = args.full;
-    let res = or_default(&args.res, if full { &[0.05, 0.1, 0.2, 0.5] } else { &[0.25, 0.5] });
+    let res = or_default(&args.res, if full { &FULL_URBAN_RES } else { &[0.25, 0.5, 1.0] });
     let random_res = or_default(&args.random_res, &[0.1]);
     let points = or_default(
         &args.points,
-        if full { &[30_000, 70_000, 100_000, 300_000, 500_000] } else { &[30_000, 100_000] },
+        if full {
+            &[30_000, 70_000, 100_000, 300_000, 500_000]
+        } else {
+            &[10_000, 30_000, 100_000]
+        },
     );
     let cubes = or_default(&args.cube, if full { &[1000.0, 150.0] } else { &[150.0] });
     let epsilons = or_default(&args.epsilon, &[0.5, 0.8, 0.9, 0.95, 0.98, 0.99]);
@@ -212,10 +270,32 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     parameters.insert(
         "integration".into(),
         if args.no_rays {
-            "endpoints only".into()
+            "endpoints only (--no-rays)".into()
         } else {
-            "rays from the sensor origin where the input gives one (endpoints only for the random workload and for real inputs without a known origin)".into()
+            "rays from the sensor origin where the input gives one, as rmap insert casts them; endpoints only otherwise (per workload below)".into()
         },
+    );
+    parameters.insert(
+        "free_space".into(),
+        match integration.free_space {
+            rmap_map::FreeSpace::Full => {
+                "full (OctoMap's: every crossed cell is updated, created when unknown)".into()
+            }
+            rmap_map::FreeSpace::Dynamic => {
+                "dynamic (RMAP's, thesis §3.1: rays lower only cells points fell into)".into()
+            }
+        },
+    );
+    parameters.insert(
+        "rtree_anchor".into(),
+        format!(
+            "{} ({})",
+            integration.rtree_anchor,
+            match integration.rtree_anchor {
+                rmap_map::RTreeAnchor::Grid => "cuboids on the grid",
+                rmap_map::RTreeAnchor::Point => "cuboids centred on their points, thesis §3.1",
+            }
+        ),
     );
     parameters
         .insert("max_range".into(), args.max_range.map_or("none".into(), |r| format!("{r} m")));
@@ -233,121 +313,35 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let mut progress: Box<dyn Progress> = if std::io::stderr().is_terminal() {
         Box::new(Bar { bar: None })
     } else {
-        Box::new(Silent)
+        Box::new(Lines { stage: None })
     };
-    let mut rows = Vec::new();
-    let mut approx_clouds: Vec<Workload> = Vec::new();
-
-    for w in &workloads {
-        match w.as_str() {
-            "urban" => {
-                parameters.insert("urban".into(), spec.describe());
-                parameters.insert("urban_resolutions".into(), join(&res));
-                let wl = urban_workload(&spec)?;
-                let plan = OccupancyPlan {
-                    workload: wl.clone(),
-                    extent: None,
-                    resolutions: res.clone(),
-                    structures: structures.clone(),
-                };
-                measure_occupancy(&plan, &factory, args.repeat, progress.as_mut(), &mut rows)?;
-                approx_clouds.push(wl);
-            }
-            "random" => {
-                parameters.insert(
-                    "random".into(),
-                    format!("points {} in cubes ±{} m, seed {seed}", join(&points), join(&cubes)),
-                );
-                parameters.insert("random_resolutions".into(), join(&random_res));
-                for &cube in &cubes {
-                    for &n in &points {
-                        let wl = random_workload(n, cube, seed)?;
-                        let plan = OccupancyPlan {
-                            workload: wl,
-                            extent: Some(cube),
-                            resolutions: random_res.clone(),
-                            structures: structures.clone(),
-                        };
-                        measure_occupancy(
-                            &plan,
-                            &factory,
-                            args.repeat,
-                            progress.as_mut(),
-                            &mut rows,
-                        )?;
-                    }
-                }
-                if full {
-                    // Fig. 2.9: the octree against resolution at 500k points in ±1000 m;
-                    // Fig. 3.3: the R-tree against the octree at 20 cm.
-                    let wl = random_workload(500_000, 1000.0, seed)?;
-                    let plan = OccupancyPlan {
-                        workload: wl,
-                        extent: Some(1000.0),
-                        resolutions: vec![0.05, 0.2, 0.5, 1.0],
-                        structures: vec!["octree".into()],
-                    };
-                    measure_occupancy(&plan, &factory, args.repeat, progress.as_mut(), &mut rows)?;
-                    for n in [30_000, 70_000, 100_000, 300_000] {
-                        let wl = random_workload(n, 1000.0, seed)?;
-                        let plan = OccupancyPlan {
-                            workload: wl,
-                            extent: Some(1000.0),
-                            resolutions: vec![0.2],
-                            structures: vec!["octree".into(), "rtree".into()],
-                        };
-                        measure_occupancy(
-                            &plan,
-                            &factory,
-                            args.repeat,
-                            progress.as_mut(),
-                            &mut rows,
-                        )?;
-                    }
-                }
-            }
-            _ => {
-                parameters.insert(
-                    "real".into(),
-                    args.inputs
-                        .iter()
-                        .map(|p| p.display().to_string())
-                        .collect::<Vec<_>>()
-                        .join(" "),
-                );
-                parameters.insert("real_resolutions".into(), join(&res));
-                let wl = real_workload(&args.inputs)?;
-                let plan = OccupancyPlan {
-                    workload: wl.clone(),
-                    extent: None,
-                    resolutions: res.clone(),
-                    structures: structures.clone(),
-                };
-                measure_occupancy(&plan, &factory, args.repeat, progress.as_mut(), &mut rows)?;
-                approx_clouds.push(wl);
-            }
-        }
-    }
-    if !args.no_approx {
-        parameters.insert("approx3d".into(), format!("ε {} ω {} m³, beside an rtree occupancy grid of the same points (endpoints) at {} m", join(&epsilons), args.omega, res[0]));
-        for wl in approx_clouds {
-            let plan = ApproxPlan {
-                workload: wl,
-                epsilons: epsilons.clone(),
-                omega: args.omega,
-                grid: Some(("rtree".into(), res[0])),
-            };
-            measure_approx(
-                &plan,
-                &RmapApproximator::default(),
-                &factory,
-                args.repeat,
-                progress.as_mut(),
-                &mut rows,
-            )?;
-        }
-    }
+    let results_path = args.out.join("results.csv");
+    let mut rows = rmap_eval::StreamingCsv::new(&results_path);
+    let measured = measure_all(
+        &args,
+        &workloads,
+        &spec,
+        Sizes { res: &res, random_res: &random_res, points: &points, cubes: &cubes },
+        &epsilons,
+        &structures,
+        &factory,
+        progress.as_mut(),
+        &mut parameters,
+        &mut rows,
+    );
     drop(progress);
+    if let Err(e) = measured {
+        let kept = rows.rows().len();
+        return Err(anyhow::Error::new(e).context(if kept == 0 {
+            "compare: nothing was measured".to_owned()
+        } else {
+            format!(
+                "compare stopped: {} keeps the {kept} rows measured before",
+                results_path.display()
+            )
+        }));
+    }
+    let rows = rows.rows().to_vec();
 
     // results.csv, summary.json and report.md appear together (the plots, drawn between,
     // each appear whole on their own).
@@ -387,6 +381,160 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         started.elapsed().as_secs_f64()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// The resolutions and sizes a run measures.
+struct Sizes<'a> {
+    res: &'a [f64],
+    random_res: &'a [f64],
+    points: &'a [usize],
+    cubes: &'a [f64],
+}
+
+/// Every workload, then approximate3d; rows go to `rows` as each measurement finishes.
+#[allow(clippy::too_many_arguments)]
+fn measure_all(
+    args: &Args,
+    workloads: &[String],
+    spec: &UrbanSpec,
+    sizes: Sizes<'_>,
+    epsilons: &[f64],
+    structures: &[String],
+    factory: &MapFactory,
+    progress: &mut dyn Progress,
+    parameters: &mut BTreeMap<String, String>,
+    rows: &mut dyn RowSink,
+) -> rmap_eval::Result<()> {
+    let Sizes { res, random_res, points, cubes } = sizes;
+    let full = args.full;
+    let seed = spec.seed;
+    let mut approx_clouds: Vec<Workload> = Vec::new();
+
+    for w in workloads {
+        match w.as_str() {
+            "urban" => {
+                parameters.insert("urban".into(), spec.describe());
+                parameters.insert("urban_resolutions".into(), join(res));
+                let wl = urban_workload(spec)?;
+                parameters.insert("urban_rays".into(), rays_note(&wl, args.no_rays));
+                let plan = OccupancyPlan {
+                    workload: wl.clone(),
+                    extent: None,
+                    resolutions: res.to_vec(),
+                    structures: structures.to_vec(),
+                };
+                measure_occupancy(&plan, factory, args.repeat, progress, rows)?;
+                approx_clouds.push(wl);
+            }
+            "random" => {
+                parameters.insert(
+                    "random".into(),
+                    format!("points {} in cubes ±{} m, seed {seed}", join(points), join(cubes)),
+                );
+                parameters.insert("random_resolutions".into(), join(random_res));
+                for &cube in cubes {
+                    for &n in points {
+                        let wl = random_workload(n, cube, seed)?;
+                        parameters.insert("random_rays".into(), rays_note(&wl, args.no_rays));
+                        let plan = OccupancyPlan {
+                            workload: wl,
+                            extent: Some(cube),
+                            resolutions: random_res.to_vec(),
+                            structures: structures.to_vec(),
+                        };
+                        measure_occupancy(&plan, factory, args.repeat, progress, rows)?;
+                    }
+                }
+                if full {
+                    // Fig. 2.9: the octree against resolution at 500k points in ±1000 m;
+                    // Fig. 3.3: the R-tree against the octree at 20 cm.
+                    let wl = random_workload(500_000, 1000.0, seed)?;
+                    let plan = OccupancyPlan {
+                        workload: wl,
+                        extent: Some(1000.0),
+                        resolutions: vec![0.05, 0.2, 0.5, 1.0],
+                        structures: vec!["octree".into()],
+                    };
+                    measure_occupancy(&plan, factory, args.repeat, progress, rows)?;
+                    for n in [30_000, 70_000, 100_000, 300_000] {
+                        let wl = random_workload(n, 1000.0, seed)?;
+                        let plan = OccupancyPlan {
+                            workload: wl,
+                            extent: Some(1000.0),
+                            resolutions: vec![0.2],
+                            structures: vec!["octree".into(), "rtree".into()],
+                        };
+                        measure_occupancy(&plan, factory, args.repeat, progress, rows)?;
+                    }
+                }
+            }
+            _ => {
+                parameters.insert(
+                    "real".into(),
+                    args.inputs
+                        .iter()
+                        .map(|p| p.display().to_string())
+                        .collect::<Vec<_>>()
+                        .join(" "),
+                );
+                parameters.insert("real_resolutions".into(), join(res));
+                let wl = real_workload(&args.inputs)?;
+                parameters.insert("real_rays".into(), rays_note(&wl, args.no_rays));
+                let plan = OccupancyPlan {
+                    workload: wl.clone(),
+                    extent: None,
+                    resolutions: res.to_vec(),
+                    structures: structures.to_vec(),
+                };
+                measure_occupancy(&plan, factory, args.repeat, progress, rows)?;
+                approx_clouds.push(wl);
+            }
+        }
+    }
+    if !args.no_approx {
+        parameters.insert("approx3d".into(), format!("ε {} ω {} m³, beside an rtree occupancy grid of the same points (endpoints) at {} m", join(epsilons), args.omega, res[0]));
+        for wl in approx_clouds {
+            let plan = ApproxPlan {
+                workload: wl,
+                epsilons: epsilons.to_vec(),
+                omega: args.omega,
+                grid: Some(("rtree".into(), res[0])),
+            };
+            measure_approx(
+                &plan,
+                &RmapApproximator::default(),
+                factory,
+                args.repeat,
+                progress,
+                rows,
+            )?;
+        }
+    }
+    Ok(())
+}
+
+/// Whether rays were cast for a workload's scans: the report says so per workload.
+fn rays_note(w: &Workload, no_rays: bool) -> String {
+    let n = w.scans.len();
+    let mut without: Vec<String> = Vec::new();
+    for s in w.scans.iter().filter(|s| s.origin.is_none()) {
+        if !without.contains(&s.input) {
+            without.push(s.input.clone());
+        }
+    }
+    let with = w.scans.iter().filter(|s| s.origin.is_some()).count();
+    if no_rays {
+        format!("no: endpoints only (--no-rays), {n} scans")
+    } else if with == n {
+        format!("yes: rays cast from the sensor origin of each of the {n} scans")
+    } else if with == 0 {
+        format!("no: endpoints only, no scan has a known sensor origin ({n} scans)")
+    } else {
+        format!(
+            "partly: rays for the {with} of {n} scans with a known sensor origin; endpoints only for {}",
+            without.join(", ")
+        )
+    }
 }
 
 fn join<T: std::fmt::Display>(v: &[T]) -> String {
