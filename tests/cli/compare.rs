@@ -94,6 +94,28 @@ fn csv_schema_every_structure_and_repeat() {
         rows.iter().any(|r| r[0] == "approx3d" && r[3] == "grid-rtree" && r[8] == "rectangles")
     );
     assert_eq!(col(10, &|_| true), ["1", "2"].map(String::from).into(), "repeats numbered 1..=2");
+    // Beside every box count its undefined share: undefined points over the cloud's points.
+    let approx: Vec<&Vec<String>> =
+        rows.iter().filter(|r| r[0] == "approx3d" && r[3] == "approx3d").collect();
+    for r in approx.iter().filter(|r| r[8] == "rectangles") {
+        let same = |m: &str| {
+            approx
+                .iter()
+                .find(|q| q[7] == r[7] && q[10] == r[10] && q[8] == m)
+                .unwrap_or_else(|| panic!("no {m} beside the rectangles at ε {}", r[7]))[11]
+                .parse::<f64>()
+                .unwrap()
+        };
+        let points: f64 = r[4].parse().unwrap();
+        assert!((same("undefined_share") - same("undefined") / points).abs() < 1e-12);
+    }
+    // Depth measured on the trees: the hash table has none; the octree's is at most 21.
+    for r in rows.iter().filter(|r| r[8] == "depth") {
+        assert!(["octree", "kdtree", "rtree"].contains(&r[3].as_str()), "{r:?}");
+        let d: u32 = r[11].parse().unwrap();
+        assert!(d >= 1 && (r[3] != "octree" || d <= 21), "{r:?}");
+    }
+    assert!(rows.iter().any(|r| r[3] == "octree" && r[8] == "fitted_depth"));
     // Every structure visits as many occupied cells as it reports, and all hold the same cells.
     for wl in ["urban", "random"] {
         let cells: BTreeSet<String> = rows
@@ -270,6 +292,92 @@ fn real_data_3dtk_scans_compare() {
 }
 
 #[test]
+fn a_failing_later_workload_keeps_the_rows_measured_before() {
+    let d = TestDir::new();
+    let out = d.join("o");
+    let mut args = tiny(&out.to_string_lossy(), "1");
+    let w = args.iter().position(|a| a == "--workload").unwrap();
+    args[w + 1] = "urban,real".into();
+    args.extend(["--no-plots".into(), "/nonexistent/cloud.xyz".into()]);
+    let a: Vec<&str> = args.iter().map(String::as_str).collect();
+    let err = fails(&rmap(&a), 1, &["cloud.xyz", "results.csv keeps the"]);
+    let last = err.lines().last().unwrap_or_default();
+    assert!(last.contains("cloud.xyz") && last.contains("keeps the"), "{err}");
+    // The urban rows were written as they finished; the run's later outputs never appeared.
+    let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    assert_eq!(csv.lines().next().unwrap(), COLUMNS);
+    for s in STRUCTURES {
+        assert!(
+            csv.lines().any(|l| l.starts_with(&format!("occupancy,urban,all,{s},"))),
+            "{s} missing:\n{csv}"
+        );
+    }
+    assert!(!csv.contains(",real,"));
+    let kept = csv.lines().count() - 1;
+    assert!(last.contains(&format!("keeps the {kept} rows")), "{last}");
+    assert!(!out.join("report.md").exists() && !out.join("summary.json").exists());
+}
+
+#[test]
+fn compare_builds_the_maps_insert_builds() {
+    // Simulated PLY scans carry their sensor origin: both commands cast rays from it.
+    let d = TestDir::new();
+    let dir = d.join("scans");
+    simulate(&dir, "ply", "5");
+    let mut files: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path().to_string_lossy().into_owned())
+        .filter(|p| p.ends_with(".ply"))
+        .collect();
+    files.sort();
+    assert_eq!(files.len(), 3);
+    for (free, anchor) in [("full", "grid"), ("dynamic", "grid"), ("dynamic", "point")] {
+        let out = d.join(&format!("o-{free}-{anchor}"));
+        let mut args: Vec<&str> = vec!["compare"];
+        args.extend(files.iter().map(String::as_str));
+        args.extend([
+            "--res",
+            "0.5",
+            "--repeat",
+            "1",
+            "--no-approx",
+            "--no-plots",
+            "--free-space",
+            free,
+            "--rtree-anchor",
+            anchor,
+            "--out",
+        ]);
+        let o = out.to_string_lossy().into_owned();
+        args.push(&o);
+        ok(&rmap(&args));
+        let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+        let value = |s: &str, metric: &str| -> String {
+            csv.lines()
+                .map(|l| l.split(',').collect::<Vec<_>>())
+                .find(|f| f[2] == "all" && f[3] == s && f[8] == metric)
+                .unwrap_or_else(|| panic!("no {metric} for {s}"))[11]
+                .to_owned()
+        };
+        for s in STRUCTURES {
+            let mut ins: Vec<&str> = vec!["insert"];
+            ins.extend(files.iter().map(String::as_str));
+            ins.extend(["--res", "0.5", "--structure", s, "--free-space", free]);
+            ins.extend(["--rtree-anchor", anchor]);
+            let row = ok(&rmap(&ins));
+            // structure,resolution,scans,points,cells,occupied,free,insert_seconds,memory_bytes
+            let f: Vec<&str> = row.lines().nth(1).unwrap().split(',').collect();
+            assert_eq!(value(s, "cells"), f[4], "{s} {free} {anchor}: cells");
+            assert_eq!(value(s, "occupied_cells"), f[5], "{s} {free} {anchor}: occupied");
+        }
+        let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+        assert!(report.contains("real_rays: yes: rays cast"), "{report}");
+        assert!(report.contains(&format!("free_space: {free}")));
+        assert!(report.contains(&format!("rtree_anchor: {anchor}")));
+    }
+}
+
+#[test]
 fn bad_compare_flags_are_usage_errors() {
     let d = TestDir::new();
     let out = d.join("o");
@@ -280,6 +388,8 @@ fn bad_compare_flags_are_usage_errors() {
     fails(&rmap(&["compare", "--workload", "real", "--out", o]), 2, &["inputs"]);
     fails(&rmap(&["compare", "--repeat", "0", "--out", o]), 2, &["--repeat"]);
     fails(&rmap(&["compare", "/nonexistent/cloud.xyz", "--out", o]), 1, &["cloud.xyz"]);
+    fails(&rmap(&["compare", "--free-space", "some", "--out", o]), 2, &["--free-space"]);
+    fails(&rmap(&["compare", "--rtree-anchor", "corner", "--out", o]), 2, &["--rtree-anchor"]);
 }
 
 // ---- rmap simulate ----

@@ -332,3 +332,65 @@ mod peer {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A subject holding one endpoint at the centre of each of `cells` (1 m cells).
+    fn built(structure: &str, cells: &[[i32; 3]]) -> SubjectStats {
+        let factory =
+            MapFactory { integration: Integration { rays: false, ..Integration::default() } };
+        let mut s = factory.create(structure, 1.0).unwrap();
+        let points = cells
+            .iter()
+            .map(|c| Point3::new(c[0] as f64 + 0.5, c[1] as f64 + 0.5, c[2] as f64 + 0.5))
+            .collect();
+        s.insert(&WorkScan { input: "t".into(), name: "t".into(), origin: None, points }).unwrap();
+        s.finish().unwrap();
+        s.stats().unwrap()
+    }
+
+    fn row_of(n: i32) -> Vec<[i32; 3]> {
+        (0..n).map(|i| [i, 0, 0]).collect()
+    }
+
+    #[test]
+    fn depth_is_measured_on_the_built_tree() {
+        // One cell: the octree reaches its finest level (21 below the root), the k-d tree is
+        // one node, the R-tree one node above its cuboid.
+        for (structure, depth) in [("octree", 21), ("kdtree", 1), ("rtree", 1)] {
+            assert_eq!(built(structure, &[[3, 4, 5]]).depth, Some(depth), "{structure}");
+        }
+        assert_eq!(built("hash", &[[3, 4, 5]]).depth, None);
+        // A row of 40 cells: a k-d tree of 40 nodes is at least ⌈log2 41⌉ = 6 deep and at
+        // most 40.
+        let row: Vec<[i32; 3]> = (0..40).map(|i| [i, 0, 0]).collect();
+        let kd = built("kdtree", &row).depth.unwrap();
+        assert!((6..=40).contains(&kd), "k-d tree of 40: {kd}");
+        // The R-tree's nodes hold 6 to 16 entries (the root at least 2): 16 cuboids fit one
+        // node, 17 need two leaves under a root, and a third level needs at least
+        // 2 × 6 × 6 = 72 cuboids.
+        for (n, height) in [(16, 1), (17, 2), (40, 2), (71, 2)] {
+            assert_eq!(built("rtree", &row_of(n)).depth, Some(height), "R-tree of {n}");
+        }
+        // The octree's fitted depth is the span's: 40 cells need a root 64 cells wide.
+        let oct = built("octree", &row);
+        assert_eq!(oct.fitted_depth, Some(6));
+        assert_eq!(oct.depth, Some(21));
+        assert_eq!((oct.cells, oct.occupied), (40, 40));
+    }
+
+    #[test]
+    fn a_pruned_octree_reports_the_depth_it_reached() {
+        // The eight cells of one aligned 2×2×2 block, each hit once: eight equal leaves,
+        // which the octree prunes into one node at depth 20 (OctoMap's pruneNode). A cell
+        // outside the block keeps a leaf at the finest level: 21 again.
+        let block: Vec<[i32; 3]> = (0..8).map(|i| [i & 1, (i >> 1) & 1, (i >> 2) & 1]).collect();
+        let s = built("octree", &block);
+        assert_eq!((s.depth, s.fitted_depth, s.cells), (Some(20), Some(1), 8));
+        let mut more = block.clone();
+        more.push([5, 0, 0]);
+        assert_eq!(built("octree", &more).depth, Some(21));
+    }
+}
