@@ -387,3 +387,60 @@ pub fn stage_report(
     }
     stage(path, |w| w.write_all(md.as_bytes()))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn share(eps: f64, values: &[f64]) -> Series {
+        Series {
+            experiment: "approx3d",
+            workload: "real",
+            input: "all".into(),
+            structure: "approx3d".into(),
+            points: 35_947,
+            extent: None,
+            resolution: None,
+            epsilon: Some(eps),
+            metric: "undefined_share",
+            unit: "share",
+            spread: Spread::of(values).unwrap(),
+            values: values.to_vec(),
+        }
+    }
+
+    #[test]
+    fn a_high_epsilon_with_many_undefined_points_is_flagged() {
+        // The bunny's shares: 1 % at 0.9, 24 % at 0.98, 52 % at 0.99; a dense cloud's 1.4 %.
+        let series = [
+            share(0.9, &[0.01]),
+            share(0.98, &[0.244, 0.244]),
+            share(0.99, &[0.518]),
+            Series { workload: "urban", ..share(0.99, &[0.014]) },
+            Series { metric: "undefined", unit: "count", ..share(0.99, &[18_634.0]) },
+        ];
+        assert_eq!(
+            sparse_regime(&series),
+            ["real at ε 0.98: 24.4 % undefined", "real at ε 0.99: 51.8 % undefined"]
+        );
+        let summary = Summary {
+            version: "0",
+            machine: Machine::detect(),
+            seed: 1,
+            repeat: 1,
+            parameters: BTreeMap::new(),
+            heap_counted: false,
+            wall_s: 0.0,
+            series: series.to_vec(),
+        };
+        let dir = std::env::temp_dir().join(format!("rmap-eval-report-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("report.md");
+        write_report(&path, &summary, &[]).unwrap();
+        let md = std::fs::read_to_string(&path).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(md.contains("**ε ≥ 0.95 on a sparse cloud:**"), "{md}");
+        assert!(md.contains("real at ε 0.99: 51.8 % undefined"));
+        assert!(md.contains("| 51.8 % |"), "the share in its table: {md}");
+    }
+}
