@@ -30,7 +30,7 @@ pub struct Args {
     #[arg(long, value_delimiter = ',')]
     pub structures: Vec<String>,
     /// Cell sizes (m) for the urban and real workloads, comma-separated [default: 0.25,0.5,1;
-    /// --full: 0.1,0.2,0.5,1].
+    /// --full: 0.2,0.5,1].
     #[arg(long, value_delimiter = ',')]
     pub res: Vec<f64>,
     /// Random workload: numbers of points [default: 10000,30000,100000; --full: the thesis's
@@ -77,7 +77,8 @@ pub struct Args {
     /// Output folder.
     #[arg(long, short, default_value = "rmap-out")]
     pub out: PathBuf,
-    /// The thesis's whole grid (long: minutes to hours).
+    /// The thesis's random grid and a 40-scan block city at 0.2,0.5,1 m, 3 repeats (about 7
+    /// minutes of CPU; see docs/GUIDE.md for its size).
     #[arg(long)]
     pub full: bool,
     /// Skip the plots.
@@ -154,9 +155,11 @@ impl Drop for Bar {
     }
 }
 
-/// `--full`'s cell sizes for the urban and real workloads: at 5 cm the block city's free
-/// space alone is hundreds of millions of cells (see docs/GUIDE.md), so the grid stops at 10 cm.
-const FULL_URBAN_RES: [f64; 4] = [0.1, 0.2, 0.5, 1.0];
+/// `--full`'s cell sizes for the urban and real workloads. Full free space grows about 5×
+/// per halving of the cell: the block city's 40 scans fill 34.6 M cells at 10 cm (the R-tree
+/// alone ~4 GB of heap) and several times that at 5 cm, which is what made `--full` run out
+/// of memory; see docs/GUIDE.md.
+const FULL_URBAN_RES: [f64; 3] = [0.2, 0.5, 1.0];
 
 /// The default urban workload of `compare`: one street, a light sensor, a few scans.
 fn small_urban() -> anyhow::Result<UrbanSpec> {
