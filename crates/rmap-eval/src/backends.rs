@@ -1,18 +1,19 @@
 //! The structures under test: rmap-map's four backends, approximate3d from
 //! rmap-approx, and (feature `octomap-peer`) OctoMap itself.
 //!
-//! The map backends are driven through rmap-map's scan-integration driver
-//! (`integrate_scan`), the code `OccupancyMap::insert_scan` runs, but holding each
-//! concrete store so its own depth (tree height) can be read.
+//! The map backends are driven through [`OccupancyMap::insert_scan`], the code
+//! `rmap insert` runs (rays, `--max-range`, `--free-space`, the R-tree's anchor), so
+//! compare measures the maps insert builds.
 
 use std::time::Instant;
 
-use rmap_geom::{Grid, Point3};
+use rmap_geom::{Grid, KEY_BITS, Point3};
 use rmap_map::{
-    BlockHash, InsertOptions, KdTreeStore, MapParams, OccupancyStore, Octree, RTreeAnchor,
-    RTreeBuild, RTreeStore, SensorModel, Structure,
+    FreeSpace, InsertOptions, MapParams, OccupancyMap, RTreeAnchor, RTreeBuild, SensorModel,
+    Structure,
 };
 
+use crate::alloc::CountingAlloc;
 use crate::error::{Error, Result};
 use crate::formula;
 use crate::measure::{ApproxOutcome, Approximator};
@@ -28,11 +29,21 @@ pub struct Integration {
     pub max_range: Option<f64>,
     /// The sensor model.
     pub model: SensorModel,
+    /// Which cells a ray updates (`rmap insert --free-space`).
+    pub free_space: FreeSpace,
+    /// Where the R-tree's cuboids sit (`rmap insert --rtree-anchor`).
+    pub rtree_anchor: RTreeAnchor,
 }
 
 impl Default for Integration {
     fn default() -> Self {
-        Integration { rays: true, max_range: None, model: SensorModel::octomap() }
+        Integration {
+            rays: true,
+            max_range: None,
+            model: SensorModel::octomap(),
+            free_space: FreeSpace::Full,
+            rtree_anchor: RTreeAnchor::Grid,
+        }
     }
 }
 
@@ -48,10 +59,21 @@ pub struct MapFactory {
     pub rtree_build: RTreeBuild,
 }
 
+impl MapFactory {
+    /// Why `structure` cannot be run with this factory's integration, if it cannot.
+    pub fn unavailable(&self, structure: &str) -> Option<String> {
+        (structure == "octomap" && self.integration.free_space == FreeSpace::Dynamic).then(|| {
+            "OctoMap has no dynamic free space (every crossed cell is updated): run it with \
+             --free-space full"
+                .to_owned()
+        })
+    }
+}
+
 impl SubjectFactory for MapFactory {
     fn structures(&self) -> Vec<String> {
         let mut v: Vec<String> = STRUCTURES.iter().map(|s| s.to_string()).collect();
-        if cfg!(feature = "octomap-peer") {
+        if cfg!(feature = "octomap-peer") && self.unavailable("octomap").is_none() {
             v.push("octomap".into());
         }
         v
@@ -61,83 +83,66 @@ impl SubjectFactory for MapFactory {
         let grid = Grid::cubic(resolution)
             .map_err(|e| Error::Invalid(format!("resolution {resolution}: {e}")))?;
         let i = self.integration;
-        Ok(match structure {
-            "octree" => Box::new(MapSubject::new(
-                Structure::Octree,
-                Octree::new(),
-                grid,
-                i,
-                |_| Some(rmap_geom::KEY_BITS as u64),
-                formula::octree_bytes,
-            )),
-            "hash" => Box::new(MapSubject::new(
-                Structure::Hash,
-                BlockHash::new(),
-                grid,
-                i,
-                |_| None,
-                formula::hash_table_bytes,
-            )),
-            "kdtree" => Box::new(MapSubject::new(
-                Structure::KdTree,
-                KdTreeStore::new(),
-                grid,
-                i,
-                |s| Some(s.height() as u64),
-                |c| formula::kd_tree_bytes(c.len()),
-            )),
-            "rtree" => Box::new(MapSubject::new(
-                Structure::RTree,
-                RTreeStore::with_build(grid, RTreeAnchor::Grid, self.rtree_build),
-                grid,
-                i,
-                |s| Some(s.height() as u64),
-                |c| formula::r_tree_bytes(c.len()),
-            )),
-            #[cfg(feature = "octomap-peer")]
-            "octomap" => Box::new(peer::OctoSubject::new(resolution, i)?),
-            _ => {
-                return Err(Error::Invalid(format!(
-                    "unknown structure {structure:?} (expected {})",
-                    self.structures().join(", ")
-                )));
-            }
-        })
+        if let Some(why) = self.unavailable(structure) {
+            return Err(Error::Invalid(why));
+        }
+        #[cfg(feature = "octomap-peer")]
+        if structure == "octomap" {
+            return Ok(Box::new(peer::OctoSubject::new(resolution, i)?));
+        }
+        let Some(s) = Structure::from_name(structure) else {
+            return Err(Error::Invalid(format!(
+                "unknown structure {structure:?} (expected {})",
+                self.structures().join(", ")
+            )));
+        };
+        let params = MapParams {
+            model: i.model,
+            rtree_anchor: i.rtree_anchor,
+            free_space: i.free_space,
+            rtree_build: self.rtree_build,
+            ..MapParams::new(s, grid)
+        };
+        let map = OccupancyMap::new(params).map_err(|e| Error::Structure {
+            structure: structure.to_owned(),
+            message: e.to_string(),
+        })?;
+        Ok(Box::new(MapSubject { map, integration: i, threshold: i.model.threshold_log() }))
     }
 }
 
-struct MapSubject<S> {
-    store: S,
-    grid: Grid,
-    /// What `integrate_scan` builds the store's cells with.
-    params: MapParams,
+struct MapSubject {
+    map: OccupancyMap,
     integration: Integration,
     threshold: f32,
-    depth: fn(&S) -> Option<u64>,
-    formula: fn(&[[i32; 3]]) -> u64,
 }
 
-impl<S: OccupancyStore> MapSubject<S> {
-    fn new(
-        structure: Structure,
-        store: S,
-        grid: Grid,
-        integration: Integration,
-        depth: fn(&S) -> Option<u64>,
-        formula: fn(&[[i32; 3]]) -> u64,
-    ) -> Self {
-        let threshold = integration.model.threshold_log();
-        let params = MapParams { model: integration.model, ..MapParams::new(structure, grid) };
-        MapSubject { store, grid, params, integration, threshold, depth, formula }
-    }
-
+impl MapSubject {
     fn fail(&self, e: impl std::fmt::Display) -> Error {
-        Error::Structure { structure: self.store.name().to_owned(), message: e.to_string() }
+        Error::Structure { structure: self.map.store().name().to_owned(), message: e.to_string() }
+    }
+
+    /// Levels from the root to the deepest cell, as built: the trees' own height; the
+    /// octree's from its lowest leaf (a pruned leaf sits `level` levels above the cells).
+    fn depth(&self) -> Option<u64> {
+        let store = self.map.store();
+        match self.map.params().structure {
+            Structure::Octree => {
+                let mut lowest: Option<u32> = None;
+                store.for_each_leaf(&mut |k, _| {
+                    lowest = Some(lowest.map_or(k.level, |l| l.min(k.level)));
+                });
+                Some(lowest.map_or(0, |l| u64::from(KEY_BITS.saturating_sub(l))))
+            }
+            _ => store.tree_height().map(|h| h as u64),
+        }
     }
 }
 
-impl<S: OccupancyStore> Subject for MapSubject<S> {
+impl Subject for MapSubject {
     fn insert(&mut self, scan: &WorkScan) -> Result<()> {
+        // As `rmap insert` does: rays from the scan's origin when it has one (and rays are
+        // asked for), else the endpoints only.
         let (origin, rays) = match scan.origin {
             Some(o) if self.integration.rays => (o, true),
             _ => (scan.points.first().copied().unwrap_or_else(Point3::origin), false),
@@ -147,16 +152,18 @@ impl<S: OccupancyStore> Subject for MapSubject<S> {
             max_range: self.integration.max_range,
             ..InsertOptions::default()
         };
-        rmap_map::integrate_scan(&mut self.store, &self.params, None, &origin, &scan.points, &opts)
+        self.map
+            .insert_scan(&origin, &scan.points, &opts)
             .map_err(|e| self.fail(format!("{} {}: {e}", scan.input, scan.name)))?;
         Ok(())
     }
 
     fn lookup(&self, points: &[Point3]) -> Result<u64> {
         let mut occupied = 0;
+        let (grid, store) = (&self.map.params().grid, self.map.store());
         for p in points {
-            let key = self.grid.key(p).map_err(|e| self.fail(e))?;
-            occupied += u64::from(self.store.get(key).is_some_and(|l| l >= self.threshold));
+            let key = grid.key(p).map_err(|e| self.fail(e))?;
+            occupied += u64::from(store.get(key).is_some_and(|l| l >= self.threshold));
         }
         Ok(occupied)
     }
@@ -164,24 +171,34 @@ impl<S: OccupancyStore> Subject for MapSubject<S> {
     fn visit_occupied(&self) -> Result<u64> {
         let mut n = 0;
         let t = self.threshold;
-        self.store.for_each_cell(&mut |_, l| n += u64::from(l >= t));
+        self.map.store().for_each_cell(&mut |_, l| n += u64::from(l >= t));
         Ok(n)
     }
 
     fn stats(&self) -> Result<SubjectStats> {
-        let mut keys = Vec::with_capacity(self.store.len());
+        let store = self.map.store();
+        let mut keys = Vec::with_capacity(store.len());
         let mut occupied = 0;
         let t = self.threshold;
-        self.store.for_each_cell(&mut |k, l| {
+        store.for_each_cell(&mut |k, l| {
             keys.push(k.to_array());
             occupied += u64::from(l >= t);
         });
+        let formula_bytes = match self.map.params().structure {
+            Structure::Octree => formula::octree_bytes(&keys),
+            Structure::Hash => formula::hash_table_bytes(&keys),
+            Structure::KdTree => formula::kd_tree_bytes(keys.len()),
+            Structure::RTree => formula::r_tree_bytes(keys.len()),
+        };
+        let fitted_depth = (self.map.params().structure == Structure::Octree)
+            .then(|| formula::octree_fitted_depth(&keys));
         Ok(SubjectStats {
             cells: keys.len() as u64,
             occupied,
-            memory_bytes: self.store.memory_bytes() as u64,
-            depth: (self.depth)(&self.store),
-            formula_bytes: Some((self.formula)(&keys)),
+            memory_bytes: store.memory_bytes() as u64,
+            depth: self.depth(),
+            fitted_depth,
+            formula_bytes: Some(formula_bytes),
         })
     }
 }
@@ -202,15 +219,18 @@ impl Approximator for RmapApproximator {
             message: e.to_string(),
         })?;
         let approx_s = t.elapsed().as_secs_f64();
+        let live_before = CountingAlloc::live();
         let t = Instant::now();
         let set = rmap_approx::RectSet::new(a.cuboids.iter().map(|c| c.bounds).collect());
         let rtree_s = t.elapsed().as_secs_f64();
+        let heap = CountingAlloc::live().saturating_sub(live_before);
         Ok(ApproxOutcome {
             approx_s,
             rtree_s,
             rectangles: set.len() as u64,
             undefined: a.undefined.len() as u64,
             memory_bytes: set.memory_bytes() as u64,
+            heap_bytes: CountingAlloc::is_active().then_some(heap as u64),
         })
     }
 }
@@ -257,6 +277,11 @@ mod peer {
     }
 
     impl Subject for OctoSubject {
+        fn heap_counted(&self) -> bool {
+            // liboctomap allocates through C++'s operator new, past Rust's global allocator.
+            false
+        }
+
         fn insert(&mut self, scan: &WorkScan) -> Result<()> {
             let opts =
                 InsertOptions { max_range: self.integration.max_range, ..InsertOptions::default() };
@@ -301,9 +326,77 @@ mod peer {
                 cells: c.occupied + c.free,
                 occupied: c.occupied,
                 memory_bytes: self.map.memory_usage() as u64,
-                depth: Some(u64::from(self.map.tree_depth())),
+                // OctoMap's depth is its fixed 16-level key; the shim does not expose the
+                // leaves, so no depth reached is reported rather than that constant.
+                depth: None,
+                fitted_depth: None,
                 formula_bytes: None,
             })
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A subject holding one endpoint at the centre of each of `cells` (1 m cells).
+    fn built(structure: &str, cells: &[[i32; 3]]) -> SubjectStats {
+        let factory =
+            MapFactory {
+                integration: Integration { rays: false, ..Integration::default() },
+                rtree_build: RTreeBuild::default(),
+            };
+        let mut s = factory.create(structure, 1.0).unwrap();
+        let points = cells
+            .iter()
+            .map(|c| Point3::new(c[0] as f64 + 0.5, c[1] as f64 + 0.5, c[2] as f64 + 0.5))
+            .collect();
+        s.insert(&WorkScan { input: "t".into(), name: "t".into(), origin: None, points }).unwrap();
+        s.finish().unwrap();
+        s.stats().unwrap()
+    }
+
+    fn row_of(n: i32) -> Vec<[i32; 3]> {
+        (0..n).map(|i| [i, 0, 0]).collect()
+    }
+
+    #[test]
+    fn depth_is_measured_on_the_built_tree() {
+        // One cell: the octree reaches its finest level (21 below the root), the k-d tree is
+        // one node, the R-tree one node above its cuboid.
+        for (structure, depth) in [("octree", 21), ("kdtree", 1), ("rtree", 1)] {
+            assert_eq!(built(structure, &[[3, 4, 5]]).depth, Some(depth), "{structure}");
+        }
+        assert_eq!(built("hash", &[[3, 4, 5]]).depth, None);
+        // A row of 40 cells: a k-d tree of 40 nodes is at least ⌈log2 41⌉ = 6 deep and at
+        // most 40.
+        let row: Vec<[i32; 3]> = (0..40).map(|i| [i, 0, 0]).collect();
+        let kd = built("kdtree", &row).depth.unwrap();
+        assert!((6..=40).contains(&kd), "k-d tree of 40: {kd}");
+        // The R-tree's nodes hold 6 to 16 entries (the root at least 2): 16 cuboids fit one
+        // node, 17 need two leaves under a root, and a third level needs at least
+        // 2 × 6 × 6 = 72 cuboids.
+        for (n, height) in [(16, 1), (17, 2), (40, 2), (71, 2)] {
+            assert_eq!(built("rtree", &row_of(n)).depth, Some(height), "R-tree of {n}");
+        }
+        // The octree's fitted depth is the span's: 40 cells need a root 64 cells wide.
+        let oct = built("octree", &row);
+        assert_eq!(oct.fitted_depth, Some(6));
+        assert_eq!(oct.depth, Some(21));
+        assert_eq!((oct.cells, oct.occupied), (40, 40));
+    }
+
+    #[test]
+    fn a_pruned_octree_reports_the_depth_it_reached() {
+        // The eight cells of one aligned 2×2×2 block, each hit once: eight equal leaves,
+        // which the octree prunes into one node at depth 20 (OctoMap's pruneNode). A cell
+        // outside the block keeps a leaf at the finest level: 21 again.
+        let block: Vec<[i32; 3]> = (0..8).map(|i| [i & 1, (i >> 1) & 1, (i >> 2) & 1]).collect();
+        let s = built("octree", &block);
+        assert_eq!((s.depth, s.fitted_depth, s.cells), (Some(20), Some(1), 8));
+        let mut more = block.clone();
+        more.push([5, 0, 0]);
+        assert_eq!(built("octree", &more).depth, Some(21));
     }
 }

@@ -310,6 +310,10 @@ impl InPlaceOrBatch for KdTreeStore {
 }
 
 impl OccupancyStore for KdTreeStore {
+    fn tree_height(&self) -> Option<usize> {
+        Some(self.height())
+    }
+
     fn name(&self) -> &'static str {
         "kdtree"
     }

@@ -58,7 +58,7 @@ mod tile;
 pub use error::{Error, Result};
 pub use hash::{BlockHash, PlainHash};
 pub use kdtree::KdTreeStore;
-pub use map::{CellCounts, OccupancyMap, RayCast, ScanStats, integrate_scan};
+pub use map::{CellCounts, OccupancyMap, RayCast, ScanStats};
 pub use merge::{MergePolicy, Merger};
 pub use model::{CellState, SensorModel, Update, logodds, probability};
 pub use octomap::octomap_bytes;

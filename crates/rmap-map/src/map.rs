@@ -56,7 +56,7 @@ pub enum RayCast {
 /// points carried in the update for the point-anchored R-tree, only `tile`'s cells when one is
 /// given. The one scan-integration path:
 /// [`OccupancyMap::insert_scan`] and compare's structures under test both run it.
-pub fn integrate_scan(
+fn integrate_scan(
     store: &mut dyn OccupancyStore,
     params: &MapParams,
     tile: Option<&Tile>,

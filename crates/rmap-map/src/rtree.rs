@@ -701,6 +701,10 @@ fn rstar_cell<'t>(
 }
 
 impl OccupancyStore for RTreeStore {
+    fn tree_height(&self) -> Option<usize> {
+        Some(self.height())
+    }
+
     fn name(&self) -> &'static str {
         "rtree"
     }
