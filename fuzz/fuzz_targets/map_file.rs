@@ -1,40 +1,72 @@
 //! Arbitrary bytes as an `.rmap` map file (`OccupancyMap::from_bytes`).
 //!
 //! Byte 0 picks how much of the file's own bookkeeping to repair first, so the fuzzer
-//! gets past the checks a random file never passes: bit 0 sets the cell count to what the
-//! length holds, bit 1 rewrites the CRC-32. A map that loads must write back the same bytes
-//! (but for the unchecked reserved field; its cells are strictly increasing, so the order is the file's own).
+//! gets past the checks a random file never passes: bit 0 sets the counts to what the
+//! bytes hold (version 2: the cell count at 120; version 3: the trailer's block and cell
+//! counts over the whole blocks that fit), bit 1 rewrites the CRC-32. A version-3 map that
+//! loads must write back the same bytes (but for the unchecked reserved fields); an older
+//! one must write a version-3 file that loads as the same map.
 #![no_main]
 
 use std::path::Path;
 
-// Version 2's layout: cells from byte 128, their count the u64 at byte 120.
+// Versions 2 and 3 start their cells at byte 128 (see crates/rmap-map/src/file.rs).
 const HEADER: usize = 128;
+const BLOCK_HEAD: usize = 72;
+const TRAILER: usize = 20;
+
+fn version(b: &[u8]) -> Option<u32> {
+    Some(u32::from_le_bytes(b.get(8..12)?.try_into().ok()?))
+}
+
+fn fix_crc(b: &mut [u8]) {
+    let end = b.len() - 4;
+    let crc = crc32(&b[..end]);
+    b[end..].copy_from_slice(&crc.to_le_bytes());
+}
 
 libfuzzer_sys::fuzz_target!(|data: &[u8]| {
     let Some((&fix, body)) = data.split_first() else { return };
     let mut b = body.to_vec();
-    if fix & 1 == 1 && b.len() >= HEADER + 4 {
+    if fix & 1 == 1 && version(&b) == Some(3) && b.len() >= HEADER + TRAILER {
+        let end = b.len() - TRAILER;
+        let (mut at, mut blocks, mut cells) = (HEADER, 0u64, 0u64);
+        while at + BLOCK_HEAD <= end {
+            let k: usize = (0..8)
+                .map(|w| u64::from_le_bytes(b[at + 8 + 8 * w..][..8].try_into().unwrap()))
+                .map(|w| w.count_ones() as usize)
+                .sum();
+            if at + BLOCK_HEAD + 4 * k > end {
+                break;
+            }
+            at += BLOCK_HEAD + 4 * k;
+            blocks += 1;
+            cells += k as u64;
+        }
+        b.truncate(at);
+        b.extend_from_slice(&blocks.to_le_bytes());
+        b.extend_from_slice(&cells.to_le_bytes());
+        b.extend_from_slice(&[0; 4]);
+    } else if fix & 1 == 1 && b.len() >= HEADER + 4 {
         let n = ((b.len() - HEADER - 4) / 16) as u64;
         b.truncate(HEADER + 16 * n as usize + 4);
         b[120..128].copy_from_slice(&n.to_le_bytes());
     }
     if fix & 2 == 2 && b.len() >= 4 {
-        let end = b.len() - 4;
-        let crc = crc32(&b[..end]);
-        b[end..].copy_from_slice(&crc.to_le_bytes());
+        fix_crc(&mut b);
     }
     match rmap_map::OccupancyMap::from_bytes(&b, Path::new(rmap_fuzz::NAME)) {
-        Ok(map) => {
-            // The reserved byte 15 is not checked on reading and is written as 0.
+        Ok(map) if version(&b) == Some(3) => {
             let mut want = b.clone();
-            if want[15] != 0 {
-                want[15] = 0;
-                let end = want.len() - 4;
-                let crc = crc32(&want[..end]);
-                want[end..].copy_from_slice(&crc.to_le_bytes());
-            }
+            want[15] = 0;
+            want[120..128].fill(0);
+            fix_crc(&mut want);
             assert!(map.to_bytes() == want, "a loaded map does not write back its own bytes");
+        }
+        Ok(map) => {
+            let back = rmap_map::OccupancyMap::from_bytes(&map.to_bytes(), Path::new("v3.rmap"))
+                .expect("a version-3 file written from a loaded map loads");
+            assert!(back.cells_sorted() == map.cells_sorted(), "the cells changed");
         }
         Err(e) => rmap_fuzz::check_error(&e),
     }

@@ -235,7 +235,7 @@ fn corrupted_or_truncated_map_for_append_is_an_error_and_kept() {
     fails(&rmap(&append), 1, &["m.rmap", "checksum mismatch"]);
     assert_eq!(std::fs::read(&map).unwrap(), bytes, "the bad map is left as it was");
     std::fs::write(&map, &bytes[..n / 2]).unwrap();
-    fails(&rmap(&append), 1, &["m.rmap", "byte 120", "truncated"]);
+    fails(&rmap(&append), 1, &["m.rmap", "byte", "truncated"]);
     assert_eq!(dir.listing(), vec!["m.rmap", "s.xyz"]);
 }
 

@@ -4,7 +4,7 @@
 //! ```text
 //! offset  size  field
 //!      0     8  magic "RMAPOCC\0"
-//!      8     4  version (u32) = 2
+//!      8     4  version (u32) = 3
 //!     12     1  structure code (1 octree, 2 hash, 3 kdtree, 4 rtree)
 //!     13     1  R-tree anchor (0 grid, 1 point)
 //!     14     1  free-space model (0 full, 1 dynamic: `rmap insert --free-space`)
@@ -15,14 +15,26 @@
 //!     88     8  points integrated (u64)
 //!     96    24  world offset x, y, z (f64): a cell's world position is its grid position
 //!               plus this (`rmap insert --offset`)
-//!    120     8  cell count n (u64)
-//!    128  16·n  cells sorted by key (z, y, x): x, y, z (i32), log-odds (f32)
-//! 128+16n    4  CRC-32 (IEEE) of all preceding bytes
+//!    120     8  reserved (0)
+//!    128     …  blocks of 8³ cells in increasing code order, each:
+//!                 code (u64): the block's cells' Morton codes shifted right by 9
+//!                 known (8 × u64): bit i of word w = the cell of local Morton index 64w + i
+//!                 log-odds (f32) of the known cells, in index order
+//!    end−20  8  block count m (u64)
+//!    end−12  8  cell count n (u64)
+//!    end−4   4  CRC-32 (IEEE) of all preceding bytes
 //! ```
 //!
-//! Version 1 files (no offset: the cell count at 96, the cells at 104) still load, with
-//! offset 0. The byte layout ([`OccupancyMap::to_bytes`], [`OccupancyMap::from_bytes`]) is
-//! kept apart from the file I/O ([`OccupancyMap::save`], [`OccupancyMap::load`]).
+//! The blocks are the hash table's own blocks and the octree's bricks, so writing streams
+//! them (the checksum computed on the way) and loading hands them over whole; the counts
+//! come last because they are known only once the blocks are written. The order depends
+//! only on the cells: every structure writes the same bytes for the same cells.
+//!
+//! Version 2 (the cell count at 120, then the cells sorted by key (z, y, x) as x, y, z
+//! (i32) and log-odds (f32), 16 bytes each, from 128) and version 1 (no offset: the count at
+//! 96, the cells at 104) still load, with offset 0 for version 1. The byte layout
+//! ([`OccupancyMap::write_to`], [`OccupancyMap::from_bytes`]) is kept apart from the file
+//! I/O ([`OccupancyMap::save`], [`OccupancyMap::load`]).
 
 use std::io::Write;
 use std::path::Path;
@@ -31,26 +43,73 @@ use rmap_geom::{CellKey, Grid, Vector3};
 
 use crate::map::OccupancyMap;
 use crate::model::SensorModel;
+use crate::scan::{BLOCK_CELLS, BlockMask};
+use crate::store::CellBlock;
 use crate::structure::{FreeSpace, MapParams, RTreeAnchor, Structure};
 use crate::{Error, Result};
 
 const MAGIC: &[u8; 8] = b"RMAPOCC\0";
-const VERSION: u32 = 2;
-/// Header bytes of version 2 (the one written) and of version 1 (read only).
+const VERSION: u32 = 3;
+/// Header bytes of versions 3 and 2, and of version 1 (read only).
 const HEADER: usize = 128;
 const HEADER_V1: usize = 104;
+/// A version-1/2 cell.
 const CELL: usize = 16;
+/// A version-3 block without its values: code and mask.
+const BLOCK_HEAD: usize = 8 + BLOCK_CELLS / 8;
+/// Version 3's trailer: block count, cell count, CRC-32.
+const TRAILER: usize = 20;
+/// Block codes hold 3 × 21 − 9 bits.
+const CODE_LIMIT: u64 = 1 << 54;
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
     move |source| Error::Io { path: path.to_path_buf(), source }
 }
 
+/// A writer that computes the CRC-32 of what passes through it, in chunks.
+struct CrcWriter<W: Write> {
+    out: W,
+    buf: Vec<u8>,
+    crc: crc32fast::Hasher,
+}
+
+impl<W: Write> CrcWriter<W> {
+    const CHUNK: usize = 1 << 18;
+
+    fn new(out: W) -> Self {
+        CrcWriter { out, buf: Vec::with_capacity(Self::CHUNK), crc: crc32fast::Hasher::new() }
+    }
+
+    #[inline]
+    fn put(&mut self, b: &[u8]) -> std::io::Result<()> {
+        if self.buf.len() + b.len() > Self::CHUNK {
+            self.drain()?;
+        }
+        self.buf.extend_from_slice(b);
+        Ok(())
+    }
+
+    fn drain(&mut self) -> std::io::Result<()> {
+        self.crc.update(&self.buf);
+        self.out.write_all(&self.buf)?;
+        self.buf.clear();
+        Ok(())
+    }
+
+    /// Write what is buffered and the checksum of everything.
+    fn finish(mut self) -> std::io::Result<()> {
+        self.drain()?;
+        let crc = self.crc.finalize();
+        self.out.write_all(&crc.to_le_bytes())?;
+        self.out.flush()
+    }
+}
+
 impl OccupancyMap {
-    /// The map file's bytes.
-    pub fn to_bytes(&self) -> Vec<u8> {
-        let cells = self.cells_sorted();
+    /// The map file's header (the first [`HEADER`] bytes, version 3).
+    fn header(&self) -> Vec<u8> {
         let p = self.params();
-        let mut b = Vec::with_capacity(HEADER + CELL * cells.len() + 4);
+        let mut b = Vec::with_capacity(HEADER);
         b.extend_from_slice(MAGIC);
         b.extend_from_slice(&VERSION.to_le_bytes());
         b.push(p.structure.code());
@@ -75,15 +134,49 @@ impl OccupancyMap {
         for o in self.offset().iter() {
             b.extend_from_slice(&o.to_le_bytes());
         }
-        b.extend_from_slice(&(cells.len() as u64).to_le_bytes());
-        for (k, v) in &cells {
-            for c in k.to_array() {
-                b.extend_from_slice(&c.to_le_bytes());
+        b.extend_from_slice(&[0; 8]);
+        b
+    }
+
+    /// Write the map file's bytes to `out`, streaming the store's blocks.
+    pub fn write_to(&self, out: impl Write) -> std::io::Result<()> {
+        let mut w = CrcWriter::new(out);
+        w.put(&self.header())?;
+        let (mut blocks, mut cells) = (0u64, 0u64);
+        let mut failed: Option<std::io::Error> = None;
+        let mut bytes = [0u8; 4 * BLOCK_CELLS];
+        self.store().for_each_block(&mut |code, known, values| {
+            if failed.is_some() {
+                return;
             }
-            b.extend_from_slice(&v.to_le_bytes());
+            let mut head = [0u8; BLOCK_HEAD];
+            head[..8].copy_from_slice(&code.to_le_bytes());
+            for (i, word) in known.iter().enumerate() {
+                head[8 + 8 * i..16 + 8 * i].copy_from_slice(&word.to_le_bytes());
+            }
+            for (c, v) in bytes.chunks_exact_mut(4).zip(values) {
+                c.copy_from_slice(&v.to_le_bytes());
+            }
+            let n = values.len().min(BLOCK_CELLS);
+            if let Err(e) = w.put(&head).and_then(|()| w.put(&bytes[..4 * n])) {
+                failed = Some(e);
+            }
+            blocks += 1;
+            cells += n as u64;
+        });
+        if let Some(e) = failed {
+            return Err(e);
         }
-        let crc = crc32fast::hash(&b);
-        b.extend_from_slice(&crc.to_le_bytes());
+        w.put(&blocks.to_le_bytes())?;
+        w.put(&cells.to_le_bytes())?;
+        w.finish()
+    }
+
+    /// The map file's bytes.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut b = Vec::new();
+        // Writing to memory cannot fail.
+        let _ = self.write_to(&mut b);
         b
     }
 
@@ -98,7 +191,7 @@ impl OccupancyMap {
             Error::Io { path: path.to_path_buf(), source }
         };
         let mut out = rmap_io::AtomicFile::create(path).map_err(to_err)?;
-        out.write_all(&self.to_bytes()).map_err(|e| to_err(rmap_io::Error::io(out.name(), e)))?;
+        self.write_to(&mut out).map_err(|e| to_err(rmap_io::Error::io(out.name(), e)))?;
         out.commit().map_err(to_err)
     }
 
@@ -129,32 +222,36 @@ impl OccupancyMap {
         };
         let f64_at = |o: usize| f64::from_bits(u64_at(o));
         let version = u32_at(8);
-        let (header, count_at) = match version {
-            1 => (HEADER_V1, 96),
-            VERSION => (HEADER, 120),
+        let (header, tail) = match version {
+            1 => (HEADER_V1, 4),
+            2 => (HEADER, 4),
+            VERSION => (HEADER, TRAILER),
             _ => {
                 return Err(bad(
                     8,
-                    format!("unsupported version {version} (this build reads 1 and {VERSION})"),
+                    format!("unsupported version {version} (this build reads 1 to {VERSION})"),
                 ));
             }
         };
-        if b.len() < header + 4 {
+        if b.len() < header + tail {
             return Err(bad(
                 b.len(),
-                format!("truncated: {} bytes, the header needs {}", b.len(), header + 4),
+                format!("truncated: {} bytes, the header needs {}", b.len(), header + tail),
             ));
         }
-        let n = u64_at(count_at);
-        let want = (n as u128) * CELL as u128 + header as u128 + 4;
-        if want != b.len() as u128 {
-            return Err(bad(
-                count_at,
-                format!(
-                    "{n} cells need {want} bytes but the file has {} (truncated or corrupt)",
-                    b.len()
-                ),
-            ));
+        if version < VERSION {
+            let count_at = if version == 1 { 96 } else { 120 };
+            let n = u64_at(count_at);
+            let want = (n as u128) * CELL as u128 + header as u128 + 4;
+            if want != b.len() as u128 {
+                return Err(bad(
+                    count_at,
+                    format!(
+                        "{n} cells need {want} bytes but the file has {} (truncated or corrupt)",
+                        b.len()
+                    ),
+                ));
+            }
         }
         let body = b.len() - 4;
         let stored = u32_at(body);
@@ -162,8 +259,10 @@ impl OccupancyMap {
         if crc != stored {
             return Err(bad(
                 body,
+                // Version 3's counts come last, so a cut file is told only by its checksum.
                 format!(
-                    "checksum mismatch (stored {stored:08x}, computed {crc:08x}): corrupt file"
+                    "checksum mismatch (stored {stored:08x}, computed {crc:08x}): {} file",
+                    if version == VERSION { "truncated or corrupt" } else { "corrupt" }
                 ),
             ));
         }
@@ -201,35 +300,108 @@ impl OccupancyMap {
             o
         };
         let params = MapParams { structure, grid, model, rtree_anchor, free_space };
-        let mut cells = Vec::with_capacity(n as usize);
-        let mut prev: Option<CellKey> = None;
-        for (i, c) in b[header..body].chunks_exact(CELL).enumerate() {
-            let off = header + i * CELL;
-            let k = CellKey::new(
-                i32::from_le_bytes([c[0], c[1], c[2], c[3]]),
-                i32::from_le_bytes([c[4], c[5], c[6], c[7]]),
-                i32::from_le_bytes([c[8], c[9], c[10], c[11]]),
-            );
-            let v = f32::from_le_bytes([c[12], c[13], c[14], c[15]]);
-            if !k.is_valid() {
-                return Err(bad(
-                    off,
-                    format!("cell {i}: key {:?} outside the key range", k.to_array()),
-                ));
-            }
-            if !v.is_finite() {
-                return Err(bad(off + 12, format!("cell {i}: log-odds {v} is not finite")));
-            }
-            if prev.is_some_and(|p| p >= k) {
-                return Err(bad(off, format!("cell {i}: keys not strictly increasing")));
-            }
-            prev = Some(k);
-            cells.push((k, v));
-        }
         let mut store = structure.create(&params)?;
-        store.set_cells(&cells);
+        if version == VERSION {
+            store.set_blocks(parse_blocks(b, &bad)?);
+        } else {
+            store.set_cells(&parse_cells(&b[header..body], header, &bad)?);
+        }
         Ok(OccupancyMap::from_parts(params, store, scans, points, offset))
     }
+}
+
+/// Version 3's blocks (the bytes from [`HEADER`] to the trailer), checked.
+fn parse_blocks(b: &[u8], bad: &dyn Fn(usize, String) -> Error) -> Result<Vec<CellBlock>> {
+    let end = b.len() - TRAILER;
+    let u64_at = |o: usize| {
+        let mut a = [0u8; 8];
+        a.copy_from_slice(&b[o..o + 8]);
+        u64::from_le_bytes(a)
+    };
+    let (m, n) = (u64_at(end), u64_at(end + 8));
+    // Every block takes at least BLOCK_HEAD + 4 bytes: a lying count allocates no more.
+    if m > ((end - HEADER) / (BLOCK_HEAD + 4)) as u64 {
+        return Err(bad(end, format!("{m} blocks do not fit in the file's {} bytes", b.len())));
+    }
+    let mut blocks = Vec::with_capacity(m as usize);
+    let (mut at, mut cells, mut prev) = (HEADER, 0u64, None);
+    for i in 0..m {
+        if at + BLOCK_HEAD > end {
+            return Err(bad(at, format!("block {i}: truncated (the file holds {m} blocks)")));
+        }
+        let code = u64_at(at);
+        if code >= CODE_LIMIT {
+            return Err(bad(at, format!("block {i}: code {code} outside the key range")));
+        }
+        if prev.is_some_and(|p| p >= code) {
+            return Err(bad(at, format!("block {i}: codes not strictly increasing")));
+        }
+        prev = Some(code);
+        let mut known: BlockMask = [0; BLOCK_CELLS / 64];
+        for (w, word) in known.iter_mut().enumerate() {
+            *word = u64_at(at + 8 + 8 * w);
+        }
+        let k = known.iter().map(|w| w.count_ones() as usize).sum::<usize>();
+        if k == 0 {
+            return Err(bad(at + 8, format!("block {i}: no known cell")));
+        }
+        let from = at + BLOCK_HEAD;
+        if from + 4 * k > end {
+            return Err(bad(from, format!("block {i}: {k} values run past the block list")));
+        }
+        let mut values = Vec::with_capacity(k);
+        for (j, c) in b[from..from + 4 * k].chunks_exact(4).enumerate() {
+            let v = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+            if !v.is_finite() {
+                return Err(bad(from + 4 * j, format!("block {i}: log-odds {v} is not finite")));
+            }
+            values.push(v);
+        }
+        blocks.push(CellBlock { code, known, values });
+        cells += k as u64;
+        at = from + 4 * k;
+    }
+    if at != end {
+        return Err(bad(at, format!("{} bytes after the {m} blocks", end - at)));
+    }
+    if cells != n {
+        return Err(bad(end + 8, format!("the cell count says {n}, the blocks hold {cells}")));
+    }
+    Ok(blocks)
+}
+
+/// Version 1/2 cells (`cells` starts at byte `header`), checked.
+fn parse_cells(
+    cells: &[u8],
+    header: usize,
+    bad: &dyn Fn(usize, String) -> Error,
+) -> Result<Vec<(CellKey, f32)>> {
+    let mut out = Vec::with_capacity(cells.len() / CELL);
+    let mut prev: Option<CellKey> = None;
+    for (i, c) in cells.chunks_exact(CELL).enumerate() {
+        let off = header + i * CELL;
+        let k = CellKey::new(
+            i32::from_le_bytes([c[0], c[1], c[2], c[3]]),
+            i32::from_le_bytes([c[4], c[5], c[6], c[7]]),
+            i32::from_le_bytes([c[8], c[9], c[10], c[11]]),
+        );
+        let v = f32::from_le_bytes([c[12], c[13], c[14], c[15]]);
+        if !k.is_valid() {
+            return Err(bad(
+                off,
+                format!("cell {i}: key {:?} outside the key range", k.to_array()),
+            ));
+        }
+        if !v.is_finite() {
+            return Err(bad(off + 12, format!("cell {i}: log-odds {v} is not finite")));
+        }
+        if prev.is_some_and(|p| p >= k) {
+            return Err(bad(off, format!("cell {i}: keys not strictly increasing")));
+        }
+        prev = Some(k);
+        out.push((k, v));
+    }
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -280,6 +452,48 @@ mod tests {
     }
 
     #[test]
+    fn pruned_octree_nodes_write_their_blocks_whole() {
+        // 16³ cells of one value (a pruned depth-17 node: 8 full blocks), a full block of
+        // another (a pruned depth-18 node), a block with 64 equal cells (a pruned depth-19
+        // node) and two single cells.
+        let mut cells = Vec::new();
+        for z in 0..16 {
+            for y in 0..16 {
+                for x in 0..16 {
+                    cells.push((CellKey::new(x, y, z), 0.85f32));
+                    if x < 8 && y < 8 && z < 8 {
+                        cells.push((CellKey::new(x - 8, y, z), 1.5));
+                    }
+                }
+            }
+        }
+        for z in 0..4 {
+            for y in 0..4 {
+                for x in 0..4 {
+                    cells.push((CellKey::new(x + 40, y, z), -0.4));
+                }
+            }
+        }
+        cells.push((CellKey::new(100, -3, 7), 2.0));
+        cells.push((CellKey::new(101, -3, 7), -2.0));
+        cells.sort_unstable_by_key(|c| c.0);
+        let files: Vec<Vec<u8>> = [Structure::Octree, Structure::Hash, Structure::KdTree]
+            .into_iter()
+            .map(|s| {
+                let params = MapParams::new(s, Grid::cubic(0.1).unwrap());
+                let mut m = OccupancyMap::new(params).unwrap();
+                m.store_mut().set_cells(&cells);
+                let b = m.to_bytes();
+                let back = OccupancyMap::from_bytes(&b, Path::new("p.rmap")).unwrap();
+                assert_eq!(back.cells_sorted(), cells, "{s}");
+                b[HEADER..b.len() - 4].to_vec()
+            })
+            .collect();
+        assert!(files.windows(2).all(|w| w[0] == w[1]));
+        assert_eq!(files[0].len(), (8 + 1 + 1 + 1) * BLOCK_HEAD + 4 * cells.len() + 16);
+    }
+
+    #[test]
     fn truncated_and_corrupt_files_are_errors_with_offsets() {
         let p = Path::new("m.rmap");
         let b = sample(Structure::Hash).to_bytes();
@@ -291,12 +505,44 @@ mod tests {
         flipped[HEADER + 20] ^= 0x10;
         let e = OccupancyMap::from_bytes(&flipped, p).unwrap_err().to_string();
         assert!(e.contains("checksum mismatch") && e.contains("m.rmap"), "{e}");
-        let mut v3 = b.clone();
-        v3[8] = 3;
-        let e = OccupancyMap::from_bytes(&v3, p).unwrap_err().to_string();
-        assert!(e.contains("byte 8") && e.contains("version 3"), "{e}");
+        let mut v4 = b.clone();
+        v4[8] = 4;
+        let e = OccupancyMap::from_bytes(&v4, p).unwrap_err().to_string();
+        assert!(e.contains("byte 8") && e.contains("version 4"), "{e}");
         let e = OccupancyMap::from_bytes(b"PLY\n not a map", p).unwrap_err().to_string();
         assert!(e.contains("bad magic"), "{e}");
+    }
+
+    /// A version-2 file of `m`, as version 2's writer laid it out: the header, the cell
+    /// count at 120, every cell sorted by key (z, y, x) from 128, the CRC-32.
+    fn as_v2(m: &OccupancyMap) -> Vec<u8> {
+        let cells = m.cells_sorted();
+        let p = m.params();
+        let mut b = MAGIC.to_vec();
+        b.extend_from_slice(&2u32.to_le_bytes());
+        b.extend_from_slice(&[p.structure.code(), 0, 0, 0]);
+        for v in p.grid.cell_size() {
+            b.extend_from_slice(&v.to_le_bytes());
+        }
+        let s = &p.model;
+        for v in [s.p_hit, s.p_miss, s.clamp_min, s.clamp_max, s.occupied_threshold] {
+            b.extend_from_slice(&v.to_le_bytes());
+        }
+        b.extend_from_slice(&m.scans().to_le_bytes());
+        b.extend_from_slice(&m.points().to_le_bytes());
+        for o in m.offset().iter() {
+            b.extend_from_slice(&o.to_le_bytes());
+        }
+        b.extend_from_slice(&(cells.len() as u64).to_le_bytes());
+        for (k, v) in &cells {
+            for c in k.to_array() {
+                b.extend_from_slice(&c.to_le_bytes());
+            }
+            b.extend_from_slice(&v.to_le_bytes());
+        }
+        let crc = crc32fast::hash(&b);
+        b.extend_from_slice(&crc.to_le_bytes());
+        b
     }
 
     /// A version-1 file: the version-2 bytes without the offset, checksummed again.
@@ -309,16 +555,107 @@ mod tests {
         b
     }
 
+    /// Make the CRC-32 agree with the bytes again.
+    fn recrc(b: &mut [u8]) {
+        let n = b.len() - 4;
+        let crc = crc32fast::hash(&b[..n]);
+        b[n..].copy_from_slice(&crc.to_le_bytes());
+    }
+
+    #[test]
+    fn version_2_files_load_and_save_as_version_3() {
+        for s in Structure::ALL {
+            let m = sample(s);
+            let v2 = as_v2(&m);
+            assert_eq!(v2.len(), HEADER + CELL * m.cells_sorted().len() + 4);
+            let back = OccupancyMap::from_bytes(&v2, Path::new("old.rmap")).unwrap();
+            assert_eq!(back.params(), m.params());
+            assert_eq!(back.cells_sorted(), m.cells_sorted());
+            assert_eq!((back.scans(), back.points()), (2, 400));
+            assert_eq!(back.to_bytes(), m.to_bytes());
+            assert_eq!(u32::from_le_bytes(back.to_bytes()[8..12].try_into().unwrap()), 3);
+        }
+        // Version 2's own checks still apply to version-2 files.
+        let m = sample(Structure::Octree);
+        let mut v2 = as_v2(&m);
+        v2[HEADER + 28..HEADER + 32].copy_from_slice(&f32::NAN.to_le_bytes());
+        recrc(&mut v2);
+        let e = OccupancyMap::from_bytes(&v2, Path::new("old.rmap")).unwrap_err().to_string();
+        assert!(e.contains("cell 1") && e.contains("not finite"), "{e}");
+    }
+
+    #[test]
+    fn version_3_is_blocks_with_their_values() {
+        let m = sample(Structure::Octree);
+        let cells = m.cells_sorted();
+        let mut codes: Vec<u64> = cells.iter().map(|c| c.0.morton() >> 9).collect();
+        codes.sort_unstable();
+        codes.dedup();
+        let b = m.to_bytes();
+        assert_eq!(b.len(), HEADER + codes.len() * BLOCK_HEAD + 4 * cells.len() + TRAILER);
+        let at = |o: usize| u64::from_le_bytes(b[o..o + 8].try_into().unwrap());
+        assert_eq!(at(HEADER), codes[0]);
+        assert_eq!(at(b.len() - 20), codes.len() as u64);
+        assert_eq!(at(b.len() - 12), cells.len() as u64);
+        // The first block's values are its cells' log-odds in Morton order.
+        let mut first: Vec<(u64, f32)> = cells
+            .iter()
+            .filter(|c| c.0.morton() >> 9 == codes[0])
+            .map(|c| (c.0.morton(), c.1))
+            .collect();
+        first.sort_unstable_by_key(|c| c.0);
+        let known: u32 = (0..8).map(|w| at(HEADER + 8 + 8 * w).count_ones()).sum();
+        assert_eq!(known as usize, first.len());
+        for (j, (_, v)) in first.iter().enumerate() {
+            let o = HEADER + BLOCK_HEAD + 4 * j;
+            assert_eq!(f32::from_le_bytes(b[o..o + 4].try_into().unwrap()), *v);
+        }
+    }
+
+    #[test]
+    fn lying_blocks_are_errors_with_offsets() {
+        let p = Path::new("m.rmap");
+        let b = sample(Structure::Hash).to_bytes();
+        let check = |edit: &dyn Fn(&mut Vec<u8>), want: &str| {
+            let mut c = b.clone();
+            edit(&mut c);
+            recrc(&mut c);
+            let e = OccupancyMap::from_bytes(&c, p).unwrap_err().to_string();
+            assert!(e.contains(want) && e.contains("m.rmap") && e.contains("byte"), "{e}");
+        };
+        let n = b.len();
+        check(&|c| c[n - 12..n - 4].copy_from_slice(&7u64.to_le_bytes()), "cell count says 7");
+        check(&|c| c[n - 20..n - 12].copy_from_slice(&1u64.to_le_bytes()), "bytes after");
+        check(&|c| c[n - 20..n - 12].copy_from_slice(&u64::MAX.to_le_bytes()), "do not fit");
+        check(&|c| c[HEADER..HEADER + 8].copy_from_slice(&(1u64 << 60).to_le_bytes()), "key range");
+        check(&|c| c[HEADER + 8..HEADER + BLOCK_HEAD].fill(0), "no known cell");
+        let m = u64::from_le_bytes(b[n - 20..n - 12].try_into().unwrap());
+        check(&|c| c[n - 20..n - 12].copy_from_slice(&(m + 1).to_le_bytes()), "truncated");
+        let nan = f32::NAN.to_le_bytes();
+        check(
+            &|c| c[HEADER + BLOCK_HEAD..HEADER + BLOCK_HEAD + 4].copy_from_slice(&nan),
+            "not finite",
+        );
+        let second = {
+            let k: u32 = (0..8)
+                .map(|w| u64::from_le_bytes(b[HEADER + 8 + 8 * w..][..8].try_into().unwrap()))
+                .map(u64::count_ones)
+                .sum();
+            HEADER + BLOCK_HEAD + 4 * k as usize
+        };
+        check(&|c| c[second..second + 8].copy_from_slice(&b[HEADER..HEADER + 8]), "not strictly");
+    }
+
     #[test]
     fn version_1_files_load_with_offset_zero() {
         let m = sample(Structure::Octree);
-        let v1 = as_v1(&m.to_bytes());
+        let v1 = as_v1(&as_v2(&m));
         assert_eq!(v1.len(), HEADER_V1 + CELL * m.cells_sorted().len() + 4);
         let back = OccupancyMap::from_bytes(&v1, Path::new("old.rmap")).unwrap();
         assert_eq!(back.offset(), Vector3::zeros());
         assert_eq!(back.cells_sorted(), m.cells_sorted());
         assert_eq!((back.scans(), back.points()), (2, 400));
-        // Saved again it is a version-2 file with the same cells.
+        // Saved again it is a version-3 file with the same cells.
         assert_eq!(back.to_bytes(), m.to_bytes());
         let e = OccupancyMap::from_bytes(&v1[..HEADER_V1], Path::new("old.rmap")).unwrap_err();
         assert!(e.to_string().contains("truncated"), "{e}");
@@ -353,9 +690,7 @@ mod tests {
         assert!(m.set_offset(offset).is_ok());
         let mut bad = m.to_bytes();
         bad[96..104].copy_from_slice(&f64::NAN.to_le_bytes());
-        let n = bad.len() - 4;
-        let crc = crc32fast::hash(&bad[..n]);
-        bad[n..].copy_from_slice(&crc.to_le_bytes());
+        recrc(&mut bad);
         let e = OccupancyMap::from_bytes(&bad, Path::new("o.rmap")).unwrap_err().to_string();
         assert!(e.contains("byte 96") && e.contains("offset"), "{e}");
     }

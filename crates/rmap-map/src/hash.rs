@@ -12,7 +12,7 @@ use crate::hashing::U64Map;
 use crate::model::Update;
 use crate::par::for_each_disjoint;
 use crate::scan::{BLOCK_CELLS, BLOCK_LEVEL, BlockMask, ScanUpdate, UpdateBlock};
-use crate::store::OccupancyStore;
+use crate::store::{CellBlock, OccupancyStore};
 
 /// One entry per cell: `HashMap<morton, log-odds>`.
 #[derive(Debug, Default, Clone)]
@@ -235,6 +235,40 @@ impl OccupancyStore for BlockHash {
         let added =
             for_each_disjoint(&mut self.blocks, &jobs, &|(_, b), ub| b.apply(ub, hit, miss));
         self.len += added.iter().sum::<usize>();
+    }
+
+    fn set_blocks(&mut self, blocks: Vec<CellBlock>) {
+        self.index.reserve(blocks.len());
+        self.blocks.reserve(blocks.len());
+        for cb in blocks {
+            let n = cb.values.len();
+            if n != cb.known.iter().map(|w| w.count_ones() as usize).sum::<usize>() {
+                continue;
+            }
+            let i = self.block_index(cb.code);
+            let Some((_, b)) = self.blocks.get_mut(i) else { continue };
+            if b.values.is_empty() {
+                // A new block (loading a map): the file's block is the table's block.
+                *b = Block { known: cb.known, values: cb.values };
+                self.len += n;
+            } else {
+                crate::store::for_each_bit(&cb.known, |bit, r| {
+                    let m = cb.code << (3 * BLOCK_LEVEL) | bit as u64;
+                    self.set(CellKey::from_morton(m), cb.values[r]);
+                });
+            }
+        }
+    }
+
+    fn for_each_block(&self, visit: &mut dyn FnMut(u64, &BlockMask, &[f32])) {
+        let mut order: Vec<u32> = (0..self.blocks.len() as u32).collect();
+        order.sort_unstable_by_key(|&i| self.blocks[i as usize].0);
+        for i in order {
+            let (code, b) = &self.blocks[i as usize];
+            if !b.values.is_empty() {
+                visit(*code, &b.known, &b.values);
+            }
+        }
     }
 
     fn for_each_cell(&self, visit: &mut dyn FnMut(CellKey, f32)) {

@@ -29,7 +29,7 @@ use crate::par::for_each_disjoint;
 use crate::scan::{
     BLOCK_CELLS, BLOCK_LEVEL, BlockMask, ScanUpdate, UpdateBlock, local, local_bit, packed_block,
 };
-use crate::store::{CoarseKey, OccupancyStore};
+use crate::store::{CellBlock, CoarseKey, OccupancyStore};
 
 /// Depth of the leaves.
 const DEPTH: usize = KEY_BITS as usize;
@@ -658,6 +658,75 @@ impl Octree {
         }
     }
 
+    /// Every 8³ block below node `i` of the top arena at `depth`, Morton prefix `p`, in code
+    /// order (see [`OccupancyStore::for_each_block`]); `values` is scratch space.
+    fn blocks_rec(
+        &self,
+        i: usize,
+        depth: usize,
+        p: u64,
+        values: &mut Vec<f32>,
+        visit: &mut dyn FnMut(u64, &BlockMask, &[f32]),
+    ) {
+        let n = self.top.nodes[i];
+        if n.children == NONE {
+            if let Some(v) = n.known() {
+                // A pruned node: every block below it full of its value.
+                values.clear();
+                values.resize(BLOCK_CELLS, v);
+                let k = 3 * (BRICK_DEPTH - depth);
+                for off in 0..(1u64 << k) {
+                    visit(p << k | off, &[u64::MAX; WORDS], values);
+                }
+            }
+            return;
+        }
+        if depth < BRICK_DEPTH {
+            for c in 0..8 {
+                self.blocks_rec(
+                    (n.children + c) as usize,
+                    depth + 1,
+                    p << 3 | c as u64,
+                    values,
+                    visit,
+                );
+            }
+            return;
+        }
+        let brick = &self.bricks[(n.children - 1) as usize].nodes;
+        let mut known = [0u64; WORDS];
+        values.clear();
+        for w in 0..8.min(brick.len()) {
+            let n19 = brick[w];
+            if n19.children == NONE {
+                if let Some(v) = n19.known() {
+                    known[w] = u64::MAX;
+                    values.extend_from_slice(&[v; 64]);
+                }
+                continue;
+            }
+            for j in 0..8 {
+                let Some(&n20) = brick.get(n19.children as usize + j) else { continue };
+                if n20.children == NONE {
+                    if let Some(v) = n20.known() {
+                        known[w] |= 0xff << (8 * j);
+                        values.extend_from_slice(&[v; 8]);
+                    }
+                    continue;
+                }
+                for k in 0..8 {
+                    if let Some(v) = brick.get(n20.children as usize + k).and_then(Node::known) {
+                        known[w] |= 1 << (8 * j + k);
+                        values.push(v);
+                    }
+                }
+            }
+        }
+        if !values.is_empty() {
+            visit(p, &known, values);
+        }
+    }
+
     /// Counts of the known leaves of the top arena (pruned nodes down to depth 18).
     fn count_top(&self, i: usize, depth: usize, threshold: f32, out: &mut (usize, usize)) {
         let n = self.top.nodes[i];
@@ -839,6 +908,19 @@ impl OccupancyStore for Octree {
             .map(|&b| SetChange { code: codes[b], touched: blocks[b].0, values: &blocks[b].1 })
             .collect();
         self.apply_changes(&changes);
+    }
+
+    fn set_blocks(&mut self, blocks: Vec<CellBlock>) {
+        let changes: Vec<SetChange> = blocks
+            .iter()
+            .map(|b| SetChange { code: b.code, touched: b.known, values: &b.values })
+            .collect();
+        self.apply_changes(&changes);
+    }
+
+    fn for_each_block(&self, visit: &mut dyn FnMut(u64, &BlockMask, &[f32])) {
+        let mut values = Vec::with_capacity(BLOCK_CELLS);
+        self.blocks_rec(0, 0, 0, &mut values, visit);
     }
 
     fn for_each_cell(&self, visit: &mut dyn FnMut(CellKey, f32)) {

@@ -1,9 +1,10 @@
 //! The storage trait every backend implements.
 
+use rayon::prelude::*;
 use rmap_geom::{CellKey, KEY_MIN, Point3};
 
 use crate::model::Update;
-use crate::scan::ScanUpdate;
+use crate::scan::{BLOCK_CELLS, BLOCK_LEVEL, BlockMask, ScanUpdate};
 
 /// A block of `2^level` cells per axis aligned to the octree's subdivision: a node
 /// `level` levels above the leaves. `level 0` is a single cell; `level 21` the whole extent.
@@ -28,6 +29,18 @@ impl CoarseKey {
     }
 }
 
+/// The known cells of one 8³ block (a [`ScanUpdate`]'s unit): the map file's unit, so that a
+/// structure kept in blocks writes and loads its own blocks.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CellBlock {
+    /// The block's code: its cells' Morton codes shifted right by `3 · BLOCK_LEVEL`.
+    pub code: u64,
+    /// Which of its cells are known (bit = local Morton index).
+    pub known: BlockMask,
+    /// The known cells' log-odds, in bit order.
+    pub values: Vec<f32>,
+}
+
 /// Storage of log-odds per finest-level cell: what each structure (octree, hash table,
 /// k-d tree, R-tree) implements. Scan integration, the sensor model, files and queries
 /// are shared code on top of it.
@@ -48,6 +61,53 @@ pub trait OccupancyStore: Send + Sync + std::fmt::Debug {
     fn set_cells(&mut self, cells: &[(CellKey, f32)]) {
         for &(k, v) in cells {
             self.set(k, v);
+        }
+    }
+
+    /// Set many cells at once, block by block (loading a map file): `blocks` in increasing
+    /// code order, each code once. The default hands every cell to
+    /// [`OccupancyStore::set_cells`].
+    fn set_blocks(&mut self, blocks: Vec<CellBlock>) {
+        let n = blocks.iter().map(|b| b.values.len()).sum();
+        let mut cells = Vec::with_capacity(n);
+        for b in &blocks {
+            for_each_bit(&b.known, |bit, r| {
+                if let Some(&v) = b.values.get(r) {
+                    cells.push((CellKey::from_morton(b.code << (3 * BLOCK_LEVEL) | bit as u64), v));
+                }
+            });
+        }
+        drop(blocks);
+        cells.par_sort_unstable_by_key(|c| c.0);
+        self.set_cells(&cells);
+    }
+
+    /// Visit the known cells block by block (see [`CellBlock`]): blocks in increasing code
+    /// order, each block's known cells as a mask and their values in bit order; no block is
+    /// empty. The default collects [`OccupancyStore::for_each_cell`] and sorts it.
+    fn for_each_block(&self, visit: &mut dyn FnMut(u64, &BlockMask, &[f32])) {
+        let mut cells: Vec<(u64, f32)> = Vec::with_capacity(self.len());
+        self.for_each_cell(&mut |k, v| cells.push((k.morton(), v)));
+        cells.par_sort_unstable_by_key(|c| c.0);
+        let mut values: Vec<f32> = Vec::with_capacity(BLOCK_CELLS);
+        let mut known: BlockMask = [0; BLOCK_CELLS / 64];
+        let mut code = None;
+        for &(m, v) in &cells {
+            let c = m >> (3 * BLOCK_LEVEL);
+            if code != Some(c) {
+                if let Some(prev) = code {
+                    visit(prev, &known, &values);
+                }
+                code = Some(c);
+                known = [0; BLOCK_CELLS / 64];
+                values.clear();
+            }
+            let bit = (m as usize) & (BLOCK_CELLS - 1);
+            known[bit >> 6] |= 1 << (bit & 63);
+            values.push(v);
+        }
+        if let Some(prev) = code {
+            visit(prev, &known, &values);
         }
     }
 
@@ -135,6 +195,21 @@ pub trait OccupancyStore: Send + Sync + std::fmt::Debug {
         });
         for (k, v) in blocks {
             visit(k, v);
+        }
+    }
+}
+
+/// Call `visit(bit, rank)` for every set bit of `mask` in increasing order, `rank` counting
+/// the set bits before it.
+#[inline]
+pub(crate) fn for_each_bit(mask: &BlockMask, mut visit: impl FnMut(usize, usize)) {
+    let mut r = 0;
+    for (w, &word) in mask.iter().enumerate() {
+        let mut bits = word;
+        while bits != 0 {
+            visit(w * 64 + bits.trailing_zeros() as usize, r);
+            bits &= bits - 1;
+            r += 1;
         }
     }
 }

@@ -1,6 +1,7 @@
 //! The map file reader (`OccupancyMap::from_bytes`) on arbitrary and mutated bytes: never
-//! a panic; an error names the file and a byte; a file that loads writes back the same
-//! bytes (but for the unchecked reserved field). The mutated cases repair the cell count and CRC-32 so the checks behind them
+//! a panic; an error names the file and a byte; a version-3 file that loads writes back the
+//! same bytes (but for the unchecked reserved fields), an older one writes a version-3 file of
+//! the same map. The mutated cases repair the counts and CRC-32 so the checks behind them
 //! are reached (the `map_file` fuzz target does the same, see fuzz/README.md).
 
 use std::path::Path;
@@ -9,8 +10,12 @@ use proptest::prelude::*;
 use rmap_geom::{Grid, Point3};
 use rmap_map::{InsertOptions, MapParams, OccupancyMap, Structure};
 
-// Version 2's layout: cells from byte 128, their count the u64 at byte 120.
+// Versions 2 and 3 start their cells at byte 128. Version 2: the cell count is the u64 at
+// byte 120, cells 16 bytes each. Version 3: blocks of a code (u64), a mask (8 × u64) and a
+// log-odds per set bit, then the block count, the cell count (u64 each) and the CRC-32.
 const HEADER: usize = 128;
+const BLOCK_HEAD: usize = 72;
+const TRAILER: usize = 20;
 
 /// A small real map of `structure`.
 fn sample(structure: Structure) -> Vec<u8> {
@@ -22,29 +27,67 @@ fn sample(structure: Structure) -> Vec<u8> {
     m.to_bytes()
 }
 
-/// Make the cell count and the checksum agree with the bytes.
+fn version(b: &[u8]) -> Option<u32> {
+    Some(u32::from_le_bytes(b.get(8..12)?.try_into().ok()?))
+}
+
+fn fix_crc(b: &mut [u8]) {
+    let end = b.len() - 4;
+    let crc = crc32fast::hash(&b[..end]);
+    b[end..].copy_from_slice(&crc.to_le_bytes());
+}
+
+/// Make the counts and the checksum agree with the bytes: for version 3 the whole blocks
+/// that fit are kept and counted.
 fn repair(b: &mut Vec<u8>) {
+    if version(b) == Some(3) {
+        if b.len() < HEADER + TRAILER {
+            return;
+        }
+        let end = b.len() - TRAILER;
+        let (mut at, mut blocks, mut cells) = (HEADER, 0u64, 0u64);
+        while at + BLOCK_HEAD <= end {
+            let k: usize = (0..8)
+                .map(|w| u64::from_le_bytes(b[at + 8 + 8 * w..][..8].try_into().unwrap()))
+                .map(|w| w.count_ones() as usize)
+                .sum();
+            if at + BLOCK_HEAD + 4 * k > end {
+                break;
+            }
+            at += BLOCK_HEAD + 4 * k;
+            blocks += 1;
+            cells += k as u64;
+        }
+        b.truncate(at);
+        b.extend_from_slice(&blocks.to_le_bytes());
+        b.extend_from_slice(&cells.to_le_bytes());
+        b.extend_from_slice(&[0; 4]);
+        fix_crc(b);
+        return;
+    }
     if b.len() < HEADER + 4 {
         return;
     }
     let n = (b.len() - HEADER - 4) / 16;
     b.truncate(HEADER + 16 * n + 4);
     b[120..128].copy_from_slice(&(n as u64).to_le_bytes());
-    let end = b.len() - 4;
-    let crc = crc32fast::hash(&b[..end]);
-    b[end..].copy_from_slice(&crc.to_le_bytes());
+    fix_crc(b);
 }
 
 fn check(b: &[u8]) {
     match OccupancyMap::from_bytes(b, Path::new("fuzz.rmap")) {
-        Ok(map) => {
-            // The reserved byte 15 is not checked on reading and is written as 0.
+        Ok(map) if version(b) == Some(3) => {
+            // The reserved bytes 15 and 120–127 are not checked on reading and are written 0.
             let mut want = b.to_vec();
-            if want[15] != 0 {
-                want[15] = 0;
-                repair(&mut want);
-            }
+            want[15] = 0;
+            want[120..128].fill(0);
+            fix_crc(&mut want);
             assert!(map.to_bytes() == want, "a loaded map does not write back its bytes");
+        }
+        Ok(map) => {
+            // An older version is written as version 3, which loads as the same map.
+            let back = OccupancyMap::from_bytes(&map.to_bytes(), Path::new("v3.rmap")).unwrap();
+            assert!(back.cells_sorted() == map.cells_sorted() && back.params() == map.params());
         }
         Err(e) => {
             let msg = e.to_string();
@@ -60,7 +103,8 @@ proptest! {
     fn arbitrary_bytes(mut b in prop::collection::vec(any::<u8>(), 0..400), magic in any::<bool>()) {
         if magic && b.len() >= 12 {
             b[..8].copy_from_slice(b"RMAPOCC\0");
-            b[8..12].copy_from_slice(&2u32.to_le_bytes());
+            let v = if b.len() % 2 == 0 { 2u32 } else { 3 };
+            b[8..12].copy_from_slice(&v.to_le_bytes());
             repair(&mut b);
         }
         check(&b);
@@ -97,7 +141,7 @@ proptest! {
 fn samples_load() {
     for s in Structure::ALL {
         let b = sample(s);
-        assert!(b.len() > HEADER + 4 + 16, "{s}: an empty sample tests nothing");
+        assert!(b.len() > HEADER + BLOCK_HEAD + TRAILER, "{s}: an empty sample tests nothing");
         check(&b);
         OccupancyMap::from_bytes(&b, Path::new("m.rmap")).unwrap();
         // `repair` must know the layout: a repaired sample is the sample.

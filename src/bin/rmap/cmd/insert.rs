@@ -377,11 +377,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
     let map_file = match map_file {
         Some(mut f) => {
-            let bytes = match args.out.as_deref().and_then(OctomapFormat::from_path) {
-                Some(format) => map.to_octomap_bytes(format, crop.as_ref())?,
-                None => map.to_bytes(),
-            };
-            f.write_all(&bytes)?;
+            match args.out.as_deref().and_then(OctomapFormat::from_path) {
+                Some(format) => f.write_all(&map.to_octomap_bytes(format, crop.as_ref())?)?,
+                // Streamed: the store's blocks go to the file without a copy of the map.
+                None => map.write_to(&mut f)?,
+            }
             Some(f)
         }
         None => None,
