@@ -1,5 +1,8 @@
-//! Time the phases of integrating a point file's scans into one map: the ray walks
-//! (`compute_scan_update`) and the whole insertion (walks plus store updates).
+//! Time the phases of integrating a point file's scans into one map, as `rmap insert
+//! --octomap-arith` runs them: reading, a walk floor (every ray stepped with the same walker,
+//! steps only counted, nothing stored; one thread), the ray walks with their block sets
+//! (`compute_scan_update`: the walks on all threads, each thread's block sets and their
+//! union), the store update (`apply_scan`), and the output (the map file, streamed to memory).
 //!
 //! `cargo run --release -p rmap-map --example scan_phases -- INPUT [RES] [STRUCTURE] [THREADS] [REPEATS]`
 //! prints, summed over the scans, the minimum over the repeats of each, in seconds. Rays start
@@ -8,10 +11,27 @@
 
 use std::time::Instant;
 
-use rmap_geom::Grid;
+use rmap_geom::{Grid, Point3, RayArith, RayWalk};
 use rmap_map::{
     InsertOptions, MapParams, OccupancyMap, Structure, compute_scan_update, thread_pool,
 };
+
+/// The walk floor: every ray from `origin` (rounded to f32, as the OctoMap walk does) to each
+/// point stepped to its end; returns the steps.
+fn walk_floor(grid: &Grid, origin: &Point3, points: &[Point3]) -> u64 {
+    let f = |p: &Point3| Point3::new(p.x as f32 as f64, p.y as f32 as f64, p.z as f32 as f64);
+    let o = f(origin);
+    let mut steps = 0u64;
+    for p in points {
+        if let Ok(Some(mut w)) = RayWalk::new(grid, &o, p, RayArith::OctoMapF32) {
+            steps += 1;
+            while w.advance().is_some() {
+                steps += 1;
+            }
+        }
+    }
+    steps
+}
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -21,33 +41,50 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let structure: Structure = args.get(2).map_or("hash", String::as_str).parse()?;
     let threads: usize = args.get(3).map_or(Ok(1), |s| s.parse())?;
     let repeats: usize = args.get(4).map_or(Ok(5), |s| s.parse())?;
-    let scans = rmap_io::read_all(path, &rmap_io::ReadOptions::default())?;
-    let params = MapParams::new(structure, Grid::cubic(res)?);
-    let opts = InsertOptions::default();
-    let pool = thread_pool(Some(threads))?;
-    let (mut walk, mut total) = (f64::MAX, f64::MAX);
+    let mut read = f64::MAX;
+    let mut scans = Vec::new();
     for _ in 0..repeats {
-        let mut w = 0.0;
+        let t = Instant::now();
+        scans = rmap_io::read_all(path, &rmap_io::ReadOptions::default())?;
+        read = read.min(t.elapsed().as_secs_f64());
+    }
+    let params = MapParams::new(structure, Grid::cubic(res)?);
+    let opts = InsertOptions { arith: RayArith::OctoMapF32, ..InsertOptions::default() };
+    let (hit, miss) = (params.model.hit(), params.model.miss());
+    let pool = thread_pool(Some(threads))?;
+    let [mut floor, mut walk, mut store, mut output] = [f64::MAX; 4];
+    let (mut steps, mut bytes) = (0, 0);
+    for _ in 0..repeats {
+        let t = Instant::now();
+        steps = scans.iter().map(|s| walk_floor(&params.grid, &s.info.origin, &s.points)).sum();
+        floor = floor.min(t.elapsed().as_secs_f64());
+        let mut map = OccupancyMap::new(params)?;
+        let (mut w, mut u) = (0.0, 0.0);
         for scan in &scans {
             let t = Instant::now();
             let update = pool.install(|| {
                 compute_scan_update(&params.grid, &scan.info.origin, &scan.points, &opts)
             })?;
             w += t.elapsed().as_secs_f64();
-            drop(update);
+            let t = Instant::now();
+            pool.install(|| map.store_mut().apply_scan(&update, &hit, &miss));
+            u += t.elapsed().as_secs_f64();
         }
         walk = walk.min(w);
-        let mut map = OccupancyMap::new(params)?;
+        store = store.min(u);
         let t = Instant::now();
-        for scan in &scans {
-            pool.install(|| map.insert_scan(&scan.info.origin, &scan.points, &opts))?;
-        }
-        total = total.min(t.elapsed().as_secs_f64());
+        let mut file = Vec::new();
+        pool.install(|| map.write_to(&mut file))?;
+        output = output.min(t.elapsed().as_secs_f64());
+        bytes = file.len();
     }
     let points: usize = scans.iter().map(|s| s.points.len()).sum();
     println!(
-        "{structure} res {res} threads {threads}: scans {} points {points} walk {walk:.4} s, insert {total:.4} s",
-        scans.len()
+        "{structure} res {res} threads {threads}: scans {} points {points} steps {steps}\n\
+         read {read:.4} s\nwalk floor (1 thread, steps only) {floor:.4} s ({:.1} ns/step)\n\
+         walk + block sets {walk:.4} s\nstore update {store:.4} s\noutput ({bytes} bytes) {output:.4} s",
+        scans.len(),
+        floor * 1e9 / steps.max(1) as f64,
     );
     Ok(())
 }
