@@ -11,5 +11,6 @@ mod insert;
 mod octomap;
 mod origins;
 mod outputs;
+mod progress;
 mod query;
 mod stats;

@@ -32,6 +32,7 @@ mod formula;
 mod lidar;
 mod measure;
 mod output;
+mod per_scan;
 mod plots;
 mod rng;
 mod scene;
@@ -55,6 +56,7 @@ pub use output::{
     Machine, Series, Summary, human, series, stage_report, stage_results_csv, stage_summary,
     write_report, write_results_csv, write_summary,
 };
+pub use per_scan::{PER_SCAN_HEADER, PerScanRow, PerScanRun, draw_per_scan, read_per_scan};
 pub use plots::{Line, Panel, draw_figure, plots_available};
 pub use rng::SeededRng;
 pub use scene::{Hit, Kind, Primitive, Scene, Shape, UrbanParams};

@@ -6,9 +6,11 @@
 //! cell-for-cell diff against rmap's dump.
 //!
 //! `--discretize` inserts as `insertPointCloud(..., discretize = true)` (graph2tree
-//! `-discretize`).
+//! `-discretize`). `--metrics-per-scan FILE` writes one CSV row per scan in the columns of
+//! `rmap insert --metrics-per-scan` (`bytes` is OctoMap's `memoryUsage()`), for
+//! `benches/per_scan.sh`.
 //!
-//! `cargo run --release -p rmap-octomap --example octomap_insert -- INPUT [RES] [--cells FILE] [--discretize]`
+//! `cargo run --release -p rmap-octomap --example octomap_insert -- INPUT [RES] [--cells FILE] [--discretize] [--metrics-per-scan FILE]`
 
 use std::io::Write;
 use std::time::Instant;
@@ -25,6 +27,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         None => 0.1,
     };
     let cells_out = args.iter().position(|a| a == "--cells").and_then(|i| args.get(i + 1));
+    let per_scan_out =
+        args.iter().position(|a| a == "--metrics-per-scan").and_then(|i| args.get(i + 1));
     let options = InsertOptions {
         discretize: args.iter().any(|a| a == "--discretize"),
         ..Default::default()
@@ -33,11 +37,26 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let points: usize = scans.iter().map(|s| s.points.len()).sum();
 
     let mut map = OctoMap::new(res, &SensorModel::default())?;
-    let start = Instant::now();
-    for scan in &scans {
+    let mut per_scan = String::from("scan,points,seconds,cells,occupied,free,bytes\n");
+    let mut seconds = 0.0;
+    for (i, scan) in scans.iter().enumerate() {
+        let start = Instant::now();
         map.insert_point_cloud(&scan.points, scan.info.origin, &options)?;
+        let s = start.elapsed().as_secs_f64();
+        seconds += s;
+        if per_scan_out.is_some() {
+            // Counted outside the timed insertion, as rmap does.
+            let c = map.counts()?;
+            per_scan.push_str(&format!(
+                "{i},{},{s:.6},{},{},{},{}\n",
+                scan.points.len(),
+                c.occupied + c.free,
+                c.occupied,
+                c.free,
+                map.memory_usage()
+            ));
+        }
     }
-    let seconds = start.elapsed().as_secs_f64();
     let counts = map.counts()?;
     println!(
         "scans {} points {points} res {res} occupied {} free {} leaf_nodes {} nodes {} memory_usage {} insert_s {seconds:.3} points_per_s {:.0}",
@@ -50,6 +69,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         points as f64 / seconds
     );
 
+    if let Some(out) = per_scan_out {
+        let tmp = format!("{out}.tmp");
+        std::fs::write(&tmp, &per_scan)?;
+        std::fs::rename(&tmp, out)?;
+    }
     if let Some(out) = cells_out {
         let tmp = format!("{out}.tmp");
         let mut w = std::io::BufWriter::new(std::fs::File::create(&tmp)?);

@@ -11,6 +11,7 @@ use rmap_io::{AtomicFile, Chunk, Reader};
 use serde::Serialize;
 
 use super::common::{InputArgs, end_of_input};
+use super::progress::{self, QuietArg};
 use crate::usage;
 
 /// Arguments of `rmap approximate3d`.
@@ -40,6 +41,8 @@ pub struct Args {
     /// Run on one thread (the output is the same either way).
     #[arg(long)]
     pub sequential: bool,
+    #[command(flatten)]
+    pub quiet: QuietArg,
 }
 
 /// How a summary is printed.
@@ -69,19 +72,26 @@ pub(crate) fn output_format(
     }
 }
 
-/// Read and merge every input's points (world frame).
-pub(crate) fn read_points(inputs: &[PathBuf], input: &InputArgs) -> anyhow::Result<Vec<Point3>> {
+/// Read and merge every input's points (world frame), with a spinner unless `quiet`.
+pub(crate) fn read_points(
+    inputs: &[PathBuf],
+    input: &InputArgs,
+    quiet: bool,
+) -> anyhow::Result<Vec<Point3>> {
     let opts = input.read_options();
     let mut points = Vec::new();
     let mut chunk = Chunk::default();
+    let spinner = progress::spinner("reading", quiet);
     for path in inputs {
         let mut reader = Reader::from_path(path, &opts)?;
         while reader.read_chunk(&mut chunk)? {
             points.extend_from_slice(&chunk.points);
+            progress::points_read(&spinner, points.len() as u64);
         }
         let warnings = reader.take_warnings();
-        end_of_input(&reader, warnings)?;
+        spinner.suspend(|| end_of_input(&reader, warnings))?;
     }
+    spinner.finish_and_clear();
     Ok(points)
 }
 
@@ -169,7 +179,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let rect_file = outputs.open_opt("--out", args.out.as_deref())?;
     let undef_file = outputs.open_opt("--undefined", args.undefined.as_deref())?;
 
-    let points = read_points(&args.inputs, &args.input)?;
+    let points = read_points(&args.inputs, &args.input, args.quiet.quiet)?;
     let names: Vec<String> = args.inputs.iter().map(|p| p.display().to_string()).collect();
     if points.is_empty() {
         anyhow::bail!("{}: the point cloud is empty (no finite point)", names.join(", "));
@@ -177,7 +187,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let params =
         Approx3dParams { epsilon: args.epsilon, omega: args.omega, parallel: !args.sequential };
     let start = Instant::now();
-    let approx = approximate3d(&points, &params)?;
+    let spinner = progress::spinner("approximate", args.quiet.quiet);
+    progress::points_read(&spinner, points.len() as u64);
+    let approx = approximate3d(&points, &params);
+    spinner.finish_and_clear();
+    let approx = approx?;
     let time_s = start.elapsed().as_secs_f64();
     let set = RectSet::new(approx.cuboids.iter().map(|c| c.bounds).collect());
 

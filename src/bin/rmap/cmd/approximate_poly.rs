@@ -202,7 +202,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
         (path.display().to_string(), polys.len(), 0, Vec::new())
     } else {
-        let cloud = read_points(&args.inputs, &args.input)?;
+        // No progress here (approximate3d's reading spinner, hidden).
+        let cloud = read_points(&args.inputs, &args.input, true)?;
         let names: Vec<String> = args.inputs.iter().map(|p| p.display().to_string()).collect();
         if cloud.is_empty() {
             anyhow::bail!("{}: the point cloud is empty (no finite point)", names.join(", "));

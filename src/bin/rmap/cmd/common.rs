@@ -2,7 +2,6 @@
 
 use std::ops::Range;
 
-use indicatif::{ProgressBar, ProgressStyle};
 use rmap_io::{BinLayout, Format, ReadOptions, Reader};
 
 /// How inputs are read (shared by every subcommand that takes point clouds).
@@ -88,18 +87,6 @@ pub fn parse_floats(s: &str, n: usize) -> Result<Vec<f64>, String> {
         return Err("numbers must be finite".to_owned());
     }
     Ok(v)
-}
-
-/// A progress bar on stderr (drawn only when stderr is a terminal).
-pub fn progress(len: u64, what: &str) -> ProgressBar {
-    let bar = ProgressBar::new(len);
-    bar.set_style(
-        ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} {elapsed_precise}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
-    bar.set_message(what.to_owned());
-    bar
 }
 
 /// Print the one warning line for dropped non-finite points.

@@ -1,16 +1,15 @@
 //! `rmap compare`: the thesis's experiments (§2.3, §3.1, §3.2) in one command.
 
 use std::collections::BTreeMap;
-use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::Context;
 use rmap_eval::{
-    ApproxPlan, Integration, MapFactory, OccupancyPlan, Progress, RmapApproximator, Silent,
-    SubjectFactory, Summary, UrbanSpec, Workload, measure_approx, measure_occupancy,
-    random_workload, real_workload, urban_workload,
+    ApproxPlan, Integration, MapFactory, OccupancyPlan, Progress, RmapApproximator, SubjectFactory,
+    Summary, UrbanSpec, Workload, measure_approx, measure_occupancy, random_workload,
+    real_workload, urban_workload,
 };
 
 use super::simulate::UrbanArgs;
@@ -76,40 +75,13 @@ pub struct Args {
     pub no_plots: bool,
     #[command(flatten)]
     pub urban: UrbanArgs,
-}
-
-/// Progress on stderr through indicatif, only when stderr is a terminal.
-struct Bar {
-    bar: Option<indicatif::ProgressBar>,
-}
-
-impl Progress for Bar {
-    fn stage(&mut self, name: &str, units: u64) {
-        if let Some(b) = self.bar.take() {
-            b.finish_and_clear();
-        }
-        let b = indicatif::ProgressBar::new(units);
-        if let Ok(style) =
-            indicatif::ProgressStyle::with_template("{prefix:>24} [{bar:30}] {pos}/{len} {elapsed}")
-        {
-            b.set_style(style.progress_chars("=> "));
-        }
-        b.set_prefix(name.to_owned());
-        self.bar = Some(b);
-    }
-    fn tick(&mut self) {
-        if let Some(b) = &self.bar {
-            b.inc(1);
-        }
-    }
-}
-
-impl Drop for Bar {
-    fn drop(&mut self) {
-        if let Some(b) = self.bar.take() {
-            b.finish_and_clear();
-        }
-    }
+    /// Per-scan CSVs of `rmap insert --metrics-per-scan` (comma-separated): plotted as
+    /// plots/per_scan.svg, one line per file named by its stem. Alone (no inputs, no
+    /// --workload), only this plot is drawn.
+    #[arg(long, value_delimiter = ',', value_name = "CSV,...")]
+    pub per_scan: Vec<PathBuf>,
+    #[command(flatten)]
+    pub quiet: super::progress::QuietArg,
 }
 
 /// The default urban workload of `compare`: one street, a light sensor, a few scans.
@@ -133,8 +105,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.repeat == 0 || args.repeat > 100 {
         usage!("--repeat must be 1..=100, got {}", args.repeat);
     }
+    let per_scan_only = !args.per_scan.is_empty() && args.inputs.is_empty();
     let workloads = if args.workload.is_empty() {
-        if args.inputs.is_empty() {
+        if per_scan_only {
+            Vec::new()
+        } else if args.inputs.is_empty() {
             vec!["urban".to_owned(), "random".to_owned()]
         } else {
             vec!["real".to_owned()]
@@ -150,6 +125,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if workloads.iter().any(|w| w == "real") && args.inputs.is_empty() {
         usage!("the real workload needs inputs: rmap compare FILE... --workload real");
     }
+    // Read (so checked) before the measurements, drawn with the other plots.
+    let per_scan_runs =
+        args.per_scan.iter().map(|f| rmap_eval::read_per_scan(f)).collect::<Result<Vec<_>, _>>()?;
     let mut model = rmap_map::SensorModel::octomap();
     if let Some(c) = &args.clamp {
         let parsed = c
@@ -230,11 +208,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let mut progress: Box<dyn Progress> = if std::io::stderr().is_terminal() {
-        Box::new(Bar { bar: None })
-    } else {
-        Box::new(Silent)
-    };
+    let mut progress: Box<dyn Progress> = Box::new(super::progress::Stages::new(args.quiet.quiet));
     let mut rows = Vec::new();
     let mut approx_clouds: Vec<Workload> = Vec::new();
 
@@ -362,6 +336,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 .into_iter()
                 .map(|(title, file)| (title, format!("plots/{file}")))
                 .collect();
+            if let Some(p) = per_scan_plot(&dir, &per_scan_runs)? {
+                plots.push(p);
+            }
         } else {
             eprintln!("rmap compare: no TrueType font found (set RMAP_FONT): plots skipped");
         }
@@ -379,6 +356,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let summary_file = rmap_eval::stage_summary(&args.out.join("summary.json"), &summary)?;
     let report = rmap_eval::stage_report(&args.out.join("report.md"), &summary, &plots)?;
     rmap_io::commit_all([results, summary_file, report])?;
+    if args.quiet.quiet {
+        return Ok(ExitCode::SUCCESS);
+    }
     eprintln!(
         "rmap compare: {} rows, {} plots in {} ({:.1} s)",
         rows.len(),
@@ -387,6 +367,18 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         started.elapsed().as_secs_f64()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// The per-scan figure of the `--per-scan` runs, as a (title, file) pair for the report.
+fn per_scan_plot(
+    dir: &std::path::Path,
+    runs: &[rmap_eval::PerScanRun],
+) -> anyhow::Result<Option<(String, String)>> {
+    if runs.is_empty() {
+        return Ok(None);
+    }
+    let file = rmap_eval::draw_per_scan(dir, runs)?;
+    Ok(Some(("Per-scan insertion over a drive".to_owned(), format!("plots/{file}"))))
 }
 
 fn join<T: std::fmt::Display>(v: &[T]) -> String {

@@ -14,8 +14,10 @@ use rmap_map::{
     FreeSpace, InsertOptions, MapParams, OccupancyMap, RTreeAnchor, SensorModel, Structure,
 };
 
-use super::common::{InputArgs, end_of_input, parse_floats, parse_vec3, progress};
+use super::common::{InputArgs, end_of_input, parse_floats, parse_vec3};
 use super::outputs::{self, Outputs};
+use super::per_scan::PerScanMetrics;
+use super::progress::{QuietArg, ScanBar};
 use crate::usage;
 
 /// Arguments of `rmap insert`.
@@ -109,6 +111,12 @@ pub struct Args {
     /// Write a metrics row (CSV) here; appended when the file already has the same header.
     #[arg(long, value_name = "FILE")]
     pub metrics: Option<PathBuf>,
+    /// Write one CSV row per scan here (`-` = stdout): scan, points, seconds, cells,
+    /// occupied, free, bytes, the map's counts after each scan (see docs/FORMATS.md).
+    #[arg(long, value_name = "FILE")]
+    pub metrics_per_scan: Option<PathBuf>,
+    #[command(flatten)]
+    pub quiet: QuietArg,
 }
 
 /// How `--voxels` colours the cubes.
@@ -326,15 +334,23 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let map_file = outputs.open_opt("--out", args.out.as_deref())?;
     let dump_file = outputs.open_opt("--dump", args.dump.as_deref())?;
     let metrics_file = outputs.open_opt("--metrics", args.metrics.as_deref())?;
+    let mut per_scan = outputs
+        .open_opt("--metrics-per-scan", args.metrics_per_scan.as_deref())?
+        .map(PerScanMetrics::new)
+        .transpose()?;
     let pool = rmap_map::thread_pool(args.threads).context("starting worker threads")?;
     let origin = args.origin.map(Point3::from);
 
     let mut insert_secs = 0.0;
     let (mut scans, mut points) = (0u64, 0u64);
-    for path in &args.inputs {
+    // The bar's total: the scans of the inputs opened so far, one for each input to come.
+    let mut bar = ScanBar::new(args.inputs.len() as u64, args.quiet.quiet);
+    let mut scans_before = 0u64;
+    for (i, path) in args.inputs.iter().enumerate() {
         let reader = Reader::from_path(path, &args.input.read_options())?;
         let name = reader.name().to_owned();
-        let bar = progress(reader.scans().len() as u64, "insert");
+        let in_input = (reader.scans().len() as u64).max(1);
+        bar.set_total(scans_before + in_input + (args.inputs.len() - i - 1) as u64);
         let mut scan_iter = reader.scans_iter();
         for scan in scan_iter.by_ref() {
             let mut scan = scan?;
@@ -365,15 +381,20 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             if let Err(e) = inserted {
                 return Err(out_of_extent_error(e, &map, path, &args, &scan, &o));
             }
-            insert_secs += t.elapsed().as_secs_f64();
+            let secs = t.elapsed().as_secs_f64();
+            insert_secs += secs;
             scans += 1;
             points += scan.points.len() as u64;
-            bar.inc(1);
+            if let Some(m) = &mut per_scan {
+                m.row(&map, scan.points.len(), secs)?;
+            }
+            bar.scan_done(scan.points.len() as u64);
         }
-        bar.finish_and_clear();
+        scans_before = scans;
         let warnings = scan_iter.take_warnings();
-        end_of_input(scan_iter.reader(), warnings)?;
+        bar.suspend(|| end_of_input(scan_iter.reader(), warnings))?;
     }
+    drop(bar);
 
     let map_file = match map_file {
         Some(mut f) => {
@@ -416,9 +437,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         (Some(f), Some(path)) => Some(write_metrics(f, path, &row)?),
         _ => None,
     };
-    let to_stdout = [&args.out, &args.dump].iter().any(|p| p.as_deref() == Some(Path::new("-")));
-    outputs::commit_all([map_file, dump_file, metrics_file])?;
-    if args.metrics.is_none() {
+    let to_stdout = [&args.out, &args.dump, &args.metrics_per_scan]
+        .iter()
+        .any(|p| p.as_deref() == Some(Path::new("-")));
+    outputs::commit_all([map_file, dump_file, metrics_file, per_scan.map(PerScanMetrics::finish)])?;
+    if args.metrics.is_none() && !(to_stdout && args.quiet.quiet) {
         // The row goes to stderr when stdout carries the map or the dump.
         let text = format!("{METRICS_HEADER}\n{row}\n");
         if to_stdout {

@@ -8,6 +8,8 @@ pub mod convert;
 pub mod diff;
 pub mod insert;
 pub mod outputs;
+pub mod per_scan;
+pub mod progress;
 pub mod query;
 pub mod rect_query;
 pub mod simulate;

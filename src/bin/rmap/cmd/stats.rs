@@ -9,7 +9,8 @@ use rmap_geom::{Aabb3, Point3, Vector3};
 use rmap_io::{Chunk, Reader};
 use serde::Serialize;
 
-use super::common::{InputArgs, print_warnings, progress, warn_skipped};
+use super::common::{InputArgs, print_warnings, warn_skipped};
+use super::progress::{self, QuietArg};
 
 /// Arguments of `rmap stats`.
 #[derive(Debug, clap::Args)]
@@ -22,6 +23,8 @@ pub struct Args {
     /// Output: a table for people, one JSON object per input per line, or CSV rows.
     #[arg(long, value_enum, default_value_t = OutFormat::Table)]
     pub format: OutFormat,
+    #[command(flatten)]
+    pub quiet: QuietArg,
 }
 
 /// The output formats of `rmap stats`.
@@ -77,10 +80,9 @@ fn vec_arr(v: &Vector3) -> [f64; 3] {
     [v.x, v.y, v.z]
 }
 
-fn collect(path: &Path, input: &InputArgs) -> anyhow::Result<Stats> {
+fn collect(path: &Path, input: &InputArgs, quiet: bool) -> anyhow::Result<Stats> {
     let mut reader = Reader::from_path(path, &input.read_options())?;
-    let len = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
-    let bar = progress(len, "reading");
+    let bar = progress::spinner("reading", quiet);
     let mut bbox = Aabb3::empty();
     let mut sum = Vector3::zeros();
     let mut chunk = Chunk::default();
@@ -89,7 +91,7 @@ fn collect(path: &Path, input: &InputArgs) -> anyhow::Result<Stats> {
             bbox.extend(p);
             sum += p.coords;
         }
-        bar.inc(chunk.points.len() as u64 * 12);
+        progress::points_read(&bar, reader.points_read());
     }
     bar.finish_and_clear();
     let points = reader.points_read();
@@ -171,7 +173,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             out.flush()?;
             continue;
         }
-        let stats = collect(path, &args.input)?;
+        let stats = collect(path, &args.input, args.quiet.quiet)?;
         match args.format {
             OutFormat::Json => writeln!(out, "{}", serde_json::to_string(&stats)?)?,
             OutFormat::Csv => writeln!(out, "{}", csv_row(&stats))?,

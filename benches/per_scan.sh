@@ -1,0 +1,78 @@
+#!/usr/bin/env bash
+# Time per scan over a simulated drive, rmap (hash, octree) against OctoMap, and the peak
+# memory of streaming insertion against the map's own size.
+#
+#   bash benches/per_scan.sh [SCANS] [RES] [OUT]
+#
+# SCANS defaults to 100, RES to 0.1, OUT to $CARGO_TARGET_DIR/per_scan (target/per_scan).
+# `rmap simulate` writes the drive (the street preset, 32 beams, one scan every 8 m, as a
+# 3DTK folder); every tool inserts every scan from its own sensor origin, rmap with OctoMap's
+# ray arithmetic (--octomap-arith) so that both mark the same cells, on all cores (rmap's
+# default; OctoMap has one thread). Each writes one CSV row per scan (rmap insert
+# --metrics-per-scan; the octomap_insert example's flag of the same name), and
+# `rmap compare --per-scan` draws them as OUT/plot/plots/per_scan.svg.
+#
+# Prints per tool: the peak RSS of the process and the final map's bytes, the mean seconds
+# per scan of the first and last 10 scans, the largest 10-scan mean over the first one, and
+# the least and median per-scan time ratio OctoMap / rmap. Then the streaming check: peak
+# RSS less map bytes after 25, 50 and all scans (flat when memory is the map plus one scan).
+# Needs liboctomap-dev and /usr/bin/time.
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+target=${CARGO_TARGET_DIR:-$root/target}
+scans=${1:-100}
+res=${2:-0.1}
+out=${3:-$target/per_scan}
+
+cargo build --release -q --manifest-path "$root/Cargo.toml" --bin rmap
+cargo build --release -q --manifest-path "$root/Cargo.toml" -p rmap-octomap --example octomap_insert
+rmap=$target/release/rmap
+mkdir -p "$out"
+rm -rf "$out/drive"
+"$rmap" simulate --out "$out/drive" --scans "$scans" > /dev/null
+
+rss() { awk '/Maximum resident set size/ { print $NF }' "$1"; }
+echo "tool,peak_rss_kib,map_bytes,scans"
+"/usr/bin/time" -v -o "$out/octomap.time" "$target/release/examples/octomap_insert" \
+  "$out/drive" "$res" --metrics-per-scan "$out/octomap.csv" > /dev/null
+echo "octomap,$(rss "$out/octomap.time"),$(tail -n 1 "$out/octomap.csv" | cut -d, -f7),$(($(wc -l < "$out/octomap.csv") - 1))"
+for s in hash octree; do
+  "/usr/bin/time" -v -o "$out/$s.time" "$rmap" insert "$out/drive" --res "$res" --structure "$s" \
+    --octomap-arith --metrics-per-scan "$out/$s.csv" --quiet > /dev/null
+  echo "$s,$(rss "$out/$s.time"),$(tail -n 1 "$out/$s.csv" | cut -d, -f7),$(($(wc -l < "$out/$s.csv") - 1))"
+done
+
+echo
+echo "tool,first10_s_per_scan,last10_s_per_scan,max_10scan_mean_vs_first,min_octomap_ratio,median_octomap_ratio"
+for s in octomap hash octree; do
+  # Columns: scan,points,seconds,cells,occupied,free,bytes.
+  paste -d, "$out/$s.csv" "$out/octomap.csv" | awk -F, -v tool="$s" '
+    NR > 1 { t[NR - 2] = $3; o[NR - 2] = $10; n = NR - 1 }
+    END {
+      for (i = 0; i < n; i++) r[i] = o[i] / t[i]
+      # sort the ratios (insertion sort: n is small)
+      for (i = 1; i < n; i++) { v = r[i]; j = i - 1; while (j >= 0 && r[j] > v) { r[j + 1] = r[j]; j-- } r[j + 1] = v }
+      w = (n < 10) ? n : 10
+      for (i = 0; i < w; i++) { first += t[i]; last += t[n - 1 - i] }
+      first /= w; last /= w
+      worst = 0
+      for (i = 0; i + w <= n; i += w) { m = 0; for (j = i; j < i + w; j++) m += t[j]; m /= w; if (m / first > worst) worst = m / first }
+      printf "%s,%.4f,%.4f,%.2f,%.1f,%.1f\n", tool, first, last, worst, r[0], r[int(n / 2)]
+    }'
+done
+
+echo
+echo "structure,scans,peak_rss_kib,map_kib,rss_less_map_kib"
+for s in hash octree; do
+  for k in $((scans / 4)) $((scans / 2)) "$scans"; do
+    "/usr/bin/time" -v -o "$out/stream.time" "$rmap" insert "$out/drive" --scans "0..$k" \
+      --res "$res" --structure "$s" --octomap-arith --metrics-per-scan "$out/stream.csv" --quiet > /dev/null
+    peak=$(rss "$out/stream.time")
+    map=$(($(tail -n 1 "$out/stream.csv" | cut -d, -f7) / 1024))
+    echo "$s,$k,$peak,$map,$((peak - map))"
+  done
+done
+
+"$rmap" compare --per-scan "$out/hash.csv,$out/octree.csv,$out/octomap.csv" --out "$out/plot" --quiet
+echo
+echo "plot: $out/plot/plots/per_scan.svg"

@@ -1,0 +1,46 @@
+//! `rmap insert --metrics-per-scan`: one CSV row per scan, the map's growth as it happens.
+
+use std::io::Write;
+
+use rmap_eval::PER_SCAN_HEADER;
+use rmap_io::AtomicFile;
+use rmap_map::OccupancyMap;
+
+/// Rows ([`PER_SCAN_HEADER`]; `seconds` is the scan's insertion time, the only column that
+/// differs between runs) written into an output opened before the work and committed with
+/// the other outputs.
+pub struct PerScanMetrics {
+    file: AtomicFile,
+    next: u64,
+}
+
+impl PerScanMetrics {
+    /// Start the CSV in `file` with its header.
+    pub fn new(mut file: AtomicFile) -> anyhow::Result<PerScanMetrics> {
+        writeln!(file, "{PER_SCAN_HEADER}").map_err(|e| rmap_io::Error::io(file.name(), e))?;
+        Ok(PerScanMetrics { file, next: 0 })
+    }
+
+    /// The row of the scan just inserted: `points` of it in `seconds`, the map after it.
+    /// Scans are numbered 0, 1, ... over all inputs in the order inserted.
+    pub fn row(&mut self, map: &OccupancyMap, points: usize, seconds: f64) -> anyhow::Result<()> {
+        let counts = map.counts();
+        writeln!(
+            self.file,
+            "{},{points},{seconds:.6},{},{},{},{}",
+            self.next,
+            counts.total(),
+            counts.occupied,
+            counts.free,
+            map.memory_bytes()
+        )
+        .map_err(|e| rmap_io::Error::io(self.file.name(), e))?;
+        self.next += 1;
+        Ok(())
+    }
+
+    /// The output, to commit.
+    pub fn finish(self) -> AtomicFile {
+        self.file
+    }
+}
