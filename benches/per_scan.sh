@@ -5,8 +5,8 @@
 #   bash benches/per_scan.sh [SCANS] [RES] [OUT]
 #
 # SCANS defaults to 100, RES to 0.1, OUT to $CARGO_TARGET_DIR/per_scan (target/per_scan).
-# `rmap simulate` writes the drive (the street preset, 32 beams, one scan every 8 m, as a
-# 3DTK folder); every tool inserts every scan from its own sensor origin, rmap with OctoMap's
+# `rmap simulate` writes the drive as a 3DTK folder: by default (SIM) the block preset (3×2
+# blocks), one scan every 6 m (enough trajectory for 100 scans), 32 beams to 60 m; every tool inserts every scan from its own sensor origin, rmap with OctoMap's
 # ray arithmetic (--octomap-arith) so that both mark the same cells, on all cores (rmap's
 # default; OctoMap has one thread). Each writes one CSV row per scan (rmap insert
 # --metrics-per-scan; the octomap_insert example's flag of the same name), and
@@ -16,26 +16,34 @@
 # per scan of the first and last 10 scans, the largest 10-scan mean over the first one, and
 # the least and median per-scan time ratio OctoMap / rmap. Then the streaming check: peak
 # RSS less map bytes after 25, 50 and all scans (flat when memory is the map plus one scan).
-# Needs liboctomap-dev and /usr/bin/time.
+# PEER=0 leaves OctoMap out (it takes ~20-40× rmap's time: minutes per 10 scans on a busy
+# machine). Needs liboctomap-dev (unless PEER=0) and /usr/bin/time.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 target=${CARGO_TARGET_DIR:-$root/target}
 scans=${1:-100}
 res=${2:-0.1}
 out=${3:-$target/per_scan}
+sim=${SIM:---size block --spacing 6}
+peer=${PEER:-1}
 
 cargo build --release -q --manifest-path "$root/Cargo.toml" --bin rmap
 cargo build --release -q --manifest-path "$root/Cargo.toml" -p rmap-octomap --example octomap_insert
 rmap=$target/release/rmap
 mkdir -p "$out"
 rm -rf "$out/drive"
-"$rmap" simulate --out "$out/drive" --scans "$scans" > /dev/null
+# shellcheck disable=SC2086 # SIM is a list of flags
+"$rmap" simulate --out "$out/drive" --scans "$scans" $sim > /dev/null
 
 rss() { awk '/Maximum resident set size/ { print $NF }' "$1"; }
 echo "tool,peak_rss_kib,map_bytes,scans"
-"/usr/bin/time" -v -o "$out/octomap.time" "$target/release/examples/octomap_insert" \
-  "$out/drive" "$res" --metrics-per-scan "$out/octomap.csv" > /dev/null
-echo "octomap,$(rss "$out/octomap.time"),$(tail -n 1 "$out/octomap.csv" | cut -d, -f7),$(($(wc -l < "$out/octomap.csv") - 1))"
+tools="hash octree"
+if [ "$peer" != 0 ]; then
+  tools="octomap hash octree"
+  "/usr/bin/time" -v -o "$out/octomap.time" "$target/release/examples/octomap_insert" \
+    "$out/drive" "$res" --metrics-per-scan "$out/octomap.csv" > /dev/null
+  echo "octomap,$(rss "$out/octomap.time"),$(tail -n 1 "$out/octomap.csv" | cut -d, -f7),$(($(wc -l < "$out/octomap.csv") - 1))"
+fi
 for s in hash octree; do
   "/usr/bin/time" -v -o "$out/$s.time" "$rmap" insert "$out/drive" --res "$res" --structure "$s" \
     --octomap-arith --metrics-per-scan "$out/$s.csv" --quiet > /dev/null
@@ -44,7 +52,9 @@ done
 
 echo
 echo "tool,first10_s_per_scan,last10_s_per_scan,max_10scan_mean_vs_first,min_octomap_ratio,median_octomap_ratio"
-for s in octomap hash octree; do
+# No peer: the ratio columns compare with hash.
+if [ "$peer" = 0 ]; then cp "$out/hash.csv" "$out/octomap.csv"; fi
+for s in $tools; do
   # Columns: scan,points,seconds,cells,occupied,free,bytes.
   paste -d, "$out/$s.csv" "$out/octomap.csv" | awk -F, -v tool="$s" '
     NR > 1 { t[NR - 2] = $3; o[NR - 2] = $10; n = NR - 1 }
@@ -73,6 +83,8 @@ for s in hash octree; do
   done
 done
 
-"$rmap" compare --per-scan "$out/hash.csv,$out/octree.csv,$out/octomap.csv" --out "$out/plot" --quiet
+plotted="$out/hash.csv,$out/octree.csv"
+if [ "$peer" != 0 ]; then plotted="$plotted,$out/octomap.csv"; fi
+"$rmap" compare --per-scan "$plotted" --out "$out/plot" --quiet
 echo
 echo "plot: $out/plot/plots/per_scan.svg"
