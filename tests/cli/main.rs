@@ -13,5 +13,6 @@ mod octomap;
 mod origins;
 mod outputs;
 mod poses;
+mod progress;
 mod query;
 mod stats;

@@ -11,6 +11,7 @@ use rmap_io::{AtomicFile, Chunk, ReadOptions, Reader};
 use serde::Serialize;
 
 use super::common::{InputArgs, PoseArgs, end_of_input};
+use super::progress::{self, QuietArg};
 use crate::usage;
 
 /// Arguments of `rmap approximate3d`.
@@ -42,6 +43,8 @@ pub struct Args {
     /// Run on one thread (the output is the same either way).
     #[arg(long)]
     pub sequential: bool,
+    #[command(flatten)]
+    pub quiet: QuietArg,
 }
 
 /// How a summary is printed.
@@ -71,23 +74,34 @@ pub(crate) fn output_format(
     }
 }
 
-/// Read and merge every input's points (world frame).
-pub(crate) fn read_points(inputs: &[PathBuf], input: &InputArgs) -> anyhow::Result<Vec<Point3>> {
-    read_points_with(inputs, &vec![input.read_options(); inputs.len()])
+/// Read and merge every input's points (world frame), with a spinner unless `quiet`.
+pub(crate) fn read_points(
+    inputs: &[PathBuf],
+    input: &InputArgs,
+    quiet: bool,
+) -> anyhow::Result<Vec<Point3>> {
+    read_points_with(inputs, &vec![input.read_options(); inputs.len()], quiet)
 }
 
 /// [`read_points`] with each input's own options (`--poses` gives each its share).
-fn read_points_with(inputs: &[PathBuf], opts: &[ReadOptions]) -> anyhow::Result<Vec<Point3>> {
+fn read_points_with(
+    inputs: &[PathBuf],
+    opts: &[ReadOptions],
+    quiet: bool,
+) -> anyhow::Result<Vec<Point3>> {
     let mut points = Vec::new();
     let mut chunk = Chunk::default();
+    let spinner = progress::spinner("reading", quiet);
     for (path, opts) in inputs.iter().zip(opts) {
         let mut reader = Reader::from_path(path, opts)?;
         while reader.read_chunk(&mut chunk)? {
             points.extend_from_slice(&chunk.points);
+            progress::points_read(&spinner, points.len() as u64);
         }
         let warnings = reader.take_warnings();
-        end_of_input(&reader, warnings)?;
+        spinner.suspend(|| end_of_input(&reader, warnings))?;
     }
+    spinner.finish_and_clear();
     Ok(points)
 }
 
@@ -176,7 +190,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let undef_file = outputs.open_opt("--undefined", args.undefined.as_deref())?;
 
     let read_opts = args.poses.read_options(&args.inputs, args.input.read_options())?;
-    let points = read_points_with(&args.inputs, &read_opts)?;
+    let points = read_points_with(&args.inputs, &read_opts, args.quiet.quiet)?;
     let names: Vec<String> = args.inputs.iter().map(|p| p.display().to_string()).collect();
     if points.is_empty() {
         anyhow::bail!("{}: the point cloud is empty (no finite point)", names.join(", "));
@@ -184,7 +198,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let params =
         Approx3dParams { epsilon: args.epsilon, omega: args.omega, parallel: !args.sequential };
     let start = Instant::now();
-    let approx = approximate3d(&points, &params)?;
+    let spinner = progress::spinner("approximate", args.quiet.quiet);
+    progress::points_read(&spinner, points.len() as u64);
+    let approx = approximate3d(&points, &params);
+    spinner.finish_and_clear();
+    let approx = approx?;
     let time_s = start.elapsed().as_secs_f64();
     let set = RectSet::new(approx.cuboids.iter().map(|c| c.bounds).collect());
 

@@ -1,7 +1,6 @@
 //! `rmap compare`: the thesis's experiments (§2.3, §3.1, §3.2) in one command.
 
 use std::collections::BTreeMap;
-use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -96,73 +95,13 @@ pub struct Args {
     pub no_plots: bool,
     #[command(flatten)]
     pub urban: UrbanArgs,
-}
-
-/// Progress on stderr through indicatif, only when stderr is a terminal.
-struct Bar {
-    bar: Option<indicatif::ProgressBar>,
-}
-
-/// Progress without a terminal: one stderr line per finished stage, so a long run under
-/// `nohup` or CI shows where it is.
-struct Lines {
-    stage: Option<(String, Instant)>,
-}
-
-impl Lines {
-    fn finish(&mut self) {
-        if let Some((name, t)) = self.stage.take() {
-            eprintln!("rmap compare: {name} done ({:.1} s)", t.elapsed().as_secs_f64());
-        }
-    }
-}
-
-impl Progress for Lines {
-    fn stage(&mut self, name: &str, _units: u64) {
-        self.finish();
-        self.stage = Some((name.to_owned(), Instant::now()));
-    }
-    fn tick(&mut self) {}
-}
-
-impl Drop for Lines {
-    fn drop(&mut self) {
-        self.finish();
-    }
-}
-
-impl Progress for Bar {
-    fn stage(&mut self, name: &str, units: u64) {
-        if let Some(b) = self.bar.take() {
-            b.finish_and_clear();
-        }
-        let b = indicatif::ProgressBar::new(units);
-        if let Ok(style) = indicatif::ProgressStyle::with_template(
-            "{prefix:>24} [{bar:30}] {pos}/{len} {elapsed} {msg}",
-        ) {
-            b.set_style(style.progress_chars("=> "));
-        }
-        b.set_prefix(name.to_owned());
-        self.bar = Some(b);
-    }
-    fn tick(&mut self) {
-        if let Some(b) = &self.bar {
-            b.inc(1);
-        }
-    }
-    fn note(&mut self, what: &str) {
-        if let Some(b) = &self.bar {
-            b.set_message(what.to_owned());
-        }
-    }
-}
-
-impl Drop for Bar {
-    fn drop(&mut self) {
-        if let Some(b) = self.bar.take() {
-            b.finish_and_clear();
-        }
-    }
+    /// Per-scan CSVs of `rmap insert --metrics-per-scan` (comma-separated): plotted as
+    /// plots/per_scan.svg, one line per file named by its stem. Alone (no inputs, no
+    /// --workload), only this plot is drawn.
+    #[arg(long, value_delimiter = ',', value_name = "CSV,...")]
+    pub per_scan: Vec<PathBuf>,
+    #[command(flatten)]
+    pub quiet: super::progress::QuietArg,
 }
 
 /// `--full`'s cell sizes for the urban and real workloads. Full free space grows about 5×
@@ -192,8 +131,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.repeat == 0 || args.repeat > 100 {
         usage!("--repeat must be 1..=100, got {}", args.repeat);
     }
+    let per_scan_only = !args.per_scan.is_empty() && args.inputs.is_empty();
     let workloads = if args.workload.is_empty() {
-        if args.inputs.is_empty() {
+        if per_scan_only {
+            Vec::new()
+        } else if args.inputs.is_empty() {
             vec!["urban".to_owned(), "random".to_owned()]
         } else {
             vec!["real".to_owned()]
@@ -214,6 +156,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     // Read and paired before the output folder is made: a bad poses file writes nothing.
     let read_opts = args.poses.read_options(&args.inputs, rmap_io::ReadOptions::default())?;
+    // Read (so checked) before the measurements, drawn with the other plots.
+    let per_scan_runs =
+        args.per_scan.iter().map(|f| rmap_eval::read_per_scan(f)).collect::<Result<Vec<_>, _>>()?;
     let mut model = rmap_map::SensorModel::octomap();
     if let Some(c) = &args.clamp {
         let parsed = c
@@ -329,11 +274,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let mut progress: Box<dyn Progress> = if std::io::stderr().is_terminal() {
-        Box::new(Bar { bar: None })
-    } else {
-        Box::new(Lines { stage: None })
-    };
+    let mut progress: Box<dyn Progress> = Box::new(super::progress::Stages::new(args.quiet.quiet));
     let results_path = args.out.join("results.csv");
     let mut rows = rmap_eval::StreamingCsv::new(&results_path);
     let measured = measure_all(
@@ -376,6 +317,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 .into_iter()
                 .map(|(title, file)| (title, format!("plots/{file}")))
                 .collect();
+            if let Some(p) = per_scan_plot(&dir, &per_scan_runs)? {
+                plots.push(p);
+            }
         } else {
             eprintln!("rmap compare: no TrueType font found (set RMAP_FONT): plots skipped");
         }
@@ -393,6 +337,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let summary_file = rmap_eval::stage_summary(&args.out.join("summary.json"), &summary)?;
     let report = rmap_eval::stage_report(&args.out.join("report.md"), &summary, &plots)?;
     rmap_io::commit_all([results, summary_file, report])?;
+    if args.quiet.quiet {
+        return Ok(ExitCode::SUCCESS);
+    }
     eprintln!(
         "rmap compare: {} rows, {} plots in {} ({:.1} s)",
         rows.len(),
@@ -556,6 +503,18 @@ fn rays_note(w: &Workload, no_rays: bool) -> String {
             without.join(", ")
         )
     }
+}
+
+/// The per-scan figure of the `--per-scan` runs, as a (title, file) pair for the report.
+fn per_scan_plot(
+    dir: &std::path::Path,
+    runs: &[rmap_eval::PerScanRun],
+) -> anyhow::Result<Option<(String, String)>> {
+    if runs.is_empty() {
+        return Ok(None);
+    }
+    let file = rmap_eval::draw_per_scan(dir, runs)?;
+    Ok(Some(("Per-scan insertion over a drive".to_owned(), format!("plots/{file}"))))
 }
 
 fn join<T: std::fmt::Display>(v: &[T]) -> String {

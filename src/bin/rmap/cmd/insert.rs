@@ -15,8 +15,10 @@ use rmap_map::{
     Structure,
 };
 
-use super::common::{InputArgs, PoseArgs, end_of_input, parse_floats, parse_vec3, progress};
+use super::common::{InputArgs, PoseArgs, end_of_input, parse_floats, parse_vec3};
 use super::outputs::{self, Outputs};
+use super::per_scan::PerScanMetrics;
+use super::progress::{QuietArg, ScanBar};
 use crate::usage;
 
 /// Arguments of `rmap insert`.
@@ -126,6 +128,12 @@ pub struct Args {
     /// through all heights, for flat maps).
     #[arg(long, value_name = "xyz|xy", requires = "tile")]
     pub tile_split: Option<rmap_map::TileSplit>,
+    /// Write one CSV row per scan here (`-` = stdout): scan, points, seconds, cells,
+    /// occupied, free, bytes, the map's counts after each scan (see docs/FORMATS.md).
+    #[arg(long, value_name = "FILE")]
+    pub metrics_per_scan: Option<PathBuf>,
+    #[command(flatten)]
+    pub quiet: QuietArg,
 }
 
 /// `--tile` on a new map, or checked against the tile an appended map records.
@@ -381,16 +389,24 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let map_file = outputs.open_opt("--out", args.out.as_deref())?;
     let dump_file = outputs.open_opt("--dump", args.dump.as_deref())?;
     let metrics_file = outputs.open_opt("--metrics", args.metrics.as_deref())?;
+    let mut per_scan = outputs
+        .open_opt("--metrics-per-scan", args.metrics_per_scan.as_deref())?
+        .map(PerScanMetrics::new)
+        .transpose()?;
     let pool = rmap_map::thread_pool(args.threads).context("starting worker threads")?;
     let origin = args.origin.map(Point3::from);
     let read_opts = args.poses.read_options(&args.inputs, args.input.read_options())?;
 
     let mut insert_secs = 0.0;
     let (mut scans, mut points) = (0u64, 0u64);
-    for (path, read_opts) in args.inputs.iter().zip(&read_opts) {
+    // The bar's total: the scans of the inputs opened so far, one for each input to come.
+    let mut bar = ScanBar::new(args.inputs.len() as u64, args.quiet.quiet);
+    let mut scans_before = 0u64;
+    for (i, (path, read_opts)) in args.inputs.iter().zip(&read_opts).enumerate() {
         let reader = Reader::from_path(path, read_opts)?;
         let name = reader.name().to_owned();
-        let bar = progress(reader.scans().len() as u64, "insert");
+        let in_input = (reader.scans().len() as u64).max(1);
+        bar.set_total(scans_before + in_input + (args.inputs.len() - i - 1) as u64);
         let mut scan_iter = reader.scans_iter();
         for scan in scan_iter.by_ref() {
             let mut scan = scan?;
@@ -421,15 +437,20 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             if let Err(e) = inserted {
                 return Err(out_of_extent_error(e, &map, path, &args, &scan, &o));
             }
-            insert_secs += t.elapsed().as_secs_f64();
+            let secs = t.elapsed().as_secs_f64();
+            insert_secs += secs;
             scans += 1;
             points += scan.points.len() as u64;
-            bar.inc(1);
+            if let Some(m) = &mut per_scan {
+                m.row(&map, scan.points.len(), secs)?;
+            }
+            bar.scan_done(scan.points.len() as u64);
         }
-        bar.finish_and_clear();
+        scans_before = scans;
         let warnings = scan_iter.take_warnings();
-        end_of_input(scan_iter.reader(), warnings)?;
+        bar.suspend(|| end_of_input(scan_iter.reader(), warnings))?;
     }
+    drop(bar);
 
     let map_file = match map_file {
         Some(mut f) => {
@@ -472,9 +493,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         (Some(f), Some(path)) => Some(write_metrics(f, path, &row)?),
         _ => None,
     };
-    let to_stdout = [&args.out, &args.dump].iter().any(|p| p.as_deref() == Some(Path::new("-")));
-    outputs::commit_all([map_file, dump_file, metrics_file])?;
-    if args.metrics.is_none() {
+    let to_stdout = [&args.out, &args.dump, &args.metrics_per_scan]
+        .iter()
+        .any(|p| p.as_deref() == Some(Path::new("-")));
+    outputs::commit_all([map_file, dump_file, metrics_file, per_scan.map(PerScanMetrics::finish)])?;
+    if args.metrics.is_none() && !(to_stdout && args.quiet.quiet) {
         // The row goes to stderr when stdout carries the map or the dump.
         let text = format!("{METRICS_HEADER}\n{row}\n");
         if to_stdout {

@@ -9,6 +9,8 @@ pub mod diff;
 pub mod insert;
 pub mod merge;
 pub mod outputs;
+pub mod per_scan;
+pub mod progress;
 pub mod query;
 pub mod rect_query;
 pub mod simulate;

@@ -9,7 +9,8 @@ use rmap_geom::{Aabb3, Point3, Vector3};
 use rmap_io::{Chunk, ReadOptions, Reader};
 use serde::Serialize;
 
-use super::common::{InputArgs, PoseArgs, print_warnings, progress, warn_skipped};
+use super::common::{InputArgs, PoseArgs, print_warnings, warn_skipped};
+use super::progress::{self, QuietArg};
 
 /// Arguments of `rmap stats`.
 #[derive(Debug, clap::Args)]
@@ -24,6 +25,8 @@ pub struct Args {
     /// Output: a table for people, one JSON object per input per line, or CSV rows.
     #[arg(long, value_enum, default_value_t = OutFormat::Table)]
     pub format: OutFormat,
+    #[command(flatten)]
+    pub quiet: QuietArg,
 }
 
 /// The output formats of `rmap stats`.
@@ -79,10 +82,9 @@ fn vec_arr(v: &Vector3) -> [f64; 3] {
     [v.x, v.y, v.z]
 }
 
-fn collect(path: &Path, opts: &ReadOptions) -> anyhow::Result<Stats> {
+fn collect(path: &Path, opts: &ReadOptions, quiet: bool) -> anyhow::Result<Stats> {
     let mut reader = Reader::from_path(path, opts)?;
-    let len = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
-    let bar = progress(len, "reading");
+    let bar = progress::spinner("reading", quiet);
     let mut bbox = Aabb3::empty();
     let mut sum = Vector3::zeros();
     let mut chunk = Chunk::default();
@@ -91,7 +93,7 @@ fn collect(path: &Path, opts: &ReadOptions) -> anyhow::Result<Stats> {
             bbox.extend(p);
             sum += p.coords;
         }
-        bar.inc(chunk.points.len() as u64 * 12);
+        progress::points_read(&bar, reader.points_read());
     }
     bar.finish_and_clear();
     let points = reader.points_read();
@@ -178,7 +180,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             continue;
         }
         let opts = read_opts.next().unwrap_or_else(|| args.input.read_options());
-        let stats = collect(path, &opts)?;
+        let stats = collect(path, &opts, args.quiet.quiet)?;
         match args.format {
             OutFormat::Json => writeln!(out, "{}", serde_json::to_string(&stats)?)?,
             OutFormat::Csv => writeln!(out, "{}", csv_row(&stats))?,
