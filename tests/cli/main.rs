@@ -13,3 +13,4 @@ mod origins;
 mod outputs;
 mod query;
 mod stats;
+mod thesis;

@@ -32,10 +32,12 @@ mod formula;
 mod lidar;
 mod measure;
 mod output;
+pub mod plan;
 mod plots;
 mod rng;
 mod scene;
 mod subject;
+mod thesis;
 mod workload;
 mod writers;
 
@@ -59,6 +61,7 @@ pub use plots::{Line, Panel, draw_figure, plots_available};
 pub use rng::SeededRng;
 pub use scene::{Hit, Kind, Primitive, Scene, Shape, UrbanParams};
 pub use subject::{Subject, SubjectFactory, SubjectStats};
+pub use thesis::{Evaluated, Finished, Measured, ThesisRun, Verdict, evaluate, run_thesis};
 pub use workload::{UrbanSpec, WorkScan, Workload, random_workload, real_workload, urban_workload};
 pub use writers::{
     ScanFormat, atomic_write, pose_from_uos, pose_to_uos, stage, to_uos, write_scans,

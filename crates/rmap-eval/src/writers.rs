@@ -73,7 +73,7 @@ pub fn write_scans(dir: &Path, scans: &[SimScan], format: ScanFormat) -> Result<
 }
 
 /// An rmap-io error as this crate's (naming its file; `path` for any other error).
-fn io_error(path: &Path, e: rmap_io::Error) -> Error {
+pub(crate) fn io_error(path: &Path, e: rmap_io::Error) -> Error {
     match e {
         rmap_io::Error::Io { name, err, .. } => Error::io(name, err),
         other => Error::io(path, std::io::Error::other(other.to_string())),

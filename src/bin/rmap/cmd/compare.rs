@@ -74,6 +74,20 @@ pub struct Args {
     /// Skip the plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// Run every figure of the thesis's chapters 2–4 (Figs 2.7–2.12, 3.3–3.14, 4.2–4.12)
+    /// with its parameters, each with the thesis's claim, rmap's measurement and a verdict
+    /// in report.md (minutes; --quick: seconds; --full: the thesis's whole sweeps).
+    #[arg(long)]
+    pub thesis: bool,
+    /// Run these figures only, comma-separated (e.g. fig2.7,fig3.8,fig4.4).
+    #[arg(long, value_delimiter = ',', value_name = "FIG")]
+    pub experiment: Vec<String>,
+    /// With --thesis/--experiment: small sweeps (seconds per figure), for a first look and tests.
+    #[arg(long)]
+    pub quick: bool,
+    /// With --thesis/--experiment: the data folder [default: $RMAP_DATA, else ../shared/data].
+    #[arg(long, value_name = "DIR")]
+    pub data: Option<PathBuf>,
     #[command(flatten)]
     pub urban: UrbanArgs,
 }
@@ -133,6 +147,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.repeat == 0 || args.repeat > 100 {
         usage!("--repeat must be 1..=100, got {}", args.repeat);
     }
+    if args.thesis || !args.experiment.is_empty() {
+        return run_thesis(&args, started);
+    }
+    if args.quick || args.data.is_some() {
+        usage!("--quick and --data go with --thesis or --experiment");
+    }
     let workloads = if args.workload.is_empty() {
         if args.inputs.is_empty() {
             vec!["urban".to_owned(), "random".to_owned()]
@@ -150,18 +170,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if workloads.iter().any(|w| w == "real") && args.inputs.is_empty() {
         usage!("the real workload needs inputs: rmap compare FILE... --workload real");
     }
-    let mut model = rmap_map::SensorModel::octomap();
-    if let Some(c) = &args.clamp {
-        let parsed = c
-            .split_once(',')
-            .and_then(|(a, b)| Some((a.trim().parse().ok()?, b.trim().parse().ok()?)));
-        let Some((lo, hi)) = parsed else { usage!("--clamp {c:?}: expected MIN,MAX") };
-        model.clamp_min = lo;
-        model.clamp_max = hi;
-        if let Err(e) = model.validate() {
-            usage!("--clamp: {e}");
-        }
-    }
+    let model = sensor_model(&args)?;
     let factory = MapFactory {
         integration: Integration { rays: !args.no_rays, max_range: args.max_range, model },
     };
@@ -387,6 +396,115 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         started.elapsed().as_secs_f64()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// The sensor model: OctoMap's, or the clamping `--clamp` gives.
+fn sensor_model(args: &Args) -> anyhow::Result<rmap_map::SensorModel> {
+    let mut model = rmap_map::SensorModel::octomap();
+    if let Some(c) = &args.clamp {
+        let parsed = c
+            .split_once(',')
+            .and_then(|(a, b)| Some((a.trim().parse().ok()?, b.trim().parse().ok()?)));
+        let Some((lo, hi)) = parsed else { usage!("--clamp {c:?}: expected MIN,MAX") };
+        model.clamp_min = lo;
+        model.clamp_max = hi;
+        if let Err(e) = model.validate() {
+            usage!("--clamp: {e}");
+        }
+    }
+    Ok(model)
+}
+
+/// `--thesis` / `--experiment`: the figures of rmap_eval's plan, report.md rewritten after each.
+fn run_thesis(args: &Args, started: Instant) -> anyhow::Result<ExitCode> {
+    use rmap_eval::plan::{Scale, thesis_plan};
+    if args.quick && args.full {
+        usage!("--quick and --full exclude each other");
+    }
+    let scale = if args.quick {
+        Scale::Quick
+    } else if args.full {
+        Scale::Full
+    } else {
+        Scale::Default
+    };
+    let all = thesis_plan(scale);
+    let experiments: Vec<_> = if args.experiment.is_empty() {
+        all
+    } else {
+        let mut chosen = Vec::new();
+        for id in &args.experiment {
+            let id = id.trim().to_ascii_lowercase();
+            let id = if id.starts_with("fig") { id } else { format!("fig{id}") };
+            match all.iter().find(|e| e.id == id) {
+                Some(e) if !chosen.iter().any(|c: &rmap_eval::plan::Experiment| c.id == e.id) => {
+                    chosen.push(e.clone())
+                }
+                Some(_) => {}
+                None => usage!(
+                    "--experiment {id:?}: expected one of {}",
+                    all.iter().map(|e| e.id).collect::<Vec<_>>().join(", ")
+                ),
+            }
+        }
+        chosen
+    };
+    let data_root = match &args.data {
+        Some(d) => d.clone(),
+        None => std::env::var_os("RMAP_DATA")
+            .map_or_else(|| PathBuf::from("../shared/data"), PathBuf::from),
+    };
+    let factory = MapFactory {
+        integration: Integration {
+            rays: !args.no_rays,
+            max_range: args.max_range,
+            model: sensor_model(args)?,
+        },
+    };
+    let command: Vec<String> = std::env::args().collect();
+    let run = rmap_eval::ThesisRun {
+        data_root,
+        out: args.out.clone(),
+        repeat: args.repeat,
+        seed: args.urban.seed.unwrap_or(1),
+        factory: &factory,
+        // The settings of issue 13 this build provides (none yet: --rtree-build,
+        // --rtree-anchor point and --free-space dynamic land on other branches; wire them
+        // into `factory` and list them here).
+        provided: vec![],
+        plots: !args.no_plots,
+        command: command.join(" "),
+    };
+    let mut progress: Box<dyn Progress> = if std::io::stderr().is_terminal() {
+        Box::new(Bar { bar: None })
+    } else {
+        Box::new(Silent)
+    };
+    let finished = rmap_eval::run_thesis(&run, &experiments, progress.as_mut())?;
+    drop(progress);
+    let failed: Vec<String> = finished
+        .iter()
+        .filter_map(|f| f.error.as_ref().map(|e| format!("{}: {e}", f.id)))
+        .collect();
+    let count = |v: rmap_eval::Verdict| finished.iter().filter(|f| f.verdict == v).count();
+    eprintln!(
+        "rmap compare: {} figures in {}: {} agree, {} differ, {} not checked, {} not measured ({:.1} s)",
+        finished.len(),
+        args.out.join("report.md").display(),
+        count(rmap_eval::Verdict::Agrees),
+        count(rmap_eval::Verdict::Differs),
+        count(rmap_eval::Verdict::NotChecked),
+        failed.len(),
+        started.elapsed().as_secs_f64()
+    );
+    if failed.is_empty() {
+        Ok(ExitCode::SUCCESS)
+    } else {
+        for f in &failed {
+            eprintln!("rmap: {f}");
+        }
+        Ok(ExitCode::from(1))
+    }
 }
 
 fn join<T: std::fmt::Display>(v: &[T]) -> String {
