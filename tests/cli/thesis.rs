@@ -104,5 +104,6 @@ fn bad_thesis_flags_are_usage_errors() {
     fails(&rmap(&["compare", "--experiment", "fig9.9", "--out", &out]), 2, &["fig9.9", "fig2.7"]);
     fails(&rmap(&["compare", "--quick", "--out", &out]), 2, &["--thesis"]);
     fails(&rmap(&["compare", "--thesis", "--quick", "--full", "--out", &out]), 2, &["--full"]);
+    fails(&rmap(&["compare", "--thesis", "--res", "0.2", "--out", &out]), 2, &["--res"]);
     assert!(!d.join("o").exists(), "a usage error writes nothing");
 }

@@ -421,6 +421,22 @@ fn run_thesis(args: &Args, started: Instant) -> anyhow::Result<ExitCode> {
     if args.quick && args.full {
         usage!("--quick and --full exclude each other");
     }
+    // The plan fixes workloads and sweeps: flags that would change them are refused, not ignored.
+    let plan_flags = [
+        ("--workload", !args.workload.is_empty()),
+        ("--structures", !args.structures.is_empty()),
+        ("--res", !args.res.is_empty()),
+        ("--points", !args.points.is_empty()),
+        ("--cube", !args.cube.is_empty()),
+        ("--random-res", !args.random_res.is_empty()),
+        ("--epsilon", !args.epsilon.is_empty()),
+        ("inputs", !args.inputs.is_empty()),
+    ];
+    if let Some((flag, _)) = plan_flags.iter().find(|(_, given)| *given) {
+        usage!(
+            "{flag} does not go with --thesis/--experiment: the figures fix their own workloads and sweeps"
+        );
+    }
     let scale = if args.quick {
         Scale::Quick
     } else if args.full {
