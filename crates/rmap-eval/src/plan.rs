@@ -1194,7 +1194,10 @@ pub fn thesis_plan(scale: Scale) -> Vec<Experiment> {
         Param::Circles,
         &circles,
     );
-    e.axes = vec![POLY_AXES[2], POLY_AXES[0]];
+    e.axes = vec![
+        Axis { metric: "approx_s", caption: "(a) Time (s)" },
+        Axis { metric: "rectangles", caption: "(b) Rectangles" },
+    ];
     e.checks = vec![
         check(
             "time linear in circles (γ = 10 mm²): R² ≥ 0.95",

@@ -88,7 +88,12 @@ fn color_of(name: &str) -> RGBColor {
         "rtree" => 3,
         "octomap" => 4,
         "approx3d" => 5,
-        _ => 6,
+        // Other lines (the thesis figures' workloads) by a stable hash of the name, so two
+        // lines of one figure are not both grey.
+        _ => {
+            name.bytes().fold(0usize, |h, b| h.wrapping_mul(31).wrapping_add(usize::from(b)))
+                % COLORS.len()
+        }
     };
     COLORS[i]
 }

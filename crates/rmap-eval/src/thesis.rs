@@ -922,7 +922,11 @@ fn draw(dir: &Path, e: &Experiment, m: &[Measured]) -> Result<String> {
         })
         .collect();
     let stem = e.id.replace('.', "_");
-    draw_figure(dir, &stem, &format!("{} (rmap)", e.id), &panels, false)
+    // The thesis's caption, cut to fit one line above the panels.
+    let caption: String = e.title.chars().take(30 * e.axes.len()).collect();
+    let more = if caption.len() < e.title.len() { "…" } else { "" };
+    let title = format!("{}, measured by rmap: {caption}{more}", figure_name(e.id));
+    draw_figure(dir, &stem, &title, &panels, false)
 }
 
 fn unit_value(v: f64, unit: &str) -> String {
