@@ -16,3 +16,4 @@ mod poses;
 mod progress;
 mod query;
 mod stats;
+mod thesis;

@@ -33,10 +33,12 @@ mod lidar;
 mod measure;
 mod output;
 mod per_scan;
+pub mod plan;
 mod plots;
 mod rng;
 mod scene;
 mod subject;
+mod thesis;
 mod workload;
 mod writers;
 
@@ -63,6 +65,7 @@ pub use plots::{Line, Panel, draw_figure, plots_available};
 pub use rng::SeededRng;
 pub use scene::{Hit, Kind, Primitive, Scene, Shape, UrbanParams};
 pub use subject::{Subject, SubjectFactory, SubjectStats};
+pub use thesis::{Evaluated, Finished, Measured, ThesisRun, Verdict, evaluate, run_thesis};
 pub use workload::{
     UrbanSpec, WorkScan, Workload, random_workload, real_workload, real_workload_with,
     urban_workload,
