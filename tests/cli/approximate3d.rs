@@ -112,7 +112,7 @@ fn merged_3dtk_scans_as_ply_and_json() {
     let pts: u64 = rects.iter().map(|r| r["points"].as_u64().unwrap()).sum();
     assert_eq!(pts + s["undefined"].as_u64().unwrap(), s["points"].as_u64().unwrap());
     // The three scans merged: more points than the first alone.
-    let first = summary(&rmap(&["approximate3d", &scans, "--scans", "0", "--format", "json"]));
+    let first = summary(&rmap(&["approximate3d", &scans, "--scan-range", "0", "--format", "json"]));
     assert!(first["points"].as_u64().unwrap() < s["points"].as_u64().unwrap());
 }
 

@@ -74,19 +74,20 @@ fn a_scan_range_that_selects_nothing_fails_or_warns() {
     let graph = need_data!("octomap/spherical_scan.graph");
     let dir = TestDir::new();
     let map = dir.join("m.rmap");
-    let want = format!("--scans 5..6 selects no scan of {graph} (it has 1)");
-    let o = run(&["insert", &graph, "--scans", "5", "--out", map.to_str().unwrap()], "");
+    let want = format!("--scan-range 5..6 selects no scan of {graph} (it has 1)");
+    let o = run(&["insert", &graph, "--scan-range", "5", "--out", map.to_str().unwrap()], "");
     fails(&o, 1, &[&want]);
     one_line(&o);
     assert!(!map.exists());
-    let o = run(&["approximate3d", &graph, "--scans", "5"], "");
+    let o = run(&["approximate3d", &graph, "--scan-range", "5"], "");
     fails(&o, 1, &[&want]);
+    // `--scans`, the old spelling, still reads as `--scan-range` for this release.
     let o = run(&["stats", &graph, "--scans", "5"], "");
     let out = ok(&o);
     assert!(out.contains("points     0") && out.contains("scans      0"), "{out}");
     assert!(stderr(&o).contains(&format!("rmap: warning: {want}")), "{}", stderr(&o));
     // The range that holds the node reads it.
-    let out = ok(&run(&["stats", &graph, "--scans", "0"], ""));
+    let out = ok(&run(&["stats", &graph, "--scan-range", "0"], ""));
     assert!(out.contains("points     10201"), "{out}");
 }
 

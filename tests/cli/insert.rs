@@ -121,11 +121,11 @@ fn append_equals_one_run_and_threads_do_not_matter() {
         "--dump",
         &path("all2.csv"),
     ]));
-    ok(&rmap(&["insert", &p, "--scans", "0..1", "--res", "0.3", "--out", &path("inc.rmap")]));
+    ok(&rmap(&["insert", &p, "--scan-range", "0..1", "--res", "0.3", "--out", &path("inc.rmap")]));
     ok(&rmap(&[
         "insert",
         &p,
-        "--scans",
+        "--scan-range",
         "1..3",
         "--append",
         "--out",
@@ -143,7 +143,7 @@ fn append_equals_one_run_and_threads_do_not_matter() {
         &rmap(&[
             "insert",
             &p,
-            "--scans",
+            "--scan-range",
             "0",
             "--append",
             "--out",

@@ -13,7 +13,7 @@ fn simulate(dir: &std::path::Path, format: &str) {
         dir.to_str().unwrap(),
         "--format",
         format,
-        "--scans",
+        "--max-scans",
         "2",
         "--beams",
         "16",

@@ -115,7 +115,7 @@ fn bad_flags_are_usage_errors() {
     fails(&rmap(&["stats"]), 2, &["PATH"]);
     fails(&rmap(&["stats", "--format", "yaml", "x"]), 2, &["yaml"]);
     fails(&rmap(&["stats", "--input-format", "docx", "x"]), 2, &["docx"]);
-    fails(&rmap(&["stats", "--scans", "3..1", "x"]), 2, &["3..1"]);
+    fails(&rmap(&["stats", "--scan-range", "3..1", "x"]), 2, &["3..1"]);
 }
 
 #[test]

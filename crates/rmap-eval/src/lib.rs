@@ -24,7 +24,6 @@ assert_eq!(scans[0].points.len() + scans[0].misses, lidar.rays());
 */
 #![deny(missing_docs)]
 
-mod alloc;
 mod backends;
 mod error;
 mod figures;
@@ -39,7 +38,6 @@ mod subject;
 mod workload;
 mod writers;
 
-pub use alloc::CountingAlloc;
 pub use backends::{Integration, MapFactory, RmapApproximator, STRUCTURES};
 pub use error::{Error, Result};
 pub use figures::draw_figures;

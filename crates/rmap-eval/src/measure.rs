@@ -6,10 +6,10 @@ use std::time::Instant;
 
 use rmap_geom::Point3;
 
-use crate::alloc::CountingAlloc;
 use crate::error::{Error, Result};
 use crate::subject::SubjectFactory;
 use crate::workload::Workload;
+use rmap_map::CountingAlloc;
 
 /// One measured value: the tidy row of `results.csv`.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]

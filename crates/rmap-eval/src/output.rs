@@ -229,7 +229,7 @@ pub fn stage_report(
     md.push_str(&format!(
         "- live heap bytes: {}\n",
         if summary.heap_counted {
-            "counted by rmap_eval::CountingAlloc"
+            "counted by rmap_map::CountingAlloc"
         } else {
             "not counted (the counting allocator is not registered in this binary)"
         }

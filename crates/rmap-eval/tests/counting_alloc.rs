@@ -1,7 +1,8 @@
 //! The counting allocator counts when registered, and a structure's live heap
 //! can be measured with it as `compare` does.
 
-use rmap_eval::{CountingAlloc, MapFactory, SubjectFactory, random_workload};
+use rmap_eval::{MapFactory, SubjectFactory, random_workload};
+use rmap_map::CountingAlloc;
 
 #[global_allocator]
 static ALLOC: CountingAlloc = CountingAlloc;

@@ -256,6 +256,18 @@ impl AtomicFile {
         })
     }
 
+    /// [`AtomicFile::create`] `path` and write it with `body`, not committed: it appears
+    /// when the caller commits it (alone, or with others through [`commit_all`]). A write
+    /// error names the file.
+    pub fn create_with(
+        path: impl AsRef<Path>,
+        body: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+    ) -> Result<AtomicFile> {
+        let mut out = AtomicFile::create(path)?;
+        body(&mut out).map_err(|e| Error::io(out.name(), e))?;
+        Ok(out)
+    }
+
     /// Standard output, buffered; its errors name `<stdout>`.
     pub fn stdout() -> AtomicFile {
         AtomicFile {

@@ -1,7 +1,7 @@
 //! Folders of single-scan files (`.pcd`, `.ply`, raw `.bin`): one scan a file, in natural
 //! order of their names (`scan2` before `scan10`), each with its own sensor origin.
 //!
-//! `--scans A..B` keeps the files whose name's last run of digits (`scan007.pcd` → 7,
+//! `--scan-range A..B` keeps the files whose name's last run of digits (`scan007.pcd` → 7,
 //! `000123.bin` → 123) lies in the range; a file with no digits counts by its position.
 
 use std::cmp::Ordering;
@@ -220,7 +220,7 @@ impl Backend for FilesBackend {
         true
     }
 
-    // `--scans` picks files by the numbers in their names, when listing them.
+    // `--scan-range` picks files by the numbers in their names, when listing them.
     fn applies_scan_range(&self) -> bool {
         true
     }

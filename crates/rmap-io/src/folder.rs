@@ -100,7 +100,7 @@ pub(crate) fn list_scans(
 }
 
 /// The error for a folder with no scan file of the kind asked for (`what`: `scanNNN.3d`,
-/// `.pcd`, ...), within `--scans` when one is given.
+/// `.pcd`, ...), within `--scan-range` when one is given.
 pub(crate) fn no_scan_files(name: &str, what: &str, range: Option<&Range<usize>>) -> Error {
     let which = match range {
         Some(r) => format!(" with a number in {}..{}", r.start, r.end),

@@ -10,7 +10,9 @@ Point-cloud input and output for rmap.
 * [`read_octomap`] and [`OctomapTree`] read and write OctoMap's own `.bt` and `.ot` map
   files byte for byte.
 * [`AtomicFile`] is an output that appears whole or not at all; [`commit_all`] commits
-  several together.
+  several together. Every file rmap writes goes through it.
+* Writers: [`TableWriter`] (CSV, PLY tables), [`write_scans`] (scan folders: PLY, PCD,
+  3DTK), [`write_voxel_ply`], the rectangle files ([`write_cuboids`]).
 * [`Error`] names the input and the line or byte offset of every problem.
 
 # Example
@@ -41,7 +43,9 @@ mod octomap_file;
 mod pcd;
 mod ply;
 mod reader;
+mod rect_files;
 mod riegl;
+mod scan_files;
 mod text;
 mod uos;
 mod voxels;
@@ -59,5 +63,11 @@ pub use reader::{
     BinLayout, Chunk, Details, ReadOptions, Reader, Scan, ScanInfo, ScanIter, locate_point,
     read_all,
 };
+pub use rect_files::{
+    CuboidRecord, PlanarRectRecord, PlaneRecord, RectFormat, load_polygons, load_rects,
+    load_rects_csv, polygons_from_csv, polygons_from_json, read_rects_csv, read_rects_json,
+    write_boxes_ply, write_cuboids, write_planar_rects, write_undefined_points,
+};
+pub use scan_files::{ScanFormat, ScanToWrite, write_scans};
 pub use voxels::{Voxel, ramp, write_voxel_ply, write_voxel_ply_to};
 pub use write::{Column, ColumnType, PointWriter, TableWriter, Value, WriteFormat, write_points};

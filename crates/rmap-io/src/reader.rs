@@ -482,7 +482,7 @@ impl Reader {
 
     /// Why the input gave no finite point, once [`Reader::read_chunk`] has returned
     /// `false`: one line naming the input (`"x.xyz: no finite points (3 non-finite
-    /// dropped)"`, or that `--scans` selects none of its scans). `None` when it gave points.
+    /// dropped)"`, or that `--scan-range` selects none of its scans). `None` when it gave points.
     ///
     /// Commands that build something from the points make this an error; `rmap stats`
     /// prints it as a warning.
@@ -496,7 +496,7 @@ impl Reader {
         {
             let total = self.backend.scans_in_input().unwrap_or(self.backend.scans().len());
             return Some(format!(
-                "--scans {}..{} selects no scan of {name} (it has {total})",
+                "--scan-range {}..{} selects no scan of {name} (it has {total})",
                 r.start, r.end
             ));
         }

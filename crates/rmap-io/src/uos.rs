@@ -138,6 +138,35 @@ pub(crate) fn pose_from_3dtk(r: &Matrix3, t_cm: &Vector3) -> Option<Pose> {
     pose_from_matrix(&m)
 }
 
+/// Our point (metres, x forward, y left, z up) in 3DTK's frame (cm, x right, y up,
+/// z forward): the inverse of [`point_from_3dtk`], (x, y, z) → 100·(−y, z, x).
+#[inline]
+pub(crate) fn point_to_3dtk(p: &Point3) -> Point3 {
+    Point3::new(-p.y * 100.0, p.z * 100.0, p.x * 100.0)
+}
+
+/// Our [`Pose`] as a 3DTK `.pose` file holds it: translation in cm and angles (rx, ry, rz)
+/// in degrees with R = Rx·Ry·Rz ([`euler_to_matrix3`]), both in 3DTK's frame; the inverse
+/// of [`pose_from_3dtk`].
+pub(crate) fn pose_to_3dtk(pose: &Pose) -> ([f64; 3], [f64; 3]) {
+    let c = axis_map().transpose();
+    let r = c * pose.rotation.to_rotation_matrix().matrix() * c.transpose();
+    let t = point_to_3dtk(&Point3::from(pose.translation.vector));
+    let ry = r[(0, 2)].clamp(-1.0, 1.0).asin();
+    let (rx, rz) = if r[(0, 2)].abs() < 1.0 - 1e-12 {
+        ((-r[(1, 2)]).atan2(r[(2, 2)]), (-r[(0, 1)]).atan2(r[(0, 0)]))
+    } else {
+        // Gimbal lock: put the whole remaining rotation into rx.
+        (r[(2, 1)].atan2(r[(1, 1)]), 0.0)
+    };
+    // Avoid printing −0.
+    let clean = |v: f64| if v == 0.0 { 0.0 } else { v };
+    (
+        [clean(t.x), clean(t.y), clean(t.z)],
+        [clean(rx.to_degrees()), clean(ry.to_degrees()), clean(rz.to_degrees())],
+    )
+}
+
 /// Which numbers of a pose file [`read_numbers`] keeps.
 #[derive(Debug, Clone, Copy)]
 pub(crate) enum Keep {
@@ -517,6 +546,32 @@ mod tests {
         let t = [0.3, -1.1, 2.2];
         let want = rx(t[0]) * ry(t[1]) * rz(t[2]);
         assert!((euler_to_matrix3(t) - want).norm() < 1e-12);
+    }
+
+    #[test]
+    fn poses_written_for_3dtk_read_back() {
+        for (yaw, pitch, roll) in [(0.3, 0.0, 0.0), (-2.0, 0.1, -0.2), (3.0, -0.4, 0.5)] {
+            let p = Pose::new(Vector3::new(12.5, -3.0, 1.9), Vector3::new(roll, pitch, yaw));
+            let (t, r) = pose_to_3dtk(&p);
+            let q = pose_from_3dtk(&euler_to_matrix3(r.map(f64::to_radians)), &t.into())
+                .expect("a rigid pose");
+            let x = Point3::new(4.0, -7.0, 2.0);
+            assert!((p * x - q * x).norm() < 1e-9, "{yaw} {pitch} {roll}");
+        }
+        // A pure yaw about our z is a rotation about 3DTK's y.
+        let (_, r) = pose_to_3dtk(&Pose::new(Vector3::zeros(), Vector3::new(0.0, 0.0, 0.5)));
+        assert!(
+            r[0].abs() < 1e-9
+                && r[2].abs() < 1e-9
+                && (r[1].abs() - 0.5f64.to_degrees()).abs() < 1e-9
+        );
+    }
+
+    #[test]
+    fn points_written_for_3dtk_read_back() {
+        let u = point_to_3dtk(&Point3::new(1.0, 2.0, 3.0));
+        assert_eq!((u.x, u.y, u.z), (-200.0, 300.0, 100.0));
+        assert_eq!(point_from_3dtk(u.x, u.y, u.z), Point3::new(1.0, 2.0, 3.0));
     }
 
     #[test]

@@ -235,7 +235,7 @@ fn las_with_nan_offset(dir: &Path) -> PathBuf {
     path
 }
 
-/// `--scans` that selects nothing says so, with the count the input has; finite points
+/// `--scan-range` that selects nothing says so, with the count the input has; finite points
 /// give no reason.
 #[test]
 fn a_scan_range_that_selects_nothing_is_named() {
@@ -248,16 +248,16 @@ fn a_scan_range_that_selects_nothing_is_named() {
     let opts = ReadOptions { scans: Some(5..6), ..ReadOptions::default() };
     let got = read_path(&g, &opts).unwrap();
     assert_eq!(got.points, 0);
-    let want = format!("--scans 5..6 selects no scan of {} (it has 1)", g.display());
+    let want = format!("--scan-range 5..6 selects no scan of {} (it has 1)", g.display());
     assert_eq!(got.reason.as_deref(), Some(want.as_str()));
     let log = write(d.path(), "two.log", "NODE 0 0 0 0 0 0\n1 2 3\nNODE 0 0 0 0 0 0\n4 5 6\n");
     let got = read_path(&log, &opts).unwrap();
-    let want = format!("--scans 5..6 selects no scan of {} (it has 2)", log.display());
+    let want = format!("--scan-range 5..6 selects no scan of {} (it has 2)", log.display());
     assert_eq!(got.reason.as_deref(), Some(want.as_str()));
     // A one-scan input is scan 0: a range without 0 selects nothing, one with it all.
     let xyz = write(d.path(), "a.xyz", "1 2 3\n");
     let got = read_path(&xyz, &opts).unwrap();
-    let want = format!("--scans 5..6 selects no scan of {} (it has 1)", xyz.display());
+    let want = format!("--scan-range 5..6 selects no scan of {} (it has 1)", xyz.display());
     assert_eq!((got.points, got.reason.as_deref()), (0, Some(want.as_str())));
     let got = read_path(&xyz, &ReadOptions { scans: Some(0..3), ..ReadOptions::default() });
     let got = got.unwrap();

@@ -8,41 +8,17 @@
 //! bytes a counting global allocator saw the map hold, and OctoMap's `memoryUsage()` and
 //! resident-set growth.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicIsize, Ordering};
 use std::time::Instant;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use rmap_geom::{Grid, Point3, RayArith};
 use rmap_map::{
-    BlockHash, InsertOptions, MapParams, OccupancyMap, OccupancyStore, PlainHash, Structure,
-    compute_scan_update,
+    BlockHash, CountingAlloc, InsertOptions, MapParams, OccupancyMap, OccupancyStore, PlainHash,
+    Structure, compute_scan_update,
 };
 
-/// Counts live heap bytes.
-struct Counting;
-
-static LIVE: AtomicIsize = AtomicIsize::new(0);
-
-// SAFETY: forwards to the system allocator; only adds bookkeeping.
-#[allow(unsafe_code)]
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        LIVE.fetch_add(l.size() as isize, Ordering::Relaxed);
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        LIVE.fetch_sub(l.size() as isize, Ordering::Relaxed);
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        LIVE.fetch_add(n as isize - l.size() as isize, Ordering::Relaxed);
-        unsafe { System.realloc(p, l, n) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static ALLOC: CountingAlloc = CountingAlloc;
 
 fn rss_bytes() -> usize {
     std::fs::read_to_string("/proc/self/statm")
@@ -92,11 +68,11 @@ fn memory_table(pts: &[Point3], res: f64) {
         "structure", "occupied", "free", "memory_bytes", "live_heap", "once_s"
     );
     for s in structures() {
-        let before = LIVE.load(Ordering::Relaxed);
+        let before = CountingAlloc::live() as isize;
         let t = Instant::now();
         let m = build(s, res, pts);
         let secs = t.elapsed().as_secs_f64();
-        let live = LIVE.load(Ordering::Relaxed) - before;
+        let live = CountingAlloc::live() as isize - before;
         let c = m.counts();
         println!(
             "{:<14} {:>10} {:>10} {:>14} {:>14} {:>10.3}",
@@ -116,11 +92,11 @@ fn memory_table(pts: &[Point3], res: f64) {
         ("hash-plain", Box::new(PlainHash::new()) as Box<dyn OccupancyStore>),
         ("hash-blocked", Box::new(BlockHash::new()) as Box<dyn OccupancyStore>),
     ] {
-        let before = LIVE.load(Ordering::Relaxed);
+        let before = CountingAlloc::live() as isize;
         let t = Instant::now();
         store.apply_scan(&up, &model.hit(), &model.miss());
         let secs = t.elapsed().as_secs_f64();
-        let live = LIVE.load(Ordering::Relaxed) - before;
+        let live = CountingAlloc::live() as isize - before;
         println!(
             "{:<14} {:>10} {:>10} {:>14} {:>14} {:>10.3} (apply only)",
             name,

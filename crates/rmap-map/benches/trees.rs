@@ -6,47 +6,20 @@
 //!
 //! `cargo bench -p rmap-map --bench trees` (env `RMAP_DATA` = the real-data folder).
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::collections::HashMap;
-use std::sync::atomic::{AtomicIsize, Ordering};
 
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
 use rmap_geom::{CellKey, Grid, Point3};
 use rmap_map::{
-    InsertOptions, KdTreeStore, OccupancyStore, RTreeAnchor, RTreeStore, ScanUpdate, SensorModel,
-    Update, compute_scan_update,
+    CountingAlloc, InsertOptions, KdTreeStore, OccupancyStore, RTreeAnchor, RTreeStore, ScanUpdate,
+    SensorModel, Update, compute_scan_update,
 };
 
-/// Counts live heap bytes.
-struct Counting;
-
-static LIVE: AtomicIsize = AtomicIsize::new(0);
-
-// SAFETY: defers to the system allocator; only adds bookkeeping.
-#[allow(unsafe_code)]
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        LIVE.fetch_add(layout.size() as isize, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        LIVE.fetch_sub(layout.size() as isize, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        LIVE.fetch_add(new_size as isize - layout.size() as isize, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static ALLOC: Counting = Counting;
+static ALLOC: CountingAlloc = CountingAlloc;
 
 fn live() -> isize {
-    LIVE.load(Ordering::Relaxed)
+    CountingAlloc::live() as isize
 }
 
 fn kitti_scan(grid: &Grid) -> Option<(usize, ScanUpdate)> {

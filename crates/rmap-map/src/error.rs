@@ -35,9 +35,6 @@ pub enum Error {
         #[source]
         source: GridError,
     },
-    /// The requested structure is not available in this build.
-    #[error("structure `{0}` is not available")]
-    StructureUnavailable(&'static str),
     /// Reading or writing a file failed.
     #[error("{}: {source}", path.display())]
     Io {

@@ -35,6 +35,7 @@ assert_eq!(map.state_at(&Point3::new(0.0, 3.0, 0.0)).unwrap().0, CellState::Unkn
 // Block masks are parallel arrays of 64-bit words: indexed loops read clearer.
 #![allow(clippy::needless_range_loop)]
 
+mod alloc;
 mod error;
 mod file;
 mod hash;
@@ -51,8 +52,13 @@ mod store;
 mod structure;
 pub mod testkit;
 
+pub use alloc::CountingAlloc;
 pub use error::{Error, Result};
-pub use hash::{BlockHash, PlainHash};
+pub use hash::BlockHash;
+// One entry per cell: the baseline `benches/insert.rs` sets the blocked hash against. Not
+// part of the API (no structure builds it), hence hidden.
+#[doc(hidden)]
+pub use hash::PlainHash;
 pub use kdtree::KdTreeStore;
 pub use map::{CellCounts, OccupancyMap, RayCast, ScanStats};
 pub use model::{CellState, SensorModel, Update, logodds, probability};

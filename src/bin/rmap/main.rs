@@ -13,7 +13,7 @@ mod cmd;
 // Counts live heap bytes so `rmap compare` can report them beside each structure's own
 // figure (two relaxed atomic adds per allocation; nothing else changes).
 #[global_allocator]
-static ALLOC: rmap_eval::CountingAlloc = rmap_eval::CountingAlloc;
+static ALLOC: rmap_map::CountingAlloc = rmap_map::CountingAlloc;
 
 /// 3D environment representation for robot mapping: occupancy grids on four
 /// structures (octree, hash, k-d tree, R-tree) and RMAP rectangle approximation.

@@ -2,11 +2,13 @@
 
 use std::ops::Range;
 
+use clap::builder::{PossibleValuesParser, TypedValueParser};
 use indicatif::{ProgressBar, ProgressStyle};
 use rmap_io::{BinLayout, Format, ReadOptions, Reader};
+use rmap_map::Structure;
 
 /// How inputs are read (shared by every subcommand that takes point clouds).
-#[derive(Debug, Clone, clap::Args)]
+#[derive(Debug, Clone, Default, clap::Args)]
 pub struct InputArgs {
     /// Input format, overriding the file extension (xyz, ply, pcd, las, kitti, uos,
     /// riegl_txt, graph, log). Needed for `-` (stdin) unless it is plain XYZ text.
@@ -17,9 +19,10 @@ pub struct InputArgs {
     /// .graph) or a PCD whose POINTS differs from WIDTH x HEIGHT an error, not a warning.
     #[arg(long)]
     pub strict: bool,
-    /// For scan folders: the range of scan numbers to read, `A..B` (B excluded) or `A..=B`.
-    #[arg(long, value_name = "A..B", value_parser = parse_range)]
-    pub scans: Option<Range<usize>>,
+    /// For scan folders and graphs: the scan numbers to read, `A..B` (B excluded), `A..=B`
+    /// or `A` (once spelled `--scans`, still accepted for this release).
+    #[arg(long, alias = "scans", value_name = "A..B", value_parser = parse_range)]
+    pub scan_range: Option<Range<usize>>,
     /// Raw `.bin` files: float32 values a record, x y z first: f32x4 (KITTI: x y z
     /// reflectance), f32x5 (nuScenes: x y z intensity ring), f32x6 (x y z r g b).
     /// Default: f32x5 for `*.pcd.bin`, else f32x4 checked against the file.
@@ -40,7 +43,7 @@ impl InputArgs {
         ReadOptions {
             format: self.input_format,
             strict: self.strict,
-            scans: self.scans.clone(),
+            scans: self.scan_range.clone(),
             bin_layout: self.bin_layout.or(self.bin_fields),
             keep_units: self.keep_units,
             ..ReadOptions::default()
@@ -67,6 +70,28 @@ pub fn parse_range(s: &str) -> Result<Range<usize>, String> {
         return Err(format!("the range {s:?} holds no scan"));
     }
     Ok(r)
+}
+
+/// The value parser of `--structure`: one of [`Structure::ALL`]'s names, listed in `--help`.
+pub fn structure_parser() -> impl TypedValueParser<Value = Structure> {
+    PossibleValuesParser::new(Structure::ALL.map(Structure::name))
+        .map(|s| Structure::from_name(&s).expect("clap let through only a listed name"))
+}
+
+/// Clamping probabilities `MIN,MAX` (`--clamp` of insert and compare): two numbers; the
+/// sensor model's `validate` checks their range and order.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Clamp {
+    /// The lowest probability a cell keeps.
+    pub min: f64,
+    /// The highest probability a cell keeps.
+    pub max: f64,
+}
+
+/// Parse `--clamp MIN,MAX`.
+pub fn parse_clamp(s: &str) -> Result<Clamp, String> {
+    let v = parse_floats(s, 2)?;
+    Ok(Clamp { min: v[0], max: v[1] })
 }
 
 /// Parse `x,y,z` (three finite numbers).
@@ -146,6 +171,14 @@ mod tests {
         assert!(parse_range(&max).is_err());
         assert!(parse_range(&format!("0..={max}")).is_err());
         assert_eq!(parse_range(&format!("0..{max}")), Ok(0..usize::MAX));
+    }
+
+    #[test]
+    fn clamps() {
+        assert_eq!(parse_clamp("0.05, 0.95"), Ok(Clamp { min: 0.05, max: 0.95 }));
+        assert!(parse_clamp("0.05").is_err());
+        assert!(parse_clamp("0.05,x").is_err());
+        assert!(parse_clamp("0.05,0.9,1").is_err());
     }
 
     #[test]

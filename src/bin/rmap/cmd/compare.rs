@@ -60,8 +60,8 @@ pub struct Args {
     #[arg(long)]
     pub max_range: Option<f64>,
     /// The thesis's clamping 0.05,0.95 instead of OctoMap's 0.1192,0.971.
-    #[arg(long, value_name = "MIN,MAX")]
-    pub clamp: Option<String>,
+    #[arg(long, value_name = "MIN,MAX", value_parser = super::common::parse_clamp)]
+    pub clamp: Option<super::common::Clamp>,
     /// Repeats per measurement (median, min and max are reported).
     #[arg(long, default_value_t = 3)]
     pub repeat: u32,
@@ -151,13 +151,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         usage!("the real workload needs inputs: rmap compare FILE... --workload real");
     }
     let mut model = rmap_map::SensorModel::octomap();
-    if let Some(c) = &args.clamp {
-        let parsed = c
-            .split_once(',')
-            .and_then(|(a, b)| Some((a.trim().parse().ok()?, b.trim().parse().ok()?)));
-        let Some((lo, hi)) = parsed else { usage!("--clamp {c:?}: expected MIN,MAX") };
-        model.clamp_min = lo;
-        model.clamp_max = hi;
+    if let Some(c) = args.clamp {
+        (model.clamp_min, model.clamp_max) = (c.min, c.max);
         if let Err(e) = model.validate() {
             usage!("--clamp: {e}");
         }
@@ -372,7 +367,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         seed,
         repeat: args.repeat,
         parameters,
-        heap_counted: rmap_eval::CountingAlloc::is_active(),
+        heap_counted: rmap_map::CountingAlloc::is_active(),
         wall_s: started.elapsed().as_secs_f64(),
         series,
     };

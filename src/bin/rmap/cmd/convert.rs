@@ -19,16 +19,11 @@ pub struct Args {
     #[arg(value_name = "OUT")]
     pub output: PathBuf,
     /// Structure of a `.rmap` written from an OctoMap file [default: octree].
-    #[arg(long, value_parser = parse_structure)]
+    #[arg(long, value_parser = super::common::structure_parser())]
     pub structure: Option<Structure>,
     /// With a `.bt`/`.ot` output: keep only the cells inside this box (metres).
     #[arg(long, value_name = "X0,Y0,Z0,X1,Y1,Z1", allow_hyphen_values = true)]
     pub crop: Option<String>,
-}
-
-fn parse_structure(s: &str) -> Result<Structure, String> {
-    Structure::from_name(s)
-        .ok_or_else(|| format!("unknown structure {s:?} (octree, hash, kdtree, rtree)"))
 }
 
 /// A map file as read: rmap's own, or an OctoMap tree.

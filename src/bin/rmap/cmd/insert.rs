@@ -14,7 +14,10 @@ use rmap_map::{
     FreeSpace, InsertOptions, MapParams, OccupancyMap, RTreeAnchor, SensorModel, Structure,
 };
 
-use super::common::{InputArgs, end_of_input, parse_floats, parse_vec3, progress};
+use super::common::{
+    Clamp, InputArgs, end_of_input, parse_clamp, parse_floats, parse_vec3, progress,
+    structure_parser,
+};
 use super::outputs::{self, Outputs};
 use crate::usage;
 
@@ -27,7 +30,7 @@ pub struct Args {
     #[command(flatten)]
     pub input: InputArgs,
     /// Storage structure [default: octree].
-    #[arg(long, value_parser = parse_structure)]
+    #[arg(long, value_parser = structure_parser())]
     pub structure: Option<Structure>,
     /// Cubic cell edge in metres [default: 0.1].
     #[arg(long, value_name = "METRES", conflicts_with = "cell", allow_hyphen_values = true)]
@@ -53,8 +56,8 @@ pub struct Args {
     #[arg(long, value_name = "P")]
     pub p_miss: Option<f64>,
     /// Clamping probabilities `min,max` [default: 0.1192,0.971]; `0.05,0.95` is the thesis's.
-    #[arg(long, value_name = "MIN,MAX")]
-    pub clamp: Option<String>,
+    #[arg(long, value_name = "MIN,MAX", value_parser = parse_clamp)]
+    pub clamp: Option<Clamp>,
     /// Occupied at a probability of at least this [default: 0.5].
     #[arg(long, value_name = "P")]
     pub occupied_threshold: Option<f64>,
@@ -151,11 +154,6 @@ fn auto_offset(p: &Point3) -> Vector3 {
     p.coords.map(|c| (c / AUTO_OFFSET_STEP).round() * AUTO_OFFSET_STEP)
 }
 
-fn parse_structure(s: &str) -> Result<Structure, String> {
-    Structure::from_name(s)
-        .ok_or_else(|| format!("unknown structure {s:?} (octree, hash, kdtree, rtree)"))
-}
-
 const METRICS_HEADER: &str =
     "structure,resolution,scans,points,cells,occupied,free,insert_seconds,memory_bytes";
 
@@ -178,11 +176,8 @@ fn params_from_flags(args: &Args, base: Option<&MapParams>) -> anyhow::Result<Ma
     if let Some(p) = args.p_miss {
         model.p_miss = p;
     }
-    if let Some(c) = &args.clamp {
-        match parse_floats(c, 2) {
-            Ok(v) => (model.clamp_min, model.clamp_max) = (v[0], v[1]),
-            Err(e) => usage!("--clamp {c:?}: {e}"),
-        }
+    if let Some(c) = args.clamp {
+        (model.clamp_min, model.clamp_max) = (c.min, c.max);
     }
     if let Some(p) = args.occupied_threshold {
         model.occupied_threshold = p;

@@ -143,14 +143,7 @@ mod tests {
         )
         .unwrap();
         let out = dir.path().join("a.csv");
-        let input = InputArgs {
-            input_format: None,
-            strict: false,
-            scans: None,
-            bin_layout: None,
-            bin_fields: None,
-            keep_units: false,
-        };
+        let input = InputArgs::default();
         let q = RectQuery {
             rects: &rects,
             at: &[[0.5, 0.5, 0.5], [1.5, 0.5, 0.5]],

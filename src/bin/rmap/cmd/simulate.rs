@@ -50,9 +50,10 @@ pub struct UrbanArgs {
     /// Distance between scans along the trajectory in metres [default: 8].
     #[arg(long)]
     pub spacing: Option<f64>,
-    /// At most this many scans [simulate: the whole trajectory].
-    #[arg(long)]
-    pub scans: Option<usize>,
+    /// At most this many scans [simulate: the whole trajectory] (once spelled `--scans`,
+    /// still accepted for this release).
+    #[arg(long, alias = "scans", value_name = "N")]
+    pub max_scans: Option<usize>,
     /// Random seed (scene layout, noise, random points) [default: 1].
     #[arg(long)]
     pub seed: Option<u64>,
@@ -97,8 +98,8 @@ impl UrbanArgs {
         if let Some(v) = self.spacing {
             spec.drive.spacing = v;
         }
-        if self.scans.is_some() {
-            spec.drive.max_scans = self.scans;
+        if self.max_scans.is_some() {
+            spec.drive.max_scans = self.max_scans;
         }
         if let Some(v) = self.seed {
             spec.seed = v;

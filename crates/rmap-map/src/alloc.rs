@@ -1,8 +1,10 @@
 //! A counting global allocator: live and peak heap bytes, so a structure's
 //! reported `memory_bytes()` can be set beside what the heap really holds.
 //!
-//! It only counts when the binary registers it:
-//! `#[global_allocator] static ALLOC: rmap_eval::CountingAlloc = rmap_eval::CountingAlloc;`
+//! The one counting allocator of the workspace: the `rmap` binary (for `rmap compare`'s
+//! heap columns), rmap-eval's tests and this crate's benches register it. It only counts
+//! when registered:
+//! `#[global_allocator] static ALLOC: rmap_map::CountingAlloc = rmap_map::CountingAlloc;`
 //! Without that, [`CountingAlloc::is_active`] is false and compare leaves the
 //! heap columns out rather than reporting zeros.
 #![allow(unsafe_code)] // implementing `GlobalAlloc` needs `unsafe impl`; it only forwards to `System`.

@@ -1,0 +1,138 @@
+//! Scans written as files other tools read: one PLY or PCD per scan, or a 3DTK folder
+//! (`scanNNN.3d` + `scanNNN.pose`). Every file goes through [`AtomicFile`], and the whole
+//! set is committed together, so a failed run leaves no half-written folder.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use rmap_geom::{Point3, Pose};
+
+use crate::atomic::{AtomicFile, commit_all};
+use crate::error::{Error, Result};
+use crate::uos::{point_to_3dtk, pose_to_3dtk};
+
+/// A file format for writing scans.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum ScanFormat {
+    /// One binary little-endian PLY per scan (`scanNNN.ply`), points in the world frame
+    /// (f64), the sensor origin in a `comment sensor_origin x y z` line.
+    Ply,
+    /// One binary PCD per scan (`scanNNN.pcd`), points in the world frame (f64) and the
+    /// sensor pose in the `VIEWPOINT` line (PCL's convention: the viewpoint says where the
+    /// sensor stood, it does not move the points).
+    Pcd,
+    /// A 3DTK folder: `scanNNN.3d` (sensor frame, cm, 3DTK's left-handed x right, y up,
+    /// z forward) and `scanNNN.pose` (cm, degrees).
+    Uos,
+}
+
+impl ScanFormat {
+    /// The names [`ScanFormat::from_name`] takes (`uos` is a second name of `3dtk`).
+    pub const NAMES: [&'static str; 4] = ["ply", "pcd", "3dtk", "uos"];
+
+    /// `ply`, `pcd` or `3dtk` (also `uos`), any case.
+    pub fn from_name(s: &str) -> Option<ScanFormat> {
+        match s.to_ascii_lowercase().as_str() {
+            "ply" => Some(ScanFormat::Ply),
+            "pcd" => Some(ScanFormat::Pcd),
+            "3dtk" | "uos" => Some(ScanFormat::Uos),
+            _ => None,
+        }
+    }
+}
+
+/// One scan to write: its number (the file names' `NNN`), sensor pose (sensor → world)
+/// and points in the world frame.
+#[derive(Debug, Clone, Copy)]
+pub struct ScanToWrite<'a> {
+    /// Scan number.
+    pub index: usize,
+    /// Sensor pose (sensor → world).
+    pub pose: &'a Pose,
+    /// Points in the world frame.
+    pub points: &'a [Point3],
+}
+
+/// Write `scans` into folder `dir` (created if missing) in `format`; `source` names the
+/// writer in the PLY and PCD headers (`comment <source> scan N`). Returns the files written,
+/// in scan order. All files appear together, or none does.
+pub fn write_scans(
+    dir: &Path,
+    scans: &[ScanToWrite<'_>],
+    format: ScanFormat,
+    source: &str,
+) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(&dir.display().to_string(), e))?;
+    let mut written = Vec::new();
+    let mut files = Vec::new();
+    let mut add = |path: PathBuf, body: &dyn Fn(&mut dyn Write) -> std::io::Result<()>| {
+        files.push(AtomicFile::create_with(&path, body)?);
+        written.push(path);
+        Ok::<(), Error>(())
+    };
+    for s in scans {
+        let stem = format!("scan{:03}", s.index);
+        match format {
+            ScanFormat::Ply => add(dir.join(format!("{stem}.ply")), &|w| write_ply(w, s, source))?,
+            ScanFormat::Pcd => add(dir.join(format!("{stem}.pcd")), &|w| write_pcd(w, s, source))?,
+            ScanFormat::Uos => {
+                add(dir.join(format!("{stem}.3d")), &|w| write_3d(w, s))?;
+                add(dir.join(format!("{stem}.pose")), &|w| {
+                    let (t, r) = pose_to_3dtk(s.pose);
+                    writeln!(w, "{:.6} {:.6} {:.6}", t[0], t[1], t[2])?;
+                    writeln!(w, "{:.9} {:.9} {:.9}", r[0], r[1], r[2])
+                })?;
+            }
+        }
+    }
+    commit_all(files)?;
+    Ok(written)
+}
+
+fn write_ply(w: &mut dyn Write, s: &ScanToWrite<'_>, source: &str) -> std::io::Result<()> {
+    let o = s.pose.translation.vector;
+    write!(
+        w,
+        "ply\nformat binary_little_endian 1.0\ncomment {source} scan {}\n\
+         comment sensor_origin {:.6} {:.6} {:.6}\nelement vertex {}\n\
+         property double x\nproperty double y\nproperty double z\nend_header\n",
+        s.index,
+        o.x,
+        o.y,
+        o.z,
+        s.points.len()
+    )?;
+    write_f64_points(w, s.points)
+}
+
+fn write_pcd(w: &mut dyn Write, s: &ScanToWrite<'_>, source: &str) -> std::io::Result<()> {
+    let t = s.pose.translation.vector;
+    let q = s.pose.rotation;
+    let n = s.points.len();
+    write!(
+        w,
+        "# .PCD v0.7 - {source} scan {}\nVERSION 0.7\nFIELDS x y z\nSIZE 8 8 8\nTYPE F F F\nCOUNT 1 1 1\n\
+         WIDTH {n}\nHEIGHT 1\nVIEWPOINT {:.6} {:.6} {:.6} {:.9} {:.9} {:.9} {:.9}\nPOINTS {n}\nDATA binary\n",
+        s.index, t.x, t.y, t.z, q.w, q.i, q.j, q.k
+    )?;
+    write_f64_points(w, s.points)
+}
+
+fn write_f64_points(w: &mut dyn Write, points: &[Point3]) -> std::io::Result<()> {
+    for p in points {
+        for v in [p.x, p.y, p.z] {
+            w.write_all(&v.to_le_bytes())?;
+        }
+    }
+    Ok(())
+}
+
+fn write_3d(w: &mut dyn Write, s: &ScanToWrite<'_>) -> std::io::Result<()> {
+    let inv = s.pose.inverse();
+    for p in s.points {
+        let u = point_to_3dtk(&(inv * p));
+        writeln!(w, "{:.3} {:.3} {:.3}", u.x, u.y, u.z)?;
+    }
+    Ok(())
+}
