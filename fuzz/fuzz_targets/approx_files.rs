@@ -1,11 +1,11 @@
-//! Arbitrary text into the rectangle readers (`RectSet::read_csv`, `read_json`) and the
-//! polygon readers (`polygons_from_csv`, `polygons_from_json`) of rmap-approx.
+//! Arbitrary text into the rectangle readers (`read_rects_csv`, `read_rects_json`) and the
+//! polygon readers (`polygons_from_csv`, `polygons_from_json`) of rmap-io.
 //! Byte 0 picks the reader. Loaded rectangles must be finite with min <= max.
 #![no_main]
 
 use std::path::Path;
 
-use rmap_approx::{RectSet, polygons_from_csv, polygons_from_json};
+use rmap_io::{polygons_from_csv, polygons_from_json, read_rects_csv, read_rects_json};
 
 libfuzzer_sys::fuzz_target!(|data: &[u8]| {
     let Some((&which, body)) = data.split_first() else { return };
@@ -14,13 +14,13 @@ libfuzzer_sys::fuzz_target!(|data: &[u8]| {
     match which % 4 {
         0 | 1 => {
             let r = if which % 4 == 0 {
-                RectSet::read_csv(body, path)
+                read_rects_csv(body, path)
             } else {
-                RectSet::read_json(body, path)
+                read_rects_json(body, path)
             };
             match r {
-                Ok(set) => {
-                    for b in set.rects() {
+                Ok(rects) => {
+                    for b in &rects {
                         let (lo, hi) = (b.min, b.max);
                         assert!(
                             [lo.x, lo.y, lo.z, hi.x, hi.y, hi.z].iter().all(|v| v.is_finite()),

@@ -1,7 +1,6 @@
 //! `approximate3d`: the thesis's Fig. 3.5 on a registered cloud.
 
 use rmap_geom::{Aabb3, Point3};
-use serde::Serialize;
 
 use crate::error::{Error, Result, check_finite};
 use crate::split::{Thresholds, bounds, density_split, measure};
@@ -26,10 +25,9 @@ impl Default for Approx3dParams {
 }
 
 /// A stored cuboid: the bounding box of a node's points and their count.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Cuboid {
     /// The box (may be flat or a single point: see [`approximate3d`]).
-    #[serde(serialize_with = "crate::output::ser_aabb")]
     pub bounds: Aabb3,
     /// How many input points it holds.
     pub points: usize,

@@ -1,6 +1,4 @@
-use std::path::PathBuf;
-
-/// Errors of rectangle approximation and of rectangle-set files.
+/// Errors of rectangle approximation.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum Error {
@@ -43,24 +41,6 @@ pub enum Error {
         max: usize,
         /// area / γ, the upper bound on the count.
         bound: f64,
-    },
-    /// A file could not be parsed.
-    #[error("{}: line {line}: {reason}", path.display())]
-    Parse {
-        /// The file.
-        path: PathBuf,
-        /// 1-based line (0 when the position is unknown).
-        line: u64,
-        /// What is wrong.
-        reason: String,
-    },
-    /// Reading or writing failed.
-    #[error("{}: {source}", path.display())]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The underlying error.
-        source: std::io::Error,
     },
 }
 

@@ -13,8 +13,8 @@ axis-aligned boxes kept in an R-tree.
   a raw cloud; each [`Segment`] has its plane, points, convex hull and area.
 * [`RectSet`] — the rectangles in an rstar R-tree: point-inside and box
   queries, the thesis's inflated obstacles, memory use.
-* Files: [`write_cuboids`], [`write_planar_rects`], [`write_points`],
-  [`load_polygons`], [`RectSet::load_csv`].
+* No files: the rectangle and polygon files are rmap-io's (`write_cuboids`,
+  `write_planar_rects`, `load_polygons`, `load_rects`); this crate is the algorithms.
 
 # Example
 ```
@@ -38,7 +38,6 @@ assert!(!set.is_inside(&Point3::new(1.5, 0.5, 0.5)));
 mod approx3d;
 mod error;
 mod geom2;
-mod output;
 mod planar;
 mod plane;
 mod rectset;
@@ -48,10 +47,6 @@ mod split;
 pub use approx3d::{Approx3dParams, Approximation3d, Cuboid, approximate3d, check_epsilon_omega};
 pub use error::{Error, Result};
 pub use geom2::{Point2, clip_to_rect, convex_hull, self_intersection, signed_area};
-pub use output::{
-    FileFormat, load_polygons, polygons_from_csv, polygons_from_json, write_boxes_ply,
-    write_cuboids, write_planar_rects, write_points,
-};
 pub use planar::{
     DEFAULT_MAX_RECTS, PlanarApproximation, PlanarPolygon, PlanarRect, approximate_planar_points,
     approximate_polygon, approximate_polygon_bounded, check_zeta_gamma,

@@ -2,7 +2,6 @@
 //! the 2D density approximation of planar segments (section 4.2).
 
 use rmap_geom::{Aabb3, Point3, Vector3};
-use serde::Serialize;
 
 use crate::error::{Error, Result, check_finite};
 use crate::geom2::{self, Point2};
@@ -16,13 +15,11 @@ use crate::split::{Thresholds, bounds, density_split, measure};
 /// corners: flat along the dropped axis when the plane is orthogonal to a
 /// coordinate axis, otherwise as thick as the plane's tilt over the rectangle
 /// (so it always holds the planar patch and can serve collision checks).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlanarRect {
     /// The cuboid holding the rectangle.
-    #[serde(serialize_with = "crate::output::ser_aabb")]
     pub bounds: Aabb3,
     /// The corners on the plane (counter-clockwise in the projection).
-    #[serde(serialize_with = "crate::output::ser_points")]
     pub corners: [Point3; 4],
     /// Index of the polygon or segment it came from.
     pub source: usize,

@@ -1,15 +1,13 @@
 //! Planes and the projection along a plane's dominant normal axis.
 
 use rmap_geom::{Point3, Vector3};
-use serde::Serialize;
 
 use crate::geom2::Point2;
 
 /// A plane n·x = offset with a unit normal n.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Plane {
     /// Unit normal.
-    #[serde(serialize_with = "crate::output::ser_vec3")]
     pub normal: Vector3,
     /// Signed distance of the plane from the origin along the normal.
     pub offset: f64,

@@ -357,28 +357,35 @@ fn segmentation_finds_the_planes_of_a_box_corner() {
 #[test]
 fn files_round_trip_through_the_rect_loader() {
     let a = approximate3d(&sphere(2000), &params(0.9)).unwrap();
+    let records: Vec<rmap_io::CuboidRecord> = a
+        .cuboids
+        .iter()
+        .map(|c| rmap_io::CuboidRecord { bounds: c.bounds, points: c.points })
+        .collect();
     let mut csv = Vec::new();
-    write_cuboids(&mut csv, &a.cuboids, FileFormat::Csv).unwrap();
-    let set = RectSet::read_csv(csv.as_slice(), std::path::Path::new("x.csv")).unwrap();
+    rmap_io::write_cuboids(&mut csv, &records, rmap_io::RectFormat::Csv).unwrap();
+    let rects = rmap_io::read_rects_csv(csv.as_slice(), std::path::Path::new("x.csv")).unwrap();
+    let set = RectSet::new(rects);
     assert_eq!(set.rects(), a.cuboids.iter().map(|c| c.bounds).collect::<Vec<_>>().as_slice());
     let mut ply = Vec::new();
-    write_cuboids(&mut ply, &a.cuboids, FileFormat::Ply).unwrap();
+    rmap_io::write_cuboids(&mut ply, &records, rmap_io::RectFormat::Ply).unwrap();
     let text = String::from_utf8(ply).unwrap();
     assert!(text.contains(&format!("element vertex {}\n", 8 * a.cuboids.len())));
     assert_eq!(text.lines().count(), 10 + 14 * a.cuboids.len());
-    let polys = polygons_from_csv(
+    let polys = rmap_io::polygons_from_csv(
         "polygon,x,y,z\n0,0,0,0\n0,1,0,0\n0,0,1,0\n1,0,0,1\n1,1,0,1\n1,1,1,1\n",
         std::path::Path::new("p.csv"),
     )
     .unwrap();
     assert_eq!(polys.len(), 2);
-    let polys = polygons_from_json(
+    let polys = rmap_io::polygons_from_json(
         r#"{"polygons":[{"vertices":[[0,0,0],[1,0,0],[0,1,0]]}]}"#,
         std::path::Path::new("p.json"),
     )
     .unwrap();
     assert_eq!(polys[0].len(), 3);
-    let e =
-        polygons_from_json("[[[0,0]]]", std::path::Path::new("p.json")).unwrap_err().to_string();
+    let e = rmap_io::polygons_from_json("[[[0,0]]]", std::path::Path::new("p.json"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("p.json") && e.contains("vertex 0"), "{e}");
 }

@@ -11,7 +11,7 @@ use std::time::Instant;
 use rmap_geom::{Grid, Point3};
 use rmap_map::{
     BlockHash, InsertOptions, KdTreeStore, OccupancyStore, Octree, RTreeAnchor, RTreeStore,
-    SensorModel,
+    SensorModel, Structure,
 };
 
 use crate::error::{Error, Result};
@@ -37,9 +37,6 @@ impl Default for Integration {
     }
 }
 
-/// The structures `compare` knows, in report order.
-pub const STRUCTURES: [&str; 4] = ["octree", "hash", "kdtree", "rtree"];
-
 /// rmap's four structures (plus `octomap` when built with the peer).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct MapFactory {
@@ -49,7 +46,7 @@ pub struct MapFactory {
 
 impl SubjectFactory for MapFactory {
     fn structures(&self) -> Vec<String> {
-        let mut v: Vec<String> = STRUCTURES.iter().map(|s| s.to_string()).collect();
+        let mut v: Vec<String> = Structure::ALL.iter().map(|s| s.to_string()).collect();
         if cfg!(feature = "octomap-peer") {
             v.push("octomap".into());
         }
@@ -60,43 +57,45 @@ impl SubjectFactory for MapFactory {
         let grid = Grid::cubic(resolution)
             .map_err(|e| Error::Invalid(format!("resolution {resolution}: {e}")))?;
         let i = self.integration;
+        #[cfg(feature = "octomap-peer")]
+        if structure == "octomap" {
+            return Ok(Box::new(peer::OctoSubject::new(resolution, i)?));
+        }
+        let Some(structure) = Structure::from_name(structure) else {
+            return Err(Error::Invalid(format!(
+                "unknown structure {structure:?} (expected {})",
+                self.structures().join(", ")
+            )));
+        };
         Ok(match structure {
-            "octree" => Box::new(MapSubject::new(
+            Structure::Octree => Box::new(MapSubject::new(
                 Octree::new(),
                 grid,
                 i,
                 |_| Some(rmap_geom::KEY_BITS as u64),
                 formula::octree_bytes,
             )),
-            "hash" => Box::new(MapSubject::new(
+            Structure::Hash => Box::new(MapSubject::new(
                 BlockHash::new(),
                 grid,
                 i,
                 |_| None,
                 formula::hash_table_bytes,
             )),
-            "kdtree" => Box::new(MapSubject::new(
+            Structure::KdTree => Box::new(MapSubject::new(
                 KdTreeStore::new(),
                 grid,
                 i,
                 |s| Some(s.height() as u64),
                 |c| formula::kd_tree_bytes(c.len()),
             )),
-            "rtree" => Box::new(MapSubject::new(
+            Structure::RTree => Box::new(MapSubject::new(
                 RTreeStore::new(grid, RTreeAnchor::Grid),
                 grid,
                 i,
                 |s| Some(s.height() as u64),
                 |c| formula::r_tree_bytes(c.len()),
             )),
-            #[cfg(feature = "octomap-peer")]
-            "octomap" => Box::new(peer::OctoSubject::new(resolution, i)?),
-            _ => {
-                return Err(Error::Invalid(format!(
-                    "unknown structure {structure:?} (expected {})",
-                    self.structures().join(", ")
-                )));
-            }
         })
     }
 }
@@ -200,10 +199,7 @@ impl Approximator for RmapApproximator {
     fn approximate(&self, points: &[Point3], epsilon: f64, omega: f64) -> Result<ApproxOutcome> {
         let params = rmap_approx::Approx3dParams { epsilon, omega, parallel: self.parallel };
         let t = Instant::now();
-        let a = rmap_approx::approximate3d(points, &params).map_err(|e| Error::Structure {
-            structure: "approx3d".into(),
-            message: e.to_string(),
-        })?;
+        let a = rmap_approx::approximate3d(points, &params)?;
         let approx_s = t.elapsed().as_secs_f64();
         let t = Instant::now();
         let set = rmap_approx::RectSet::new(a.cuboids.iter().map(|c| c.bounds).collect());

@@ -18,10 +18,17 @@ pub enum Error {
         #[source]
         source: std::io::Error,
     },
-    /// A workload's input could not be read.
-    #[error("{0}")]
-    Input(String),
-    /// A structure under test failed.
+    /// Reading an input or writing an output through rmap-io failed (the error names the
+    /// file and keeps its cause, so a closed pipe is still told apart).
+    #[error(transparent)]
+    File(#[from] rmap_io::Error),
+    /// approximate3d refused its input or parameters.
+    #[error("approx3d: {0}")]
+    Approx(#[from] rmap_approx::Error),
+    /// The summary could not be serialized.
+    #[error("summary.json: {0}")]
+    Json(#[from] serde_json::Error),
+    /// A structure under test failed or disagreed with itself.
     #[error("{structure}: {message}")]
     Structure {
         /// Which structure.

@@ -7,7 +7,8 @@ measurements behind `rmap compare` (the thesis's §2.3, §3.1 and §3.2 experime
   windows and doors, poles, trees, parked cars, the ground) with a uniform
   grid for fast ray casting; [`simulate`] drives a rotating multi-beam LiDAR
   ([`LidarParams`]) along a [`Trajectory`] and returns [`SimScan`]s with poses.
-* [`write_scans`] writes scans as PLY, PCD or a 3DTK folder with poses.
+* The scans are written by rmap-io's `write_scans` (PLY, PCD or a 3DTK folder with
+  poses), like every other file of rmap.
 
 # Example
 ```
@@ -36,28 +37,19 @@ mod rng;
 mod scene;
 mod subject;
 mod workload;
-mod writers;
 
-pub use backends::{Integration, MapFactory, RmapApproximator, STRUCTURES};
+pub use backends::{Integration, MapFactory, RmapApproximator};
 pub use error::{Error, Result};
 pub use figures::draw_figures;
-pub use formula::{
-    R_TREE_BRANCHES, hash_table_bytes, kd_tree_bytes, octree_bytes, octree_nodes, r_tree_bytes,
-};
-pub use lidar::{DriveParams, LidarParams, SimScan, Trajectory, poses, simulate};
+pub use lidar::{DriveParams, LidarParams, SimScan, Trajectory, simulate};
 pub use measure::{
-    ApproxOutcome, ApproxPlan, Approximator, COLUMNS, OccupancyPlan, Progress, Row, Silent, Spread,
-    TIMING_METRICS, fmt_num, fmt_opt, measure_approx, measure_occupancy, series_key,
+    ApproxOutcome, ApproxPlan, Approximator, OccupancyPlan, Progress, Row, Silent, Spread,
+    measure_approx, measure_occupancy,
 };
 pub use output::{
-    Machine, Series, Summary, human, series, stage_report, stage_results_csv, stage_summary,
-    write_report, write_results_csv, write_summary,
+    Machine, Series, Summary, series, stage_report, stage_results_csv, stage_summary,
 };
-pub use plots::{Line, Panel, draw_figure, plots_available};
-pub use rng::SeededRng;
-pub use scene::{Hit, Kind, Primitive, Scene, Shape, UrbanParams};
+pub use plots::plots_available;
+pub use scene::{Scene, UrbanParams};
 pub use subject::{Subject, SubjectFactory, SubjectStats};
 pub use workload::{UrbanSpec, WorkScan, Workload, random_workload, real_workload, urban_workload};
-pub use writers::{
-    ScanFormat, atomic_write, pose_from_uos, pose_to_uos, stage, to_uos, write_scans,
-};

@@ -56,10 +56,6 @@ pub const COLUMNS: [&str; 12] = [
     "value",
 ];
 
-/// Metrics whose values are timings (differ run to run); all others are deterministic.
-pub const TIMING_METRICS: [&str; 6] =
-    ["insert_s", "insert_per_scan_s", "lookup_s", "visit_s", "approx_s", "rtree_s"];
-
 /// Occupancy structures on one workload across resolutions.
 #[derive(Debug, Clone)]
 pub struct OccupancyPlan {

@@ -3,17 +3,11 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::measure::{COLUMNS, Row, Spread, fmt_num, fmt_opt, series_key};
-use crate::writers::{commit, stage};
 
-/// Write the tidy rows, columns in [`COLUMNS`] order, rows in measurement order.
-pub fn write_results_csv(path: &Path, rows: &[Row]) -> Result<()> {
-    commit(stage_results_csv(path, rows)?, path)
-}
-
-/// [`write_results_csv`] without the commit: the file appears when the caller commits it
-/// (with the other outputs, [`rmap_io::commit_all`]).
+/// Write the tidy rows, columns in [`COLUMNS`] order, rows in measurement order; the file
+/// appears when the caller commits it (with the other outputs, [`rmap_io::commit_all`]).
 pub fn stage_results_csv(path: &Path, rows: &[Row]) -> Result<rmap_io::AtomicFile> {
     stage(path, |w| {
         writeln!(w, "{}", COLUMNS.join(","))?;
@@ -177,14 +171,9 @@ pub struct Summary {
     pub series: Vec<Series>,
 }
 
-/// Write `summary.json` (pretty, keys in a fixed order).
-pub fn write_summary(path: &Path, summary: &Summary) -> Result<()> {
-    commit(stage_summary(path, summary)?, path)
-}
-
-/// [`write_summary`] without the commit.
+/// Write `summary.json` (pretty, keys in a fixed order), not committed.
 pub fn stage_summary(path: &Path, summary: &Summary) -> Result<rmap_io::AtomicFile> {
-    let text = serde_json::to_string_pretty(summary).map_err(|e| Error::Invalid(e.to_string()))?;
+    let text = serde_json::to_string_pretty(summary)?;
     stage(path, |w| writeln!(w, "{text}"))
 }
 
@@ -201,12 +190,8 @@ pub fn human(v: f64, unit: &str) -> String {
     }
 }
 
-/// Write `report.md`: machine, parameters, seed, the plots and tables of medians (min–max).
-pub fn write_report(path: &Path, summary: &Summary, plots: &[(String, String)]) -> Result<()> {
-    commit(stage_report(path, summary, plots)?, path)
-}
-
-/// [`write_report`] without the commit.
+/// Write `report.md`: machine, parameters, seed, the plots and tables of medians (min–max),
+/// not committed.
 pub fn stage_report(
     path: &Path,
     summary: &Summary,
@@ -318,4 +303,13 @@ pub fn stage_report(
         }
     }
     stage(path, |w| w.write_all(md.as_bytes()))
+}
+
+/// Open `path` through rmap-io's [`rmap_io::AtomicFile`] and write it with `body`; it
+/// appears when committed (every output of compare goes this one way).
+fn stage(
+    path: &Path,
+    body: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
+) -> Result<rmap_io::AtomicFile> {
+    Ok(rmap_io::AtomicFile::create_with(path, body)?)
 }

@@ -179,8 +179,7 @@ pub fn real_workload(paths: &[PathBuf]) -> Result<Workload> {
     let mut scans = Vec::new();
     for path in paths {
         let input = display_name(path);
-        let read = rmap_io::read_all(path, &rmap_io::ReadOptions::default())
-            .map_err(|e| Error::Input(e.to_string()))?;
+        let read = rmap_io::read_all(path, &rmap_io::ReadOptions::default())?;
         for s in read {
             // Rays where the input says where its sensor stood (a pose, a PCD viewpoint, a
             // KITTI frame's sensor frame), as `rmap insert` casts them; endpoints otherwise.

@@ -5,9 +5,9 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
-use rmap_approx::{Approx3dParams, FileFormat, RectSet, approximate3d, check_epsilon_omega};
+use rmap_approx::{Approx3dParams, RectSet, approximate3d, check_epsilon_omega};
 use rmap_geom::{Aabb3, Point3};
-use rmap_io::{AtomicFile, Chunk, Reader};
+use rmap_io::{AtomicFile, Chunk, CuboidRecord, Reader, RectFormat};
 use serde::Serialize;
 
 use super::common::{InputArgs, end_of_input};
@@ -56,12 +56,12 @@ pub(crate) fn output_format(
     path: &Path,
     flag: &str,
     allow_json: bool,
-) -> anyhow::Result<FileFormat> {
+) -> anyhow::Result<RectFormat> {
     if path == Path::new("-") {
-        return Ok(FileFormat::Csv);
+        return Ok(RectFormat::Csv);
     }
-    match FileFormat::from_path(path) {
-        Some(FileFormat::Json) if !allow_json => {
+    match RectFormat::from_path(path) {
+        Some(RectFormat::Json) if !allow_json => {
             usage!("{flag} {}: points are written as .csv or .ply", path.display())
         }
         Some(f) => Ok(f),
@@ -183,12 +183,19 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
     // Both files are written before either appears.
     let rect_file = match out_format {
-        Some(f) => write_output(rect_file, |w| rmap_approx::write_cuboids(w, &approx.cuboids, f))?,
+        Some(f) => {
+            let records: Vec<CuboidRecord> = approx
+                .cuboids
+                .iter()
+                .map(|c| CuboidRecord { bounds: c.bounds, points: c.points })
+                .collect();
+            write_output(rect_file, |w| rmap_io::write_cuboids(w, &records, f))?
+        }
         None => None,
     };
     let undef_file = match undef_format {
         Some(f) => {
-            write_output(undef_file, |w| rmap_approx::write_points(w, &approx.undefined, f))?
+            write_output(undef_file, |w| rmap_io::write_undefined_points(w, &approx.undefined, f))?
         }
         None => None,
     };

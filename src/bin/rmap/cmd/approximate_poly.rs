@@ -8,8 +8,9 @@ use anyhow::Context;
 use rmap_approx::{
     DEFAULT_MAX_RECTS, HULL_COVERAGE_WARN, PlanarApproximation, PlanarPolygon, RectSet,
     SegmentParams, approximate_planar_points, approximate_polygon_bounded, check_epsilon_omega,
-    check_zeta_gamma, hull_coverage, load_polygons, segment_planes,
+    check_zeta_gamma, hull_coverage, segment_planes,
 };
+use rmap_io::{PlanarRectRecord, PlaneRecord};
 use serde::Serialize;
 
 use super::approximate3d::{
@@ -189,7 +190,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let start = Instant::now();
     let mut result = PlanarApproximation::default();
     let (source, shapes, points, hulls) = if let Some(path) = &args.polygons {
-        let polys = load_polygons(path)?;
+        let polys = rmap_io::load_polygons(path)?;
         if polys.is_empty() {
             anyhow::bail!("{}: no polygon in the file", path.display());
         }
@@ -274,13 +275,14 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
     let rect_file = match out_format {
         Some(f) => {
-            write_output(rect_file, |w| rmap_approx::write_planar_rects(w, &result.rects, f))?
+            let records: Vec<PlanarRectRecord> = result.rects.iter().map(planar_record).collect();
+            write_output(rect_file, |w| rmap_io::write_planar_rects(w, &records, f))?
         }
         None => None,
     };
     let undef_file = match undef_format {
         Some(f) => {
-            write_output(undef_file, |w| rmap_approx::write_points(w, &result.undefined, f))?
+            write_output(undef_file, |w| rmap_io::write_undefined_points(w, &result.undefined, f))?
         }
         None => None,
     };
@@ -312,4 +314,17 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         .any(|p| p.as_deref() == Some(Path::new("-")));
     print_summary(&summary, args.format, to_stderr)?;
     Ok(ExitCode::SUCCESS)
+}
+
+/// A rectangle as rmap-io's rectangle files write it.
+fn planar_record(r: &rmap_approx::PlanarRect) -> PlanarRectRecord {
+    PlanarRectRecord {
+        bounds: r.bounds,
+        corners: r.corners,
+        source: r.source,
+        plane: PlaneRecord { normal: r.plane.normal, offset: r.plane.offset },
+        axis: r.axis,
+        area: r.area,
+        points: r.points,
+    }
 }

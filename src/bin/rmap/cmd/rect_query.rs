@@ -59,7 +59,7 @@ pub fn run_rect_query(q: RectQuery<'_>) -> anyhow::Result<ExitCode> {
     }
     // Opened (so checked) before the work.
     let mut file = AtomicFile::create(q.out.unwrap_or(Path::new("-")))?;
-    let mut set = RectSet::load(q.rects)?;
+    let mut set = RectSet::new(rmap_io::load_rects(q.rects)?);
     if q.inflate > 0.0 {
         set = set.inflate(q.inflate)?;
     }

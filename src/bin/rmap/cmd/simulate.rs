@@ -4,7 +4,8 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use rmap_eval::{ScanFormat, UrbanSpec, write_scans};
+use rmap_eval::UrbanSpec;
+use rmap_io::{ScanFormat, ScanToWrite, write_scans};
 
 use crate::usage;
 
@@ -118,9 +119,8 @@ fn parse_pair<T: std::str::FromStr>(s: &str) -> Option<(T, T)> {
 
 /// Simulate and write; prints one summary line per scan and a total.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let format = match ScanFormat::parse(&args.format) {
-        Ok(f) => f,
-        Err(e) => usage!("--format: {e}"),
+    let Some(format) = ScanFormat::from_name(&args.format) else {
+        usage!("--format: unknown scan format {:?} (expected ply, pcd or 3dtk)", args.format)
     };
     let base = UrbanSpec::preset("street")?;
     let spec = args.urban.spec(base)?;
@@ -128,7 +128,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     std::fs::create_dir_all(&args.out)
         .map_err(|e| anyhow::anyhow!("{}: {e}", args.out.display()))?;
     let scans = spec.simulate()?;
-    let files = write_scans(&args.out, &scans, format)?;
+    let to_write: Vec<ScanToWrite> = scans
+        .iter()
+        .map(|s| ScanToWrite { index: s.index, pose: &s.pose, points: &s.points })
+        .collect();
+    let files = write_scans(&args.out, &to_write, format, "rmap simulate")?;
     let mut out = super::outputs::stdout();
     writeln!(out, "scan,x,y,z,heading_deg,rays,misses,points")?;
     let mut total = 0;

@@ -1,11 +1,11 @@
-//! The rectangle readers (`RectSet::read_csv`, `read_json`) and the polygon readers
+//! The rectangle readers (`read_rects_csv`, `read_rects_json`) and the polygon readers
 //! (`polygons_from_csv`, `polygons_from_json`) on arbitrary and mutated text: never a
 //! panic; an error names the file; loaded rectangles are finite with min <= max.
 
 use std::path::Path;
 
 use proptest::prelude::*;
-use rmap_approx::{RectSet, polygons_from_csv, polygons_from_json};
+use rmap_io::{polygons_from_csv, polygons_from_json, read_rects_csv, read_rects_json};
 
 const RECT_CSV: &str =
     "id,min_x,min_y,min_z,max_x,max_y,max_z\n0,0,0,0,1,1,1\n1,-2.5,0,1e3,-1,4,1001\n";
@@ -16,14 +16,14 @@ const POLY_JSON: &str =
 
 fn check_all(text: &str) {
     let path = Path::new("fuzz.csv");
-    let named = |e: rmap_approx::Error| {
+    let named = |e: rmap_io::Error| {
         let msg = e.to_string();
         assert!(msg.contains("fuzz.csv") && !msg.contains('\n'), "{msg}");
     };
-    for r in [RectSet::read_csv(text.as_bytes(), path), RectSet::read_json(text.as_bytes(), path)] {
+    for r in [read_rects_csv(text.as_bytes(), path), read_rects_json(text.as_bytes(), path)] {
         match r {
-            Ok(set) => {
-                for b in set.rects() {
+            Ok(rects) => {
+                for b in &rects {
                     let v = [b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z];
                     assert!(v.iter().all(|x| x.is_finite()), "non-finite rectangle {b:?}");
                     assert!(
@@ -68,8 +68,8 @@ proptest! {
 #[test]
 fn seeds_load() {
     let path = Path::new("seed");
-    assert_eq!(RectSet::read_csv(RECT_CSV.as_bytes(), path).unwrap().len(), 2);
-    assert_eq!(RectSet::read_json(RECT_JSON.as_bytes(), path).unwrap().len(), 2);
+    assert_eq!(read_rects_csv(RECT_CSV.as_bytes(), path).unwrap().len(), 2);
+    assert_eq!(read_rects_json(RECT_JSON.as_bytes(), path).unwrap().len(), 2);
     assert_eq!(polygons_from_csv(POLY_CSV, path).unwrap().len(), 2);
     assert_eq!(polygons_from_json(POLY_JSON, path).unwrap().len(), 2);
 }
