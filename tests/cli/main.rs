@@ -7,6 +7,7 @@ mod approximate_poly;
 mod bad_corpus;
 mod bad_input;
 mod compare;
+mod help;
 mod insert;
 mod octomap;
 mod origins;

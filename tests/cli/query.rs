@@ -200,3 +200,26 @@ fn rectangle_sets_reject_map_only_flags() {
     fails(&rmap(&["query", &rects, "--ray", "0,0,0,1,0,0"]), 2, &["rectangle"]);
     fails(&rmap(&["query", &rects, "--at", "0,0,0", "--inflate=-1"]), 2, &["inflate"]);
 }
+
+#[test]
+fn at_combines_with_box_and_ray_each_answered_as_alone() {
+    let dir = TestDir::new();
+    let m = wall_map(&dir);
+    let at = ["--at", "2.05,0.05,0.05", "--at", "1,0.5,0.2"];
+    let bx = ["--box", "1.9,0,0,2.1,0.2,0.2"];
+    let ray = ["--ray", "0.05,0.05,0.05,1,0,0"];
+    for format in ["csv", "json"] {
+        let alone = |q: &[&str]| {
+            let mut a = vec!["query", m.as_str(), "--format", format];
+            a.extend(q);
+            ok(&rmap(&a))
+        };
+        let all = alone(&[&at[..], &ray[..], &bx[..]].concat());
+        let sep = if format == "csv" { "\n" } else { "" };
+        // Points, then the box, then the ray, whatever the flags' order.
+        let want = [alone(&at), alone(&bx), alone(&ray)].join(sep);
+        eqnice(&want, &all);
+    }
+    // --depth stays a question of its own.
+    fails(&rmap(&["query", &m, "--depth", "3", "--at", "0,0,0"]), 2, &["--depth"]);
+}

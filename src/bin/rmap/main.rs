@@ -9,6 +9,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod cmd;
+mod help;
 
 // Counts live heap bytes so `rmap compare` can report them beside each structure's own
 // figure (two relaxed atomic adds per allocation; nothing else changes).
@@ -27,23 +28,47 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Describe point-cloud files: format, counts, bounds, density, poses.
+    #[command(after_help = help::STATS)]
     Stats(cmd::stats::Args),
     /// Integrate scans into a probabilistic occupancy map.
+    #[command(after_help = help::INSERT)]
     Insert(cmd::insert::Args),
     /// Query an occupancy map or a rectangle set.
+    #[command(after_help = help::QUERY)]
     Query(cmd::query::Args),
     /// Approximate a registered cloud by axis-aligned cuboids (RMAP, thesis §3.2).
-    #[command(name = "approximate3d")]
+    #[command(name = "approximate3d", after_help = help::APPROXIMATE3D)]
     Approximate3d(cmd::approximate3d::Args),
     /// Approximate planar polygons or planar segments by rectangles (thesis ch. 4).
+    #[command(after_help = help::APPROXIMATE_POLY)]
     ApproximatePoly(cmd::approximate_poly::Args),
     /// Run the thesis's experiments: structures side by side on workloads.
+    // compare starts from a smaller city and sensor than simulate (compare.rs, small_urban):
+    // its own defaults are the ones shown.
+    #[command(
+        after_help = help::COMPARE,
+        mut_arg("size", help::default_shown("street; --full: block")),
+        mut_arg("beams", help::default_shown("16")),
+        mut_arg("step", help::default_shown("1")),
+        mut_arg("range", help::default_shown("40")),
+        mut_arg("max_scans", help::default_shown("6; --full: 40")),
+    )]
     Compare(cmd::compare::Args),
     /// Write the simulated urban LiDAR scene as scan files.
+    #[command(
+        after_help = help::SIMULATE,
+        mut_arg("size", help::default_shown("street")),
+        mut_arg("beams", help::default_shown("32")),
+        mut_arg("step", help::default_shown("0.4")),
+        mut_arg("range", help::default_shown("60")),
+        mut_arg("max_scans", help::default_shown("the whole trajectory")),
+    )]
     Simulate(cmd::simulate::Args),
     /// Convert a map between .rmap and OctoMap's .bt and .ot.
+    #[command(after_help = help::CONVERT)]
     Convert(cmd::convert::Args),
     /// Compare two maps cell by cell (exit 0 agree, 1 differ, 2 bad input).
+    #[command(after_help = help::DIFF)]
     Diff(cmd::diff::Args),
 }
 

@@ -8,6 +8,7 @@ pub mod convert;
 pub mod diff;
 pub mod insert;
 pub mod outputs;
+pub mod printer;
 pub mod query;
 pub mod rect_query;
 pub mod simulate;

@@ -8,9 +8,10 @@ use anyhow::Context;
 use rmap_geom::{Aabb3, CellKey, KEY_BITS, Point3, Vector3};
 use rmap_io::{AtomicFile, Reader};
 use rmap_map::{CellState, OccupancyMap, RayCast, probability};
-use serde_json::{Value as Json, json};
+use serde_json::json;
 
 use super::common::{InputArgs, parse_floats, parse_vec3};
+use super::printer::{Field, Table};
 use crate::usage;
 
 /// Output format of `rmap query`.
@@ -24,7 +25,7 @@ pub enum OutFormat {
 
 /// Arguments of `rmap query`.
 #[derive(Debug, clap::Args)]
-#[command(group(clap::ArgGroup::new("what").required(true).multiple(false)
+#[command(group(clap::ArgGroup::new("what").required(true).multiple(true)
     .args(["at", "points", "box_", "ray", "depth"])))]
 pub struct Args {
     /// The map file: `.rmap` (`rmap insert --out`), or OctoMap's `.bt`/`.ot`.
@@ -51,8 +52,9 @@ pub struct Args {
     #[arg(long, requires = "ray")]
     pub ignore_unknown: bool,
     /// All occupied cells at octree depth D (0 = root … 21 = finest); blocks of
-    /// 2^(21−D) cells per axis holding the maximum of their cells.
-    #[arg(long, value_name = "D")]
+    /// 2^(21−D) cells per axis holding the maximum of their cells. Alone: the other
+    /// questions (--at/--points, --box, --ray) combine, answered in that order.
+    #[arg(long, value_name = "D", conflicts_with_all = ["at", "points", "box_", "ray"])]
     pub depth: Option<u32>,
     /// Output format.
     #[arg(long, value_enum, default_value = "csv")]
@@ -84,70 +86,23 @@ fn parse_ray(s: &str) -> Result<(Point3, Vector3), String> {
     Ok((Point3::new(v[0], v[1], v[2]), d))
 }
 
-/// A table to print: header, rows of already formatted fields, and a JSON form.
-struct Table {
-    header: Vec<&'static str>,
-    rows: Vec<Vec<String>>,
-    extra: Option<(&'static str, Json)>,
-}
-
-impl Table {
-    fn csv(&self) -> String {
-        let mut s = self.header.join(",");
-        s.push('\n');
-        for r in &self.rows {
-            s.push_str(&r.join(","));
-            s.push('\n');
-        }
-        s
-    }
-
-    fn json(&self) -> String {
-        let rows: Vec<Json> = self
-            .rows
-            .iter()
-            .map(|r| {
-                let obj: serde_json::Map<String, Json> = self
-                    .header
-                    .iter()
-                    .zip(r)
-                    .map(|(h, v)| {
-                        let j = match v.parse::<f64>() {
-                            _ if v.is_empty() => Json::Null,
-                            Ok(x) if x.is_finite() => json!(x),
-                            _ => Json::String(v.clone()),
-                        };
-                        (h.to_string(), j)
-                    })
-                    .collect();
-                Json::Object(obj)
-            })
-            .collect();
-        let mut doc = serde_json::Map::new();
-        doc.insert("rows".into(), Json::Array(rows));
-        if let Some((k, v)) = &self.extra {
-            doc.insert(k.to_string(), v.clone());
-        }
-        let mut s = Json::Object(doc).to_string();
-        s.push('\n');
-        s
-    }
-}
-
-fn state_fields(map: &OccupancyMap, l: Option<f32>) -> [String; 3] {
-    let state = map.state(l);
+fn state_fields(map: &OccupancyMap, l: Option<f32>) -> [Field; 3] {
+    let state = Field::Text(map.state(l).as_str());
     match l {
-        Some(l) => [state.to_string(), probability(l).to_string(), l.to_string()],
-        None => [state.to_string(), String::new(), String::new()],
+        Some(l) => [state, Field::F64(probability(l)), Field::F32(l)],
+        None => [state, Field::Empty, Field::Empty],
     }
 }
 
-fn cell_row(map: &OccupancyMap, k: CellKey, l: Option<f32>) -> Vec<String> {
+fn cell_row(map: &OccupancyMap, k: CellKey, l: Option<f32>) -> Vec<Field> {
     let c = map.world_center(k);
-    let mut r = vec![c.x.to_string(), c.y.to_string(), c.z.to_string()];
+    let mut r = vec![Field::F64(c.x), Field::F64(c.y), Field::F64(c.z)];
     r.extend(state_fields(map, l));
     r
 }
+
+/// The columns of a cell's answer (`--at`, `--points`, `--box`).
+const CELL_HEADER: [&str; 6] = ["x", "y", "z", "state", "probability", "log_odds"];
 
 /// Run `rmap query`.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -185,7 +140,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let mut out = AtomicFile::create(args.out.as_deref().unwrap_or(Path::new("-")))?;
     // `.rmap`, or OctoMap's `.bt`/`.ot` (as an octree).
     let map = super::convert::read_map_file(&args.map)?.into_map(rmap_map::Structure::Octree)?;
-    let table = if !args.at.is_empty() || args.points.is_some() {
+    // Each question asked gets its table, in this order: points, box, ray (or the depth).
+    let mut tables = Vec::new();
+    if !args.at.is_empty() || args.points.is_some() {
         let mut pts: Vec<Point3> = args.at.iter().map(|&p| Point3::from(p)).collect();
         // (scan, index within it) of each point read from --points, for error messages.
         let mut origin_of: Vec<(usize, usize)> = Vec::new();
@@ -219,12 +176,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                     anyhow::bail!("{}{at}: query point: {e}", path.display());
                 }
             };
-            let mut r = vec![p.x.to_string(), p.y.to_string(), p.z.to_string()];
+            let mut r = vec![Field::F64(p.x), Field::F64(p.y), Field::F64(p.z)];
             r.extend(state_fields(&map, l));
             rows.push(r);
         }
-        Table { header: vec!["x", "y", "z", "state", "probability", "log_odds"], rows, extra: None }
-    } else if let Some(b) = &args.box_ {
+        tables.push(Table { rows, ..Table::new(CELL_HEADER.to_vec()) });
+    }
+    if let Some(b) = &args.box_ {
         let cells = map.cells_in_box(b).context("--box")?;
         let (lo, hi) = (map.key(&b.min)?, map.key(&b.max)?);
         let total: u128 = (0..3).map(|a| (hi.axis(a) - lo.axis(a) + 1) as u128).product();
@@ -233,15 +191,16 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         let unknown = total - cells.len() as u128;
         let rows = cells.iter().map(|&(k, l)| cell_row(&map, k, Some(l))).collect();
         eprintln!("rmap: box: {occupied} occupied, {free} free, {unknown} unknown cells");
-        Table {
-            header: vec!["x", "y", "z", "state", "probability", "log_odds"],
+        tables.push(Table {
+            header: CELL_HEADER.to_vec(),
             rows,
             extra: Some((
                 "counts",
                 json!({"occupied": occupied, "free": free, "unknown": u64::try_from(unknown).unwrap_or(u64::MAX)}),
             )),
-        }
-    } else if let Some((o, d)) = &args.ray {
+        });
+    }
+    if let Some((o, d)) = &args.ray {
         let hit = map.cast_ray(o, d, args.max_range, args.ignore_unknown).context("--ray")?;
         let header = vec!["hit", "x", "y", "z", "distance", "state", "probability", "log_odds"];
         let row = match hit {
@@ -250,21 +209,25 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 let c = map.world_center(k);
                 let what =
                     if matches!(hit, RayCast::Occupied(..)) { "occupied" } else { "unknown" };
-                let mut r =
-                    vec![what.to_string(), c.x.to_string(), c.y.to_string(), c.z.to_string()];
-                r.push(dist.to_string());
+                let mut r = vec![
+                    Field::Text(what),
+                    Field::F64(c.x),
+                    Field::F64(c.y),
+                    Field::F64(c.z),
+                    Field::F64(dist),
+                ];
                 r.extend(state_fields(&map, l));
                 r
             }
             RayCast::Nothing => {
-                let mut r = vec!["none".to_string()];
-                r.extend(std::iter::repeat_n(String::new(), 7));
+                let mut r = vec![Field::Text("none")];
+                r.extend(std::iter::repeat_n(Field::Empty, 7));
                 r
             }
         };
-        Table { header, rows: vec![row], extra: None }
-    } else {
-        let depth = args.depth.unwrap_or(KEY_BITS);
+        tables.push(Table { rows: vec![row], ..Table::new(header) });
+    }
+    if let Some(depth) = args.depth {
         let level = KEY_BITS - depth;
         let grid = map.params().grid;
         let threshold = map.params().model.threshold_log();
@@ -277,23 +240,30 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 let n = (1u64 << level) as f64;
                 let size = grid.cell_size();
                 let c = map.world_block_center(k.min, level);
-                let mut r: Vec<String> = (0..3).map(|a| c[a].to_string()).collect();
-                r.extend((0..3).map(|a| (n * size[a]).to_string()));
-                r.extend([probability(l).to_string(), l.to_string()]);
+                let mut r: Vec<Field> = (0..3).map(|a| Field::F64(c[a])).collect();
+                r.extend((0..3).map(|a| Field::F64(n * size[a])));
+                r.extend([Field::F64(probability(l)), Field::F32(l)]);
                 r
             })
             .collect();
-        Table {
+        tables.push(Table {
             header: vec!["x", "y", "z", "size_x", "size_y", "size_z", "probability", "log_odds"],
             rows,
             extra: Some(("depth", json!(depth))),
+        });
+    }
+    // CSV: the tables one after the other, a blank line between; JSON: a document a line.
+    for (i, table) in tables.iter().enumerate() {
+        match args.format {
+            OutFormat::Csv => {
+                if i > 0 {
+                    writeln!(out)?;
+                }
+                table.write_csv(&mut out)?
+            }
+            OutFormat::Json => table.write_json(&mut out)?,
         }
-    };
-    let text = match args.format {
-        OutFormat::Csv => table.csv(),
-        OutFormat::Json => table.json(),
-    };
-    out.write_all(text.as_bytes())?;
+    }
     out.commit()?;
     Ok(ExitCode::SUCCESS)
 }

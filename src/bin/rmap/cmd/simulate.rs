@@ -27,22 +27,22 @@ pub struct Args {
 /// which starts from smaller defaults; an unset flag keeps the caller's default).
 #[derive(Debug, Clone, clap::Args)]
 pub struct UrbanArgs {
-    /// City size: street (3×1 blocks), block (3×2) or quarter (6×6) [default: street].
+    /// City size: street (3×1 blocks), block (3×2) or quarter (6×6).
     #[arg(long)]
     pub size: Option<String>,
     /// Blocks along x and y, overriding --size (e.g. 4,2).
     #[arg(long, value_name = "NX,NY")]
     pub blocks: Option<String>,
-    /// LiDAR beams [simulate: 32].
+    /// LiDAR beams.
     #[arg(long)]
     pub beams: Option<u32>,
     /// Vertical field of view in degrees [default: -25,15].
     #[arg(long, allow_hyphen_values = true, value_name = "DOWN,UP")]
     pub fov: Option<String>,
-    /// Horizontal angular step in degrees [simulate: 0.4].
+    /// Horizontal angular step in degrees.
     #[arg(long)]
     pub step: Option<f64>,
-    /// Maximum range in metres [simulate: 60].
+    /// Maximum range in metres.
     #[arg(long)]
     pub range: Option<f64>,
     /// Gaussian range noise, standard deviation in metres [default: 0.02].
@@ -51,8 +51,7 @@ pub struct UrbanArgs {
     /// Distance between scans along the trajectory in metres [default: 8].
     #[arg(long)]
     pub spacing: Option<f64>,
-    /// At most this many scans [simulate: the whole trajectory] (once spelled `--scans`,
-    /// still accepted for this release).
+    /// At most this many scans (once spelled `--scans`, still accepted for this release).
     #[arg(long, alias = "scans", value_name = "N")]
     pub max_scans: Option<usize>,
     /// Random seed (scene layout, noise, random points) [default: 1].
