@@ -33,7 +33,14 @@ assert!(!set.is_inside(&Point3::new(1.5, 0.5, 0.5)));
 # Ok::<(), rmap_approx::Error>(())
 ```
 */
+// A dependency no target uses is a warning (CI: an error); dev-dependencies that only the
+// integration tests or benches use are named in `#[cfg(test)] use x as _;` below.
+#![warn(unused_crate_dependencies)]
 #![deny(missing_docs)]
+
+// Used by the integration tests and benches only (see unused_crate_dependencies above).
+#[cfg(test)]
+use {criterion as _, proptest as _, rmap_io as _, rmap_testdata as _};
 
 mod approx3d;
 mod error;

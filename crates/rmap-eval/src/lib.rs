@@ -23,6 +23,9 @@ assert_eq!(scans[0].points.len() + scans[0].misses, lidar.rays());
 # Ok::<(), rmap_eval::Error>(())
 ```
 */
+// A dependency no target uses is a warning (CI: an error); dev-dependencies that only the
+// integration tests or benches use are named in `#[cfg(test)] use x as _;` below.
+#![warn(unused_crate_dependencies)]
 #![deny(missing_docs)]
 
 mod backends;

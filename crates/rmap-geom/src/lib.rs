@@ -18,6 +18,9 @@ assert_eq!(b.volume(), 6.0);
 assert!(b.contains(&Point3::new(0.5, 1.0, 1.5)));
 ```
 */
+// A dependency no target uses is a warning (CI: an error); dev-dependencies that only the
+// integration tests or benches use are named in `#[cfg(test)] use x as _;` below.
+#![warn(unused_crate_dependencies)]
 #![deny(missing_docs)]
 
 mod aabb;

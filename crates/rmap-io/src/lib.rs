@@ -27,7 +27,14 @@ assert_eq!(scans[0].skipped, 1); // the NaN point is dropped and counted
 # Ok::<(), rmap_io::Error>(())
 ```
 */
+// A dependency no target uses is a warning (CI: an error); dev-dependencies that only the
+// integration tests or benches use are named in `#[cfg(test)] use x as _;` below.
+#![warn(unused_crate_dependencies)]
 #![deny(missing_docs)]
+
+// Used by the integration tests and benches only (see unused_crate_dependencies above).
+#[cfg(test)]
+use criterion as _;
 
 mod atomic;
 mod backends;

@@ -31,9 +31,16 @@ assert_eq!(map.state_at(&Point3::new(1.0, 0.05, 0.05)).unwrap().0, CellState::Fr
 assert_eq!(map.state_at(&Point3::new(0.0, 3.0, 0.0)).unwrap().0, CellState::Unknown);
 ```
 */
+// A dependency no target uses is a warning (CI: an error); dev-dependencies that only the
+// integration tests or benches use are named in `#[cfg(test)] use x as _;` below.
+#![warn(unused_crate_dependencies)]
 #![deny(missing_docs)]
 // Block masks are parallel arrays of 64-bit words: indexed loops read clearer.
 #![allow(clippy::needless_range_loop)]
+
+// Used by the integration tests and benches only (see unused_crate_dependencies above).
+#[cfg(test)]
+use {criterion as _, proptest as _, rmap_octomap as _, rmap_testdata as _};
 
 mod alloc;
 mod error;

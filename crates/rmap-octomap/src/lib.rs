@@ -28,7 +28,14 @@ assert!(counts.free > 0);
 # Ok::<(), rmap_octomap::Error>(())
 ```
 */
+// A dependency no target uses is a warning (CI: an error); dev-dependencies that only the
+// integration tests or benches use are named in `#[cfg(test)] use x as _;` below.
+#![warn(unused_crate_dependencies)]
 #![deny(missing_docs)]
+
+// Used by the integration tests and benches only (see unused_crate_dependencies above).
+#[cfg(test)]
+use {rmap_io as _, rmap_testdata as _, tempfile as _};
 
 mod compare;
 mod error;

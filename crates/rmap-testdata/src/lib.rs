@@ -11,6 +11,9 @@
 //!     assert!(dir.join("SOURCES.md").is_file());
 //! }
 //! ```
+// A dependency no target uses is a warning (CI: an error); dev-dependencies that only the
+// integration tests or benches use are named in `#[cfg(test)] use x as _;` below.
+#![warn(unused_crate_dependencies)]
 #![deny(missing_docs)]
 
 use std::path::{Path, PathBuf};

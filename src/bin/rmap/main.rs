@@ -3,10 +3,17 @@
 //! A thin main: parse the command line, dispatch to a subcommand, map the
 //! outcome to an exit code (0 ok, 1 runtime error, 2 usage error).
 
+// A dependency no target uses is a warning (CI: an error).
+#![warn(unused_crate_dependencies)]
+
 use std::io::Write;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+
+// Used by the CLI tests (tests/cli) only.
+#[cfg(test)]
+use {assert_cmd as _, rmap_testdata as _};
 
 mod cmd;
 mod help;
