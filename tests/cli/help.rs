@@ -124,3 +124,14 @@ fn a_folder_of_point_files_is_one_csv_row_after_one_header() {
 fn real_data_tests_ran() {
     assert!(data_dir().is_some(), "build.rs found the real data; the tests do not");
 }
+
+#[test]
+fn an_input_that_fails_leaves_no_csv_header_behind() {
+    // Before, the header was printed first and then the folder was rejected.
+    let dir = TestDir::new();
+    dir.create("docs/readme.md", "not a scan\n");
+    let folder = dir.join("docs");
+    let o = rmap(&["stats", folder.to_str().unwrap(), "--format", "csv"]);
+    fails(&o, 1, &["holds no scans"]);
+    assert_eq!(stdout(&o), "", "a header without rows");
+}

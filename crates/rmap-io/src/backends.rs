@@ -11,7 +11,7 @@ pub(crate) fn open(
 ) -> Result<Box<dyn Backend>> {
     if let Input::Path(dir) = &input
         && dir.is_dir()
-        && matches!(format, Format::Pcd | Format::Ply | Format::Kitti)
+        && matches!(format, Format::Pcd | Format::Ply | Format::Kitti | Format::Xyz)
     {
         return Ok(Box::new(crate::files::FilesBackend::open(&dir.clone(), format, ctx, opts)?));
     }

@@ -19,11 +19,12 @@ fn file_format(path: &Path) -> Option<Format> {
         "pcd" => Some(Format::Pcd),
         "ply" => Some(Format::Ply),
         "bin" => Some(Format::Kitti),
+        "xyz" => Some(Format::Xyz),
         _ => None,
     }
 }
 
-/// The format of a folder of `.pcd`, `.ply` or `.bin` scans; an error when it holds
+/// The format of a folder of `.pcd`, `.ply`, `.bin` or `.xyz` scans; an error when it holds
 /// none, or more than one of them (which one was meant is not clear).
 pub(crate) fn detect(dir: &Path) -> Result<Format> {
     let name = dir.display().to_string();
@@ -40,7 +41,7 @@ pub(crate) fn detect(dir: &Path) -> Result<Format> {
         [] => Err(Error::invalid(
             &name,
             Location::None,
-            "folder holds no scans: no scanNNN.3d (uos), scanNNN.txt (riegl_txt), .pcd, .ply or .bin files",
+            "folder holds no scans: no scanNNN.3d (uos), scanNNN.txt (riegl_txt), .pcd, .ply, .bin or .xyz files",
         )),
         _ => Err(Error::invalid(
             &name,

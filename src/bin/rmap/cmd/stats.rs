@@ -145,9 +145,9 @@ fn collect(path: &Path, input: &InputArgs) -> anyhow::Result<Stats> {
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     // Write errors name `<stdout>`; a closed pipe ends the run quietly (main.rs).
     let mut out = super::outputs::stdout();
-    if args.format == OutFormat::Csv {
-        writeln!(out, "{}", CSV_HEADER)?;
-    }
+    // Each CSV header is printed with its first row, so an input that fails to open leaves
+    // no header without rows behind (the bytes of a run that works are the same).
+    let mut csv_header = false;
     let mut map_csv_header = false;
     for (i, path) in args.paths.iter().enumerate() {
         if rmap_io::OctomapFormat::is_octomap_file(path) {
@@ -174,7 +174,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         let stats = collect(path, &args.input)?;
         match args.format {
             OutFormat::Json => writeln!(out, "{}", serde_json::to_string(&stats)?)?,
-            OutFormat::Csv => writeln!(out, "{}", csv_row(&stats))?,
+            OutFormat::Csv => {
+                if !csv_header {
+                    writeln!(out, "{CSV_HEADER}")?;
+                    csv_header = true;
+                }
+                writeln!(out, "{}", csv_row(&stats))?
+            }
             OutFormat::Table => {
                 if i > 0 {
                     writeln!(out)?;
