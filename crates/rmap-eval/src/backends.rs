@@ -13,12 +13,12 @@ use rmap_map::{
     Structure,
 };
 
-use crate::alloc::CountingAlloc;
 use crate::error::{Error, Result};
 use crate::formula;
 use crate::measure::{ApproxOutcome, Approximator};
 use crate::subject::{Subject, SubjectFactory, SubjectStats};
 use crate::workload::WorkScan;
+use rmap_map::CountingAlloc;
 
 /// How scans are integrated by every structure.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,9 +47,6 @@ impl Default for Integration {
     }
 }
 
-/// The structures `compare` knows, in report order.
-pub const STRUCTURES: [&str; 4] = ["octree", "hash", "kdtree", "rtree"];
-
 /// rmap's four structures (plus `octomap` when built with the peer).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct MapFactory {
@@ -72,7 +69,7 @@ impl MapFactory {
 
 impl SubjectFactory for MapFactory {
     fn structures(&self) -> Vec<String> {
-        let mut v: Vec<String> = STRUCTURES.iter().map(|s| s.to_string()).collect();
+        let mut v: Vec<String> = Structure::ALL.iter().map(|s| s.to_string()).collect();
         if cfg!(feature = "octomap-peer") && self.unavailable("octomap").is_none() {
             v.push("octomap".into());
         }
@@ -214,10 +211,7 @@ impl Approximator for RmapApproximator {
     fn approximate(&self, points: &[Point3], epsilon: f64, omega: f64) -> Result<ApproxOutcome> {
         let params = rmap_approx::Approx3dParams { epsilon, omega, parallel: self.parallel };
         let t = Instant::now();
-        let a = rmap_approx::approximate3d(points, &params).map_err(|e| Error::Structure {
-            structure: "approx3d".into(),
-            message: e.to_string(),
-        })?;
+        let a = rmap_approx::approximate3d(points, &params)?;
         let approx_s = t.elapsed().as_secs_f64();
         let live_before = CountingAlloc::live();
         let t = Instant::now();
@@ -342,11 +336,10 @@ mod tests {
 
     /// A subject holding one endpoint at the centre of each of `cells` (1 m cells).
     fn built(structure: &str, cells: &[[i32; 3]]) -> SubjectStats {
-        let factory =
-            MapFactory {
-                integration: Integration { rays: false, ..Integration::default() },
-                rtree_build: RTreeBuild::default(),
-            };
+        let factory = MapFactory {
+            integration: Integration { rays: false, ..Integration::default() },
+            rtree_build: RTreeBuild::default(),
+        };
         let mut s = factory.create(structure, 1.0).unwrap();
         let points = cells
             .iter()

@@ -6,10 +6,10 @@ use std::time::Instant;
 
 use rmap_geom::Point3;
 
-use crate::alloc::CountingAlloc;
 use crate::error::{Error, Result};
 use crate::subject::SubjectFactory;
 use crate::workload::Workload;
+use rmap_map::CountingAlloc;
 
 /// One measured value: the tidy row of `results.csv`.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -55,10 +55,6 @@ pub const COLUMNS: [&str; 12] = [
     "repeat",
     "value",
 ];
-
-/// Metrics whose values are timings (differ run to run); all others are deterministic.
-pub const TIMING_METRICS: [&str; 6] =
-    ["insert_s", "insert_per_scan_s", "lookup_s", "visit_s", "approx_s", "rtree_s"];
 
 /// Occupancy structures on one workload across resolutions.
 #[derive(Debug, Clone)]

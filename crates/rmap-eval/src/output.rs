@@ -3,17 +3,11 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::measure::{COLUMNS, Row, RowSink, Spread, fmt_num, fmt_opt, series_key};
-use crate::writers::{commit, stage};
 
-/// Write the tidy rows, columns in [`COLUMNS`] order, rows in measurement order.
-pub fn write_results_csv(path: &Path, rows: &[Row]) -> Result<()> {
-    commit(stage_results_csv(path, rows)?, path)
-}
-
-/// [`write_results_csv`] without the commit: the file appears when the caller commits it
-/// (with the other outputs, [`rmap_io::commit_all`]).
+/// Write the tidy rows, columns in [`COLUMNS`] order, rows in measurement order; the file
+/// appears when the caller commits it (with the other outputs, [`rmap_io::commit_all`]).
 pub fn stage_results_csv(path: &Path, rows: &[Row]) -> Result<rmap_io::AtomicFile> {
     stage(path, |w| {
         writeln!(w, "{}", COLUMNS.join(","))?;
@@ -62,7 +56,7 @@ impl StreamingCsv {
 impl RowSink for StreamingCsv {
     fn put(&mut self, rows: Vec<Row>) -> Result<()> {
         self.rows.extend(rows);
-        write_results_csv(&self.path, &self.rows)
+        Ok(stage_results_csv(&self.path, &self.rows)?.commit()?)
     }
 }
 
@@ -204,14 +198,9 @@ pub struct Summary {
     pub series: Vec<Series>,
 }
 
-/// Write `summary.json` (pretty, keys in a fixed order).
-pub fn write_summary(path: &Path, summary: &Summary) -> Result<()> {
-    commit(stage_summary(path, summary)?, path)
-}
-
-/// [`write_summary`] without the commit.
+/// Write `summary.json` (pretty, keys in a fixed order), not committed.
 pub fn stage_summary(path: &Path, summary: &Summary) -> Result<rmap_io::AtomicFile> {
-    let text = serde_json::to_string_pretty(summary).map_err(|e| Error::Invalid(e.to_string()))?;
+    let text = serde_json::to_string_pretty(summary)?;
     stage(path, |w| writeln!(w, "{text}"))
 }
 
@@ -253,12 +242,8 @@ fn sparse_regime(series: &[Series]) -> Vec<String> {
         .collect()
 }
 
-/// Write `report.md`: machine, parameters, seed, the plots and tables of medians (min–max).
-pub fn write_report(path: &Path, summary: &Summary, plots: &[(String, String)]) -> Result<()> {
-    commit(stage_report(path, summary, plots)?, path)
-}
-
-/// [`write_report`] without the commit.
+/// Write `report.md`: machine, parameters, seed, the plots and tables of medians (min–max),
+/// not committed.
 pub fn stage_report(
     path: &Path,
     summary: &Summary,
@@ -281,7 +266,7 @@ pub fn stage_report(
     md.push_str(&format!(
         "- live heap bytes: {}\n",
         if summary.heap_counted {
-            "counted by rmap_eval::CountingAlloc"
+            "counted by rmap_map::CountingAlloc"
         } else {
             "not counted (the counting allocator is not registered in this binary)"
         }
@@ -388,6 +373,15 @@ pub fn stage_report(
     stage(path, |w| w.write_all(md.as_bytes()))
 }
 
+/// Open `path` through rmap-io's [`rmap_io::AtomicFile`] and write it with `body`; it
+/// appears when committed (every output of compare goes this one way).
+pub(crate) fn stage(
+    path: &Path,
+    body: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
+) -> Result<rmap_io::AtomicFile> {
+    Ok(rmap_io::AtomicFile::create_with(path, body)?)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -436,7 +430,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("rmap-eval-report-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("report.md");
-        write_report(&path, &summary, &[]).unwrap();
+        stage_report(&path, &summary, &[]).unwrap().commit().unwrap();
         let md = std::fs::read_to_string(&path).unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
         assert!(md.contains("**ε ≥ 0.95 on a sparse cloud:**"), "{md}");

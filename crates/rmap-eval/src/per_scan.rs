@@ -49,7 +49,7 @@ pub fn read_per_scan(path: &Path) -> Result<PerScanRun> {
 
 /// The rows of per-scan CSV `text` read from `name`.
 fn parse_rows(name: &str, text: &str) -> Result<Vec<PerScanRow>> {
-    let bad = |line: usize, what: String| Error::Input(format!("{name}: line {line}: {what}"));
+    let bad = |line: usize, what: String| Error::Invalid(format!("{name}: line {line}: {what}"));
     let mut lines = text.lines();
     match lines.next() {
         Some(h) if h.trim_end() == PER_SCAN_HEADER => {}
@@ -59,7 +59,7 @@ fn parse_rows(name: &str, text: &str) -> Result<Vec<PerScanRow>> {
                 format!("header {h:?} is not the per-scan one ({PER_SCAN_HEADER})"),
             ));
         }
-        None => return Err(Error::Input(format!("{name}: empty (no header)"))),
+        None => return Err(Error::Invalid(format!("{name}: empty (no header)"))),
     }
     let mut rows = Vec::new();
     for (i, l) in lines.enumerate() {
@@ -90,7 +90,7 @@ fn parse_rows(name: &str, text: &str) -> Result<Vec<PerScanRow>> {
         });
     }
     if rows.is_empty() {
-        return Err(Error::Input(format!("{name}: no rows after the header")));
+        return Err(Error::Invalid(format!("{name}: no rows after the header")));
     }
     Ok(rows)
 }

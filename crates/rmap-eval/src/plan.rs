@@ -229,9 +229,9 @@ impl Workload {
 
 fn area_label(m2: f64) -> String {
     if m2 >= 1e-4 {
-        format!("{} cm²", crate::fmt_num(m2 * 1e4))
+        format!("{} cm²", crate::measure::fmt_num(m2 * 1e4))
     } else {
-        format!("{} mm²", crate::fmt_num(m2 * 1e6))
+        format!("{} mm²", crate::measure::fmt_num(m2 * 1e6))
     }
 }
 
@@ -780,7 +780,8 @@ pub fn thesis_plan(scale: Scale) -> Vec<Experiment> {
         Axis { metric: "insert_s", caption: "(b) Insert time (s)" },
         Axis { metric: "memory_bytes", caption: "(c) Memory (bytes)" },
     ];
-    e.needs = vec![Need::RTreeBuild(RTreeBuild::Incremental), Need::RTreeAnchor(RTreeAnchor::Point)];
+    e.needs =
+        vec![Need::RTreeBuild(RTreeBuild::Incremental), Need::RTreeAnchor(RTreeAnchor::Point)];
     e.checks = vec![
         check(
             "R-tree insert time grows faster than the octree's",

@@ -13,14 +13,12 @@ use crate::error::{Error, Result};
 use crate::measure::{
     ApproxPlan, OccupancyPlan, Progress, Row, Spread, fmt_num, measure_approx, measure_occupancy,
 };
-use crate::plan::{
-    At, Check, Data, Experiment, Kind, Param, Predicate, Sel, Shape2, Workload,
-};
+use crate::output::stage;
+use crate::plan::{At, Check, Data, Experiment, Kind, Param, Predicate, Sel, Shape2, Workload};
 use crate::plots::{Line, Panel, draw_figure, plots_available};
 use crate::rng::SeededRng;
 use crate::workload::{UrbanSpec, WorkScan, random_workload, real_workload, urban_workload};
-use crate::writers::{io_error, stage};
-use crate::{MapFactory, Machine, RmapApproximator};
+use crate::{Machine, MapFactory, RmapApproximator};
 
 /// One measured value over its repeats: a point of a line of a figure.
 #[derive(Debug, Clone, PartialEq)]
@@ -160,7 +158,7 @@ pub fn run_thesis(
         // that finished, and never a half-written file.
         let csv_file = stage_csv(&run.out.join("thesis.csv"), &csv)?;
         let report = stage_report(run, &finished, &sections, started.elapsed().as_secs_f64())?;
-        rmap_io::commit_all([csv_file, report]).map_err(|e| io_error(&run.out, e))?;
+        rmap_io::commit_all([csv_file, report])?;
     }
     Ok(finished)
 }
@@ -185,7 +183,7 @@ fn data_paths(run: &ThesisRun, data: Data) -> Result<Vec<PathBuf>> {
             if p.exists() {
                 Ok(p)
             } else {
-                Err(Error::Input(format!(
+                Err(Error::Invalid(format!(
                     "data not found: {} (set --data or RMAP_DATA to the shared data folder)",
                     p.display()
                 )))
@@ -566,7 +564,7 @@ fn measure_planar(run: &ThesisRun, e: &Experiment, out: &mut Vec<Measured>) -> R
             Workload::Segment { data, rank } => {
                 let segs = segments(run, *data)?;
                 let s = segs.get(*rank).ok_or_else(|| {
-                    Error::Input(format!(
+                    Error::Invalid(format!(
                         "{} planar segments found, segment {} asked for",
                         segs.len(),
                         rank + 1
@@ -927,7 +925,7 @@ fn draw(dir: &Path, e: &Experiment, m: &[Measured]) -> Result<String> {
 
 fn unit_value(v: f64, unit: &str) -> String {
     match unit {
-        "s" | "bytes" => crate::human(v, unit),
+        "s" | "bytes" => crate::output::human(v, unit),
         _ => num(v),
     }
 }

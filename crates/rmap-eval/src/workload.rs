@@ -185,7 +185,7 @@ pub fn real_workload_with(paths: &[PathBuf], opts: &[rmap_io::ReadOptions]) -> R
     let mut scans = Vec::new();
     for (path, opts) in paths.iter().zip(opts) {
         let input = display_name(path);
-        let read = rmap_io::read_all(path, opts).map_err(|e| Error::Input(e.to_string()))?;
+        let read = rmap_io::read_all(path, opts)?;
         for s in read {
             // Rays where the input says where its sensor stood (a pose, a PCD viewpoint, a
             // KITTI frame's sensor frame), as `rmap insert` casts them; endpoints otherwise.

@@ -1,7 +1,7 @@
 //! Folders of single-scan files (`.pcd`, `.ply`, raw `.bin`): one scan a file, in natural
 //! order of their names (`scan2` before `scan10`), each with its own sensor origin.
 //!
-//! `--scans A..B` keeps the files whose name's last run of digits (`scan007.pcd` → 7,
+//! `--scan-range A..B` keeps the files whose name's last run of digits (`scan007.pcd` → 7,
 //! `000123.bin` → 123) lies in the range; a file with no digits counts by its position.
 
 use std::cmp::Ordering;
@@ -19,11 +19,12 @@ fn file_format(path: &Path) -> Option<Format> {
         "pcd" => Some(Format::Pcd),
         "ply" => Some(Format::Ply),
         "bin" => Some(Format::Kitti),
+        "xyz" => Some(Format::Xyz),
         _ => None,
     }
 }
 
-/// The format of a folder of `.pcd`, `.ply` or `.bin` scans; an error when it holds
+/// The format of a folder of `.pcd`, `.ply`, `.bin` or `.xyz` scans; an error when it holds
 /// none, or more than one of them (which one was meant is not clear).
 pub(crate) fn detect(dir: &Path) -> Result<Format> {
     let name = dir.display().to_string();
@@ -40,7 +41,7 @@ pub(crate) fn detect(dir: &Path) -> Result<Format> {
         [] => Err(Error::invalid(
             &name,
             Location::None,
-            "folder holds no scans: no scanNNN.3d (uos), scanNNN.txt (riegl_txt), .pcd, .ply or .bin files",
+            "folder holds no scans: no scanNNN.3d (uos), scanNNN.txt (riegl_txt), .pcd, .ply, .bin or .xyz files",
         )),
         _ => Err(Error::invalid(
             &name,
@@ -221,7 +222,7 @@ impl Backend for FilesBackend {
         true
     }
 
-    // `--scans` picks files by the numbers in their names, when listing them.
+    // `--scan-range` picks files by the numbers in their names, when listing them.
     fn applies_scan_range(&self) -> bool {
         true
     }

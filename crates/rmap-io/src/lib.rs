@@ -12,7 +12,9 @@ Point-cloud input and output for rmap.
 * [`read_octomap`] and [`OctomapTree`] read and write OctoMap's own `.bt` and `.ot` map
   files byte for byte.
 * [`AtomicFile`] is an output that appears whole or not at all; [`commit_all`] commits
-  several together.
+  several together. Every file rmap writes goes through it.
+* Writers: [`TableWriter`] (CSV, PLY tables), [`write_scans`] (scan folders: PLY, PCD,
+  3DTK), [`write_voxel_ply`], the rectangle files ([`write_cuboids`]).
 * [`Error`] names the input and the line or byte offset of every problem.
 
 # Example
@@ -27,7 +29,14 @@ assert_eq!(scans[0].skipped, 1); // the NaN point is dropped and counted
 # Ok::<(), rmap_io::Error>(())
 ```
 */
+// A dependency no target uses is a warning (CI: an error); dev-dependencies that only the
+// integration tests or benches use are named in `#[cfg(test)] use x as _;` below.
+#![warn(unused_crate_dependencies)]
 #![deny(missing_docs)]
+
+// Used by the integration tests and benches only (see unused_crate_dependencies above).
+#[cfg(test)]
+use criterion as _;
 
 mod atomic;
 mod backends;
@@ -44,7 +53,9 @@ mod pcd;
 mod ply;
 mod poses;
 mod reader;
+mod rect_files;
 mod riegl;
+mod scan_files;
 mod text;
 mod uos;
 mod voxels;
@@ -67,5 +78,11 @@ pub use reader::{
     BinLayout, Chunk, Details, ReadOptions, Reader, Scan, ScanInfo, ScanIter, locate_point,
     read_all,
 };
+pub use rect_files::{
+    CuboidRecord, PlanarRectRecord, PlaneRecord, RectFormat, load_polygons, load_rects,
+    load_rects_csv, polygons_from_csv, polygons_from_json, read_rects_csv, read_rects_json,
+    write_boxes_ply, write_cuboids, write_planar_rects, write_undefined_points,
+};
+pub use scan_files::{POSES_FILES, ScanFormat, ScanFrame, ScanToWrite, write_scans};
 pub use voxels::{Voxel, ramp, write_voxel_ply, write_voxel_ply_to};
 pub use write::{Column, ColumnType, PointWriter, TableWriter, Value, WriteFormat, write_points};

@@ -348,10 +348,7 @@ impl OccupancyMap {
                 let mut at = HEADER;
                 for (i, blk) in blocks.iter().enumerate() {
                     if !t.contains_block(blk.code) {
-                        return Err(bad(
-                            at,
-                            format!("block {i}: lies outside the map's tile {t}"),
-                        ));
+                        return Err(bad(at, format!("block {i}: lies outside the map's tile {t}")));
                     }
                     at += BLOCK_HEAD + 4 * blk.values.len();
                 }

@@ -330,8 +330,14 @@ impl OccupancyMap {
         points: &[Point3],
         opts: &InsertOptions,
     ) -> Result<ScanStats> {
-        let stats =
-            integrate_scan(self.store.as_mut(), &self.params, self.tile.as_ref(), origin, points, opts)?;
+        let stats = integrate_scan(
+            self.store.as_mut(),
+            &self.params,
+            self.tile.as_ref(),
+            origin,
+            points,
+            opts,
+        )?;
         self.scans += 1;
         self.points += points.len() as u64;
         Ok(stats)

@@ -74,8 +74,8 @@ pub struct Args {
     #[arg(long, value_name = "grid|point")]
     pub rtree_anchor: Option<rmap_map::RTreeAnchor>,
     /// The thesis's clamping 0.05,0.95 instead of OctoMap's 0.1192,0.971.
-    #[arg(long, value_name = "MIN,MAX")]
-    pub clamp: Option<String>,
+    #[arg(long, value_name = "MIN,MAX", value_parser = super::common::parse_clamp)]
+    pub clamp: Option<super::common::Clamp>,
     /// How the R-tree takes in new cuboids: `bulk` (packed, the default) or `incremental` (one
     /// at a time with rstar's R* insertion, the thesis's Fig. 3.3).
     #[arg(long, value_name = "bulk|incremental", default_value_t = RTreeBuild::Bulk)]
@@ -339,7 +339,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         seed,
         repeat: args.repeat,
         parameters,
-        heap_counted: rmap_eval::CountingAlloc::is_active(),
+        heap_counted: rmap_map::CountingAlloc::is_active(),
         wall_s: started.elapsed().as_secs_f64(),
         series,
     };
@@ -529,13 +529,8 @@ fn per_scan_plot(
 /// The sensor model: OctoMap's, or the clamping `--clamp` gives.
 fn sensor_model(args: &Args) -> anyhow::Result<rmap_map::SensorModel> {
     let mut model = rmap_map::SensorModel::octomap();
-    if let Some(c) = &args.clamp {
-        let parsed = c
-            .split_once(',')
-            .and_then(|(a, b)| Some((a.trim().parse().ok()?, b.trim().parse().ok()?)));
-        let Some((lo, hi)) = parsed else { usage!("--clamp {c:?}: expected MIN,MAX") };
-        model.clamp_min = lo;
-        model.clamp_max = hi;
+    if let Some(c) = args.clamp {
+        (model.clamp_min, model.clamp_max) = (c.min, c.max);
         if let Err(e) = model.validate() {
             usage!("--clamp: {e}");
         }

@@ -10,6 +10,7 @@ pub mod insert;
 pub mod merge;
 pub mod outputs;
 pub mod per_scan;
+pub mod printer;
 pub mod progress;
 pub mod query;
 pub mod rect_query;

@@ -4,7 +4,8 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use rmap_eval::{ScanFormat, ScanFrame, UrbanSpec, write_scans_in};
+use rmap_eval::UrbanSpec;
+use rmap_io::{ScanFormat, ScanFrame, ScanToWrite, write_scans};
 
 use crate::usage;
 
@@ -39,22 +40,22 @@ pub enum FrameArg {
 /// which starts from smaller defaults; an unset flag keeps the caller's default).
 #[derive(Debug, Clone, clap::Args)]
 pub struct UrbanArgs {
-    /// City size: street (3×1 blocks), block (3×2) or quarter (6×6) [default: street].
+    /// City size: street (3×1 blocks), block (3×2) or quarter (6×6).
     #[arg(long)]
     pub size: Option<String>,
     /// Blocks along x and y, overriding --size (e.g. 4,2).
     #[arg(long, value_name = "NX,NY")]
     pub blocks: Option<String>,
-    /// LiDAR beams [simulate: 32].
+    /// LiDAR beams.
     #[arg(long)]
     pub beams: Option<u32>,
     /// Vertical field of view in degrees [default: -25,15].
     #[arg(long, allow_hyphen_values = true, value_name = "DOWN,UP")]
     pub fov: Option<String>,
-    /// Horizontal angular step in degrees [simulate: 0.4].
+    /// Horizontal angular step in degrees.
     #[arg(long)]
     pub step: Option<f64>,
-    /// Maximum range in metres [simulate: 60].
+    /// Maximum range in metres.
     #[arg(long)]
     pub range: Option<f64>,
     /// Gaussian range noise, standard deviation in metres [default: 0.02].
@@ -63,9 +64,9 @@ pub struct UrbanArgs {
     /// Distance between scans along the trajectory in metres [default: 8].
     #[arg(long)]
     pub spacing: Option<f64>,
-    /// At most this many scans [simulate: the whole trajectory].
-    #[arg(long)]
-    pub scans: Option<usize>,
+    /// At most this many scans (once spelled `--scans`, still accepted for this release).
+    #[arg(long, alias = "scans", value_name = "N")]
+    pub max_scans: Option<usize>,
     /// Random seed (scene layout, noise, random points) [default: 1].
     #[arg(long)]
     pub seed: Option<u64>,
@@ -110,8 +111,8 @@ impl UrbanArgs {
         if let Some(v) = self.spacing {
             spec.drive.spacing = v;
         }
-        if self.scans.is_some() {
-            spec.drive.max_scans = self.scans;
+        if self.max_scans.is_some() {
+            spec.drive.max_scans = self.max_scans;
         }
         if let Some(v) = self.seed {
             spec.seed = v;
@@ -130,9 +131,8 @@ fn parse_pair<T: std::str::FromStr>(s: &str) -> Option<(T, T)> {
 
 /// Simulate and write; prints one summary line per scan and a total.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let format = match ScanFormat::parse(&args.format) {
-        Ok(f) => f,
-        Err(e) => usage!("--format: {e}"),
+    let Some(format) = ScanFormat::from_name(&args.format) else {
+        usage!("--format: unknown scan format {:?} (expected ply, pcd or 3dtk)", args.format)
     };
     let frame = match args.frame {
         FrameArg::World => ScanFrame::World,
@@ -149,7 +149,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     std::fs::create_dir_all(&args.out)
         .map_err(|e| anyhow::anyhow!("{}: {e}", args.out.display()))?;
     let scans = spec.simulate()?;
-    let files = write_scans_in(&args.out, &scans, format, frame)?;
+    let to_write: Vec<ScanToWrite> = scans
+        .iter()
+        .map(|s| ScanToWrite { index: s.index, pose: &s.pose, points: &s.points })
+        .collect();
+    let files = write_scans(&args.out, &to_write, format, frame, "rmap simulate")?;
     let mut out = super::outputs::stdout();
     writeln!(out, "scan,x,y,z,heading_deg,rays,misses,points")?;
     let mut total = 0;
