@@ -19,6 +19,11 @@ fn wall(dir: &TestDir, name: &str, shift: f64) -> String {
     dir.create(name, text).to_string_lossy().into_owned()
 }
 
+/// The cell count a map file's trailer gives (version 3: the u64 before the CRC-32).
+fn file_cells(map: &[u8]) -> u64 {
+    u64::from_le_bytes(map[map.len() - 12..map.len() - 4].try_into().unwrap())
+}
+
 #[test]
 fn eight_kitti_tiles_by_xargs_merge_to_the_single_process_map() {
     let Some(frames) = kitti_frames() else { return };
@@ -53,13 +58,17 @@ fn eight_kitti_tiles_by_xargs_merge_to_the_single_process_map() {
     let err = stderr(&rmap(&merge));
     assert!(err.is_empty(), "{err}");
     let (a, b) = (std::fs::read(&whole_path).unwrap(), std::fs::read(&merged).unwrap());
-    assert!(a.len() > 128 + 16 * 20_000, "{} bytes", a.len());
+    let whole_cells = file_cells(&a);
+    assert!(whole_cells > 20_000, "{whole_cells} cells");
     assert!(a == b, "merged tiles differ from the single-process map");
-    // The tiles split the map: every one holds cells, none all of them.
+    // The tiles split the map: every one holds cells, none all of them, all of them together.
+    let mut sum = 0;
     for t in &tiles {
-        let n = std::fs::metadata(t).unwrap().len();
-        assert!(n > 136 + 16 * 1000 && n < a.len() as u64, "{t}: {n} bytes");
+        let n = file_cells(&std::fs::read(t).unwrap());
+        assert!(n > 1000 && n < whole_cells, "{t}: {n} cells");
+        sum += n;
     }
+    assert_eq!(sum, whole_cells);
     // Merged in another order, still the same bytes (the keys are disjoint).
     let mut rev = vec!["merge"];
     rev.extend(tiles.iter().rev().map(String::as_str));
