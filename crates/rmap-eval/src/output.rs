@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use crate::error::Result;
 use crate::measure::{COLUMNS, Row, RowSink, Spread, fmt_num, fmt_opt, series_key};
 
-/// Write the tidy rows, columns in [`COLUMNS`] order, rows in measurement order; the file
+/// Write the tidy rows, columns in the fixed `COLUMNS` order, rows in measurement order; the file
 /// appears when the caller commits it (with the other outputs, [`rmap_io::commit_all`]).
 pub fn stage_results_csv(path: &Path, rows: &[Row]) -> Result<rmap_io::AtomicFile> {
     stage(path, |w| {

@@ -125,7 +125,7 @@ impl ScanUpdate {
 
     /// The scan's points that add a hit (inside `--max-range`), in the map frame and in scan
     /// order, when the update carries them (the point-anchored R-tree needs them; see
-    /// [`crate::integrate_scan`]).
+    /// [`crate::OccupancyMap::insert_scan`]).
     pub fn hit_points(&self) -> Option<&[Point3]> {
         self.hits.as_deref()
     }
