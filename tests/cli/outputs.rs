@@ -292,16 +292,27 @@ fn a_closed_stdout_pipe_ends_quietly() {
         vec!["query", s(&map), "--depth", "21"],
         vec!["approximate3d", &pts, "--out", "-"],
     ] {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_rmap"))
-            .args(&args)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        // The reading end closed before rmap writes: every write is a broken pipe.
-        drop(child.stdout.take());
-        let o = child.wait_with_output().unwrap();
-        assert_eq!(o.status.code(), Some(0), "{args:?}: {}", stderr(&o));
-        assert_eq!(stderr(&o), "", "{args:?}");
+        // The reading end closed before rmap writes: every write is a broken pipe. Another
+        // test's child may hold a copy of the reading end for a moment (between its fork and
+        // exec), so a run whose writes still went through (exit 0, the summary on stderr) is
+        // tried again; a broken pipe reported as an error fails at once.
+        let mut quiet = false;
+        for _ in 0..5 {
+            let mut child = Command::new(env!("CARGO_BIN_EXE_rmap"))
+                .args(&args)
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap();
+            drop(child.stdout.take());
+            let o = child.wait_with_output().unwrap();
+            assert_eq!(o.status.code(), Some(0), "{args:?}: {}", stderr(&o));
+            assert!(!stderr(&o).contains("rmap: error"), "{args:?}: {}", stderr(&o));
+            if stderr(&o).is_empty() {
+                quiet = true;
+                break;
+            }
+        }
+        assert!(quiet, "{args:?}: never ended quietly on a closed pipe");
     }
 }

@@ -543,13 +543,13 @@ fn check(claim: &'static str, predicate: Predicate, if_differs: Cause) -> Check 
 const OCC_AXES: [Axis; 3] = [
     Axis { metric: "insert_s", caption: "(a) Insert time (s)" },
     Axis { metric: "lookup_s", caption: "(b) Access time, every point (s)" },
-    Axis { metric: "memory_bytes", caption: "(c) Memory (bytes)" },
+    Axis { metric: "heap_bytes", caption: "(c) Memory, live heap (bytes)" },
 ];
 const APPROX_AXES: [Axis; 4] = [
     Axis { metric: "approx_s", caption: "(a) Approximation time (s)" },
     Axis { metric: "rectangles", caption: "(b) Rectangles" },
     Axis { metric: "undefined", caption: "(c) Undefined points" },
-    Axis { metric: "memory_bytes", caption: "(d) Memory (bytes)" },
+    Axis { metric: "heap_bytes", caption: "(d) Memory, live heap (bytes)" },
 ];
 const POLY_AXES: [Axis; 3] = [
     Axis { metric: "rectangles", caption: "(a) Rectangles" },
@@ -563,8 +563,6 @@ const PLANAR_AXES: [Axis; 3] = [
 ];
 
 const THREE: [Structure; 3] = [Structure::OCTREE, Structure::KDTREE, Structure::HASH];
-const RMAP_GRID: &str =
-    "the RMAP grid stores no free cells (§3.1); rmap's R-tree default stores every crossed cell";
 
 /// Every figure of chapters 2–4 the thesis measured, at `scale`.
 pub fn thesis_plan(scale: Scale) -> Vec<Experiment> {
@@ -660,7 +658,7 @@ pub fn thesis_plan(scale: Scale) -> Vec<Experiment> {
         ),
         check(
             "octree uses the most memory",
-            Predicate::Extreme { of: sel("octree", "memory_bytes"), largest: true, at: At::Each },
+            Predicate::Extreme { of: sel("octree", "heap_bytes"), largest: true, at: At::Each },
             Cause::Implementation("rmap's octree stores 8³ leaf blocks, not one node per cell"),
         ),
     ];
@@ -681,8 +679,8 @@ pub fn thesis_plan(scale: Scale) -> Vec<Experiment> {
     e.checks = vec![check(
         "octree memory lower in ±150 m than in ±1000 m for the same points",
         Predicate::Less {
-            a: sel("octree ±150 m", "memory_bytes"),
-            b: sel("octree ±1000 m", "memory_bytes"),
+            a: sel("octree ±150 m", "heap_bytes"),
+            b: sel("octree ±1000 m", "heap_bytes"),
             factor: 1.0,
             at: At::Each,
         },
@@ -707,7 +705,7 @@ pub fn thesis_plan(scale: Scale) -> Vec<Experiment> {
     );
     e.checks = vec![check(
         "octree memory falls as cells grow",
-        Predicate::Trend { of: sel("octree", "memory_bytes"), rising: false, tolerance: 0.02 },
+        Predicate::Trend { of: sel("octree", "heap_bytes"), rising: false, tolerance: 0.02 },
         Cause::Implementation("rmap's octree memory"),
     )];
     plan.push(e);
@@ -759,7 +757,7 @@ pub fn thesis_plan(scale: Scale) -> Vec<Experiment> {
         Axis { metric: "insert_per_scan_s", caption: "(a) Average insert time per file (s)" };
     e.checks = vec![check(
         "octree uses the most memory",
-        Predicate::Extreme { of: sel("octree", "memory_bytes"), largest: true, at: At::Each },
+        Predicate::Extreme { of: sel("octree", "heap_bytes"), largest: true, at: At::Each },
         Cause::Implementation("rmap's octree stores 8³ leaf blocks, not one node per cell"),
     )];
     plan.push(e);
@@ -778,7 +776,7 @@ pub fn thesis_plan(scale: Scale) -> Vec<Experiment> {
     e.axes = vec![
         Axis { metric: "visit_s", caption: "(a) Access time, occupied cells (s)" },
         Axis { metric: "insert_s", caption: "(b) Insert time (s)" },
-        Axis { metric: "memory_bytes", caption: "(c) Memory (bytes)" },
+        Axis { metric: "heap_bytes", caption: "(c) Memory, live heap (bytes)" },
     ];
     e.needs =
         vec![Need::RTreeBuild(RTreeBuild::Incremental), Need::RTreeAnchor(RTreeAnchor::Point)];
@@ -791,8 +789,8 @@ pub fn thesis_plan(scale: Scale) -> Vec<Experiment> {
         check(
             "R-tree uses less memory than the octree",
             Predicate::Less {
-                a: sel("rtree", "memory_bytes"),
-                b: sel("octree", "memory_bytes"),
+                a: sel("rtree", "heap_bytes"),
+                b: sel("octree", "heap_bytes"),
                 factor: 1.0,
                 at: At::Each,
             },
@@ -826,13 +824,18 @@ pub fn thesis_plan(scale: Scale) -> Vec<Experiment> {
             // The sweep runs coarse→fine in the thesis's reading; values are sorted ascending,
             // so the ratio must fall from the finest (first) to the coarsest (last).
             Predicate::Trend { of: sel("rtree/octree", "insert_s"), rising: false, tolerance: 0.0 },
-            Cause::Model(RMAP_GRID),
+            Cause::Implementation(
+                "with point-anchored cells every hit point is looked up and placed in the R-tree \
+                 whatever the cell size, so its time falls less than the octree's as cells grow",
+            ),
         ),
         check(
+            // The thesis sized its octree to the data (height 13 at 10 cm); rmap's keeps 21
+            // levels, so the octree's side is the depth of a tree whose root just covers the cells.
             "R-tree shallower than the octree",
             Predicate::Less {
                 a: sel("rtree", "depth"),
-                b: sel("octree", "depth"),
+                b: sel("octree", "fitted_depth"),
                 factor: 1.0,
                 at: At::Each,
             },
@@ -899,7 +902,7 @@ pub fn thesis_plan(scale: Scale) -> Vec<Experiment> {
             Cause::Hardware,
         ),
         rising("rectangles rise with ε", "bunny", "rectangles"),
-        rising("memory rises with ε", "bunny", "memory_bytes"),
+        rising("memory rises with ε", "bunny", "heap_bytes"),
         rising("undefined points rise with ε", "bunny", "undefined"),
     ];
     plan.push(e);
@@ -1027,7 +1030,7 @@ pub fn thesis_plan(scale: Scale) -> Vec<Experiment> {
     );
     e.checks = vec![
         rising("rectangles rise with ε", "campus (3DTK)", "rectangles"),
-        rising("memory rises with ε", "campus (3DTK)", "memory_bytes"),
+        rising("memory rises with ε", "campus (3DTK)", "heap_bytes"),
         check(
             "undefined points at most 3.5 % of the cloud",
             Predicate::AtMost {
@@ -1055,7 +1058,7 @@ pub fn thesis_plan(scale: Scale) -> Vec<Experiment> {
             caption: "(a) Time (s): approximation + its R-tree, against grid insertion",
         },
         Axis { metric: "rectangles", caption: "(c, d) Rectangles" },
-        Axis { metric: "memory_bytes", caption: "(e, f) Memory (bytes)" },
+        Axis { metric: "heap_bytes", caption: "(e, f) Memory, live heap (bytes)" },
     ];
     e.checks = vec![
         check(
@@ -1081,8 +1084,8 @@ pub fn thesis_plan(scale: Scale) -> Vec<Experiment> {
         check(
             "less memory than the grid",
             Predicate::Less {
-                a: sel("campus (3DTK)", "memory_bytes"),
-                b: sel("grid-rtree", "memory_bytes"),
+                a: sel("campus (3DTK)", "heap_bytes"),
+                b: sel("grid-rtree", "heap_bytes"),
                 factor: 1.0,
                 at: At::Each,
             },
