@@ -52,11 +52,12 @@ done
 
 echo
 echo "tool,first10_s_per_scan,last10_s_per_scan,max_10scan_mean_vs_first,min_octomap_ratio,median_octomap_ratio"
-# No peer: the ratio columns compare with hash.
-if [ "$peer" = 0 ]; then cp "$out/hash.csv" "$out/octomap.csv"; fi
+# No peer: no OctoMap ratio ("-"); the tool's own file stands in the paste so the columns line up.
 for s in $tools; do
+  peer_csv="$out/octomap.csv"
+  [ "$peer" != 0 ] || peer_csv="$out/$s.csv"
   # Columns: scan,points,seconds,cells,occupied,free,bytes.
-  paste -d, "$out/$s.csv" "$out/octomap.csv" | awk -F, -v tool="$s" '
+  paste -d, "$out/$s.csv" "$peer_csv" | awk -F, -v tool="$s" -v peer="$peer" '
     NR > 1 { t[NR - 2] = $3; o[NR - 2] = $10; n = NR - 1 }
     END {
       for (i = 0; i < n; i++) r[i] = o[i] / t[i]
@@ -67,7 +68,8 @@ for s in $tools; do
       first /= w; last /= w
       worst = 0
       for (i = 0; i + w <= n; i += w) { m = 0; for (j = i; j < i + w; j++) m += t[j]; m /= w; if (m / first > worst) worst = m / first }
-      printf "%s,%.4f,%.4f,%.2f,%.1f,%.1f\n", tool, first, last, worst, r[0], r[int(n / 2)]
+      if (peer == 0 || tool == "octomap") printf "%s,%.4f,%.4f,%.2f,-,-\n", tool, first, last, worst
+      else printf "%s,%.4f,%.4f,%.2f,%.1f,%.1f\n", tool, first, last, worst, r[0], r[int(n / 2)]
     }'
 done
 
@@ -75,7 +77,7 @@ echo
 echo "structure,scans,peak_rss_kib,map_kib,rss_less_map_kib"
 for s in hash octree; do
   for k in $((scans / 4)) $((scans / 2)) "$scans"; do
-    "/usr/bin/time" -v -o "$out/stream.time" "$rmap" insert "$out/drive" --scans "0..$k" \
+    "/usr/bin/time" -v -o "$out/stream.time" "$rmap" insert "$out/drive" --scan-range "0..$k" \
       --res "$res" --structure "$s" --octomap-arith --metrics-per-scan "$out/stream.csv" --quiet > /dev/null
     peak=$(rss "$out/stream.time")
     map=$(($(tail -n 1 "$out/stream.csv" | cut -d, -f7) / 1024))
