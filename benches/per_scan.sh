@@ -33,7 +33,7 @@ rmap=$target/release/rmap
 mkdir -p "$out"
 rm -rf "$out/drive"
 # shellcheck disable=SC2086 # SIM is a list of flags
-"$rmap" simulate --out "$out/drive" --scans "$scans" $sim > /dev/null
+"$rmap" simulate --out "$out/drive" --max-scans "$scans" $sim > /dev/null
 
 rss() { awk '/Maximum resident set size/ { print $NF }' "$1"; }
 echo "tool,peak_rss_kib,map_bytes,scans"
