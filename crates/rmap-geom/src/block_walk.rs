@@ -45,19 +45,18 @@ pub fn walk_into_blocks(walks: impl Iterator<Item = RayWalk>, sink: &mut impl Bl
 /// The portable walker, one ray after the other (also the reference of the tests).
 pub fn walk_one_by_one(walks: impl Iterator<Item = RayWalk>, sink: &mut impl BlockSink) {
     for mut walk in walks {
-        let mut acc: BlockMask = [0; 8];
+        let mut acc = BlockMask::EMPTY;
         let mut in_block = walk.key();
         let mut l = local(in_block);
         let steps = walk.steps();
         loop {
-            let bit = local_bit(l);
-            acc[bit >> 6] |= 1 << (bit & 63);
+            acc.set(local_bit(l));
             let Some(axis) = walk.advance() else { break };
             l[axis] += steps[axis];
             if !(0..8).contains(&l[axis]) {
                 l[axis] &= 7;
                 sink.merge(packed_block(in_block), &acc);
-                acc = [0; 8];
+                acc = BlockMask::EMPTY;
                 in_block = walk.key();
             }
         }
@@ -146,8 +145,7 @@ impl BlockSink for EdgeBlocks {
 
 #[inline(always)]
 fn set_linear(acc: &mut BlockMask, linear: u64) {
-    let bit = LINEAR_TO_BIT[(linear & 511) as usize] as usize;
-    acc[bit >> 6] |= 1 << (bit & 63);
+    acc.set(LINEAR_TO_BIT[(linear & 511) as usize] as usize);
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -218,7 +216,7 @@ mod avx2 {
             for &(block, slot) in &self.queue[..self.queued.min(QUEUE)] {
                 let m = &mut self.masks[slot as usize % (2 * RING)];
                 sink.merge(block, m);
-                *m = [0; 8];
+                *m = BlockMask::EMPTY;
             }
             self.queued = 0;
         }
@@ -262,7 +260,7 @@ mod avx2 {
         });
         let mut s = State::parked();
         let mut ring = Ring {
-            masks: Box::new([[0; 8]; 2 * RING]),
+            masks: Box::new([BlockMask::EMPTY; 2 * RING]),
             queue: Box::new([(0, 0); QUEUE]),
             queued: 0,
             next: 0,
@@ -423,6 +421,7 @@ mod avx512 {
     const JUNK: u64 = RING as u64;
     /// Words of the masks array: `2 · RING` slots of 8 words (a power of two, for masking).
     const WORDS: usize = 2 * RING * 8;
+    const SLOTS: usize = 2 * RING;
 
     /// Local Morton bits of a 3-bit coordinate (bits 0, 1, 2 to 0, 3, 6), a lookup table
     /// for `_mm512_permutexvar_epi64`.
@@ -456,8 +455,8 @@ mod avx512 {
     }
 
     struct Ring {
-        /// Slot `s` is words `8s..8s + 8`.
-        words: Box<[u64; WORDS]>,
+        /// The lanes address slot `s`'s words as `8s..8s + 8`.
+        masks: Box<[BlockMask; SLOTS]>,
         keys: Box<[u64; QUEUE]>,
         slots: Box<[u64; QUEUE]>,
         queued: usize,
@@ -469,11 +468,9 @@ mod avx512 {
         fn flush(&mut self, sink: &mut impl BlockSink) {
             let n = self.queued.min(QUEUE);
             for (&block, &slot) in self.keys[..n].iter().zip(&self.slots[..n]) {
-                let at = (slot as usize * 8) % WORDS;
-                let m: &mut BlockMask =
-                    (&mut self.words[at..at + 8]).try_into().unwrap_or_else(|_| unreachable!());
+                let m = &mut self.masks[slot as usize % SLOTS];
                 sink.merge(block, m);
-                *m = [0; 8];
+                *m = BlockMask::EMPTY;
             }
             self.queued = 0;
         }
@@ -496,7 +493,7 @@ mod avx512 {
         fn set(&mut self, slot: u64, cell: u64) {
             let bit = crate::block::LINEAR_TO_BIT[crate::block::packed_linear(cell) as usize % 512]
                 as usize;
-            self.words[(slot as usize * 8 + bit / 64) % WORDS] |= 1 << (bit % 64);
+            self.masks[slot as usize % SLOTS].set(bit);
         }
     }
 
@@ -518,7 +515,7 @@ mod avx512 {
         let mut s = State::parked();
         let mut slots = [JUNK; LANES];
         let mut ring = Ring {
-            words: Box::new([0; WORDS]),
+            masks: Box::new([BlockMask::EMPTY; SLOTS]),
             keys: Box::new([0; QUEUE]),
             slots: Box::new([0; QUEUE]),
             queued: 0,
@@ -621,7 +618,8 @@ mod avx512 {
                 st_u(&mut w, word);
                 st_u(&mut v, value);
                 for lane in 0..LANES {
-                    ring.words[w[lane] as usize % WORDS] |= v[lane];
+                    let at = w[lane] as usize % WORDS;
+                    ring.masks[at / 8].words_mut()[at % 8] |= v[lane];
                 }
                 if ring.queued >= FLUSH_AT {
                     ring.flush(sink);
@@ -676,10 +674,7 @@ mod tests {
 
     impl BlockSink for Blocks {
         fn merge(&mut self, block: u64, bits: &BlockMask) {
-            let m = self.0.entry(block_code(unpack_block(block))).or_default();
-            for (w, b) in m.iter_mut().zip(bits) {
-                *w |= b;
-            }
+            *self.0.entry(block_code(unpack_block(block))).or_default() |= *bits;
         }
     }
 
@@ -793,10 +788,7 @@ mod tests {
         for p in &pts {
             crate::ray_keys(&g, &o, p, RayArith::F64, &mut ray).unwrap();
             for k in &ray {
-                let mut m = [0; 8];
-                let b = local_bit(local(*k));
-                m[b >> 6] |= 1 << (b & 63);
-                reference.merge(packed_block(*k), &m);
+                reference.merge(packed_block(*k), &BlockMask::single(local_bit(local(*k))));
             }
         }
         assert_eq!(one.0, reference.0);

@@ -39,7 +39,7 @@ struct Discard(u64);
 impl rmap_geom::BlockSink for Discard {
     #[inline]
     fn merge(&mut self, block: u64, bits: &rmap_geom::block::BlockMask) {
-        self.0 ^= block ^ bits[0];
+        self.0 ^= block ^ bits.words()[0];
     }
 }
 

@@ -155,7 +155,7 @@ impl OccupancyMap {
             }
             let mut head = [0u8; BLOCK_HEAD];
             head[..8].copy_from_slice(&code.to_le_bytes());
-            for (i, word) in known.iter().enumerate() {
+            for (i, word) in known.words().iter().enumerate() {
                 head[8 + 8 * i..16 + 8 * i].copy_from_slice(&word.to_le_bytes());
             }
             for (c, v) in bytes.chunks_exact_mut(4).zip(values) {
@@ -397,11 +397,8 @@ fn parse_blocks(b: &[u8], bad: &dyn Fn(usize, String) -> Error) -> Result<Vec<Ce
             return Err(bad(at, format!("block {i}: codes not strictly increasing")));
         }
         prev = Some(code);
-        let mut known: BlockMask = [0; BLOCK_CELLS / 64];
-        for (w, word) in known.iter_mut().enumerate() {
-            *word = u64_at(at + 8 + 8 * w);
-        }
-        let k = known.iter().map(|w| w.count_ones() as usize).sum::<usize>();
+        let known = BlockMask::from_words(std::array::from_fn(|w| u64_at(at + 8 + 8 * w)));
+        let k = known.count();
         if k == 0 {
             return Err(bad(at + 8, format!("block {i}: no known cell")));
         }
@@ -712,8 +709,8 @@ mod tests {
             .map(|c| (c.0.morton(), c.1))
             .collect();
         first.sort_unstable_by_key(|c| c.0);
-        let known: u32 = (0..8).map(|w| at(HEADER + 8 + 8 * w).count_ones()).sum();
-        assert_eq!(known as usize, first.len());
+        let known = BlockMask::from_words(std::array::from_fn(|w| at(HEADER + 8 + 8 * w)));
+        assert_eq!(known.count(), first.len());
         for (j, (_, v)) in first.iter().enumerate() {
             let o = HEADER + BLOCK_HEAD + 4 * j;
             assert_eq!(f32::from_le_bytes(b[o..o + 4].try_into().unwrap()), *v);
@@ -745,11 +742,9 @@ mod tests {
             "not finite",
         );
         let second = {
-            let k: u32 = (0..8)
-                .map(|w| u64::from_le_bytes(b[HEADER + 8 + 8 * w..][..8].try_into().unwrap()))
-                .map(u64::count_ones)
-                .sum();
-            HEADER + BLOCK_HEAD + 4 * k as usize
+            let word =
+                |w: usize| u64::from_le_bytes(b[HEADER + 8 + 8 * w..][..8].try_into().unwrap());
+            HEADER + BLOCK_HEAD + 4 * BlockMask::from_words(std::array::from_fn(word)).count()
         };
         check(&|c| c[second..second + 8].copy_from_slice(&b[HEADER..HEADER + 8]), "not strictly");
     }

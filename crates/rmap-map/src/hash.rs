@@ -74,8 +74,6 @@ impl OccupancyStore for PlainHash {
     }
 }
 
-const WORDS: usize = BLOCK_CELLS / 64;
-
 /// A block of 8³ cells: which are known, and their values in local-index order.
 #[derive(Debug, Clone, Default)]
 struct Block {
@@ -84,33 +82,17 @@ struct Block {
 }
 
 impl Block {
-    /// Position of `bit` in `values` (the number of known cells before it).
-    #[inline]
-    fn rank(&self, bit: usize) -> usize {
-        let w = bit >> 6;
-        let below: usize = self.known[..w].iter().map(|x| x.count_ones() as usize).sum();
-        below + (self.known[w] & ((1u64 << (bit & 63)) - 1)).count_ones() as usize
-    }
-
-    #[inline]
-    fn has(&self, bit: usize) -> bool {
-        self.known[bit >> 6] >> (bit & 63) & 1 == 1
-    }
-
     /// Make every cell of `add` known (new ones NaN, recognised as unknown by the caller),
     /// keeping values; returns the change in `values`' capacity. The values move up in
     /// place, from the last word down (a cell's new position is never below its old one),
     /// and a word whose cells are all known already moves as one slice.
     fn grow(&mut self, add: &BlockMask) -> isize {
-        let mut new_known = self.known;
-        for w in 0..WORDS {
-            new_known[w] |= add[w];
-        }
+        let new_known = self.known | *add;
         if new_known == self.known {
             return 0;
         }
         let capacity = self.values.capacity();
-        let total: usize = new_known.iter().map(|x| x.count_ones() as usize).sum();
+        let total = new_known.count();
         if self.values.is_empty() {
             // A new block (most blocks of a scan that maps new ground): all cells new.
             self.known = new_known;
@@ -121,8 +103,7 @@ impl Block {
         // Exactly the cells known: the table stays as compact as it was.
         self.values.reserve_exact(total - src);
         self.values.resize(total, f32::NAN);
-        for w in (0..WORDS).rev() {
-            let (old, new) = (self.known[w], new_known[w]);
+        for (&old, &new) in self.known.words().iter().zip(new_known.words()).rev() {
             let n_old = old.count_ones() as usize;
             src -= n_old;
             dst -= new.count_ones() as usize;
@@ -250,29 +231,18 @@ impl Block {
         threshold: f32,
     ) -> BlockDelta {
         let before = self.values.len();
-        let mut touched = ub.free;
-        for w in 0..WORDS {
-            touched[w] |= ub.occupied[w];
-        }
+        let touched = ub.free | ub.occupied;
         let capacity = self.grow(&touched);
         let mut at_least_change = 0isize;
-        let mut below = 0usize;
-        for w in 0..WORDS {
-            let known = self.known[w];
-            let mut bits = touched[w];
-            while bits != 0 {
-                let i = bits.trailing_zeros();
-                bits &= bits - 1;
-                let u = if ub.occupied[w] >> i & 1 == 1 { hit } else { miss };
-                let r = below + (known & ((1u64 << i) - 1)).count_ones() as usize;
-                if let Some(v) = self.values.get_mut(r) {
-                    let old = if v.is_nan() { None } else { Some(*v) };
-                    *v = u.apply(old);
-                    at_least_change += at_least(Some(*v), threshold) - at_least(old, threshold);
-                }
+        // `for_each`, not `for`: the iterator's fold is the two loops, word and bit.
+        touched.iter_ranked(&self.known).for_each(|(bit, r)| {
+            let u = if ub.occupied.contains(bit) { hit } else { miss };
+            if let Some(v) = self.values.get_mut(r) {
+                let old = if v.is_nan() { None } else { Some(*v) };
+                *v = u.apply(old);
+                at_least_change += at_least(Some(*v), threshold) - at_least(old, threshold);
             }
-            below += known.count_ones() as usize;
-        }
+        });
         BlockDelta { added: self.values.len() - before, at_least: at_least_change, capacity }
     }
 }
@@ -305,7 +275,7 @@ impl OccupancyStore for BlockHash {
     fn get(&self, key: CellKey) -> Option<f32> {
         let (code, bit) = Self::split(key);
         let b = self.block(code)?;
-        if b.has(bit) { b.values.get(b.rank(bit)).copied() } else { None }
+        if b.known.contains(bit) { b.values.get(b.known.rank(bit)).copied() } else { None }
     }
 
     fn set(&mut self, key: CellKey, value: f32) {
@@ -314,13 +284,11 @@ impl OccupancyStore for BlockHash {
         let threshold = self.threshold();
         let Some((_, b)) = self.blocks.get_mut(i) else { return };
         let mut d = BlockDelta::default();
-        if !b.has(bit) {
-            let mut m = [0u64; WORDS];
-            m[bit >> 6] = 1 << (bit & 63);
-            d.capacity = b.grow(&m);
+        if !b.known.contains(bit) {
+            d.capacity = b.grow(&BlockMask::single(bit));
             d.added = 1;
         }
-        let r = b.rank(bit);
+        let r = b.known.rank(bit);
         if let Some(v) = b.values.get_mut(r) {
             let old = if v.is_nan() { None } else { Some(*v) };
             *v = value;
@@ -357,7 +325,7 @@ impl OccupancyStore for BlockHash {
         self.blocks.reserve(blocks.len());
         for cb in blocks {
             let n = cb.values.len();
-            if n != cb.known.iter().map(|w| w.count_ones() as usize).sum::<usize>() {
+            if n != cb.known.count() {
                 continue;
             }
             let i = self.block_index(cb.code);
@@ -373,10 +341,10 @@ impl OccupancyStore for BlockHash {
                 *b = Block { known: cb.known, values: cb.values };
                 self.account(d);
             } else {
-                crate::store::for_each_bit(&cb.known, |bit, r| {
+                for (r, bit) in cb.known.iter().enumerate() {
                     let m = cb.code << (3 * BLOCK_LEVEL) | bit as u64;
                     self.set(CellKey::from_morton(m), cb.values[r]);
-                });
+                }
             }
         }
     }
@@ -394,18 +362,8 @@ impl OccupancyStore for BlockHash {
 
     fn for_each_cell(&self, visit: &mut dyn FnMut(CellKey, f32)) {
         for &(code, ref b) in &self.blocks {
-            let mut r = 0usize;
-            for w in 0..WORDS {
-                let mut bits = b.known[w];
-                while bits != 0 {
-                    let i = bits.trailing_zeros();
-                    bits &= bits - 1;
-                    let m = code << (3 * BLOCK_LEVEL) | (w as u64 * 64 + i as u64);
-                    if let Some(&v) = b.values.get(r) {
-                        visit(CellKey::from_morton(m), v);
-                    }
-                    r += 1;
-                }
+            for (bit, &v) in b.known.iter().zip(&b.values) {
+                visit(CellKey::from_morton(code << (3 * BLOCK_LEVEL) | bit as u64), v);
             }
         }
     }

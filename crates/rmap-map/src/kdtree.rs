@@ -26,8 +26,7 @@ use rmap_geom::CellKey;
 use crate::model::Update;
 use crate::scan::{BLOCK_LEVEL, ScanUpdate};
 use crate::store::{
-    CellBlock, InPlaceOrBatch, OccupancyStore, apply_scan_in_place, for_each_bit,
-    set_cells_in_place,
+    CellBlock, InPlaceOrBatch, OccupancyStore, apply_scan_in_place, set_cells_in_place,
 };
 
 const NIL: u32 = u32::MAX;
@@ -373,14 +372,13 @@ impl OccupancyStore for KdTreeStore {
         if !self.nodes.is_empty() {
             let mut fresh = Vec::new();
             for b in &blocks {
-                for_each_bit(&b.known, |bit, r| {
-                    let Some(&value) = b.values.get(r) else { return };
+                for (bit, &value) in b.known.iter().zip(&b.values) {
                     let key = CellKey::from_morton(b.code << (3 * BLOCK_LEVEL) | bit as u64);
                     match self.value_mut(key) {
                         Some(v) => *v = value,
                         None => fresh.push((key, value)),
                     }
-                });
+                }
             }
             self.add_new(fresh);
             return;
@@ -391,11 +389,9 @@ impl OccupancyStore for KdTreeStore {
         let mut nodes = Vec::with_capacity(n);
         for b in &blocks {
             let base = b.code << (3 * BLOCK_LEVEL);
-            for_each_bit(&b.known, |bit, r| {
-                if let Some(&v) = b.values.get(r) {
-                    nodes.push(Node::leaf(CellKey::from_morton(base | bit as u64), v));
-                }
-            });
+            for (bit, &v) in b.known.iter().zip(&b.values) {
+                nodes.push(Node::leaf(CellKey::from_morton(base | bit as u64), v));
+            }
         }
         drop(blocks);
         self.nodes = nodes;
@@ -447,6 +443,7 @@ impl OccupancyStore for KdTreeStore {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::scan::BlockMask;
 
     fn model() -> (Update, Update) {
         let hit = Update { delta: 0.847_298, min: -2.0, max: 3.5 };
@@ -642,15 +639,13 @@ mod tests {
             .map(|b| CellBlock { values: b.values.iter().map(|v| v + 0.5).collect(), ..b.clone() })
             .collect();
         let far = CellKey::new(5000, -5000, 40);
-        let mut known = [0; 8];
-        known[0] = 1;
+        let known = BlockMask::single(0);
         more.push(CellBlock { code: far.morton() >> (3 * BLOCK_LEVEL), known, values: vec![1.25] });
         let mut want = std::collections::BTreeMap::new();
         for b in blocks.iter().chain(&more) {
-            for_each_bit(&b.known, |bit, r| {
-                let k = CellKey::from_morton(b.code << (3 * BLOCK_LEVEL) | bit as u64);
-                want.insert(k, b.values[r]);
-            });
+            for (bit, &v) in b.known.iter().zip(&b.values) {
+                want.insert(CellKey::from_morton(b.code << (3 * BLOCK_LEVEL) | bit as u64), v);
+            }
         }
         assert_eq!(CellKey::from_morton(more.last().unwrap().code << (3 * BLOCK_LEVEL)), far);
         more.sort_by_key(|b| b.code);

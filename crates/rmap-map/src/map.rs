@@ -96,21 +96,16 @@ fn known_masks(store: &dyn OccupancyStore, update: &ScanUpdate) -> U64Map<BlockM
     let mut mark = |k: CellKey| {
         let m = k.morton();
         let mask = known.entry(m >> (3 * BLOCK_LEVEL)).or_default();
-        let bit = (m & (BLOCK_CELLS as u64 - 1)) as usize;
-        mask[bit / 64] |= 1 << (bit % 64);
+        mask.set((m & (BLOCK_CELLS as u64 - 1)) as usize);
     };
     if store.len() <= update.free_len() {
         store.for_each_cell(&mut |k, _| mark(k));
     } else {
         for b in update.blocks() {
-            for (w, &bits) in b.free.iter().enumerate() {
-                let mut bits = bits;
-                while bits != 0 {
-                    let k = b.key(w as u32 * 64 + bits.trailing_zeros());
-                    bits &= bits - 1;
-                    if store.get(k).is_some() {
-                        mark(k);
-                    }
+            for bit in b.free.iter() {
+                let k = b.key(bit as u32);
+                if store.get(k).is_some() {
+                    mark(k);
                 }
             }
         }

@@ -41,7 +41,6 @@ const BRICK_DEPTH: usize = DEPTH - BLOCK_LEVEL as usize;
 const NONE: u32 = 0;
 /// The log-odds of an unknown node.
 const UNKNOWN: f32 = f32::NAN;
-const WORDS: usize = BLOCK_CELLS / 64;
 
 #[derive(Debug, Clone, Copy)]
 struct Node {
@@ -168,7 +167,7 @@ trait BlockChange: Sync {
     /// Whether a cell of `cells` (a subset of `touched`) would change if it held `v` (a
     /// pruned node's value).
     fn changes(&self, cells: &BlockMask, v: f32) -> bool {
-        (0..BLOCK_CELLS).any(|b| cells[b >> 6] >> (b & 63) & 1 == 1 && self.value(b, Some(v)) != v)
+        cells.iter().any(|b| self.value(b, Some(v)) != v)
     }
 }
 
@@ -185,25 +184,17 @@ impl BlockChange for ScanChange<'_> {
     }
 
     fn touched(&self) -> BlockMask {
-        let mut t = self.block.free;
-        for w in 0..WORDS {
-            t[w] |= self.block.occupied[w];
-        }
-        t
+        self.block.free | self.block.occupied
     }
 
     #[inline(always)]
     fn value(&self, bit: usize, old: Option<f32>) -> f32 {
-        let occupied = self.block.occupied[bit >> 6] >> (bit & 63) & 1 == 1;
-        if occupied { self.hit.apply(old) } else { self.miss.apply(old) }
+        if self.block.occupied.contains(bit) { self.hit.apply(old) } else { self.miss.apply(old) }
     }
 
     fn changes(&self, cells: &BlockMask, v: f32) -> bool {
-        let (mut free, mut occupied) = (false, false);
-        for w in 0..WORDS {
-            free |= cells[w] & self.block.free[w] != 0;
-            occupied |= cells[w] & self.block.occupied[w] != 0;
-        }
+        let (free, occupied) =
+            (cells.intersects(&self.block.free), cells.intersects(&self.block.occupied));
         (free && self.miss.apply(Some(v)) != v) || (occupied && self.hit.apply(Some(v)) != v)
     }
 }
@@ -227,10 +218,7 @@ impl BlockChange for SetChange<'_> {
     #[inline]
     fn value(&self, bit: usize, _old: Option<f32>) -> f32 {
         // The rank of `bit` among the touched cells indexes `values`.
-        let w = bit >> 6;
-        let below: usize = self.touched[..w].iter().map(|x| x.count_ones() as usize).sum();
-        let r = below + (self.touched[w] & ((1u64 << (bit & 63)) - 1)).count_ones() as usize;
-        self.values.get(r).copied().unwrap_or(UNKNOWN)
+        self.values.get(self.touched.rank(bit)).copied().unwrap_or(UNKNOWN)
     }
 }
 
@@ -247,9 +235,7 @@ impl<F: Fn(Option<f32>) -> f32 + Sync> BlockChange for CellChange<F> {
     }
 
     fn touched(&self) -> BlockMask {
-        let mut t = [0; WORDS];
-        t[self.bit >> 6] = 1 << (self.bit & 63);
-        t
+        BlockMask::single(self.bit)
     }
 
     fn value(&self, _bit: usize, old: Option<f32>) -> f32 {
@@ -261,7 +247,7 @@ impl<F: Fn(Option<f32>) -> f32 + Sync> BlockChange for CellChange<F> {
 /// empty brick, one per touched depth-19 node and one per touched depth-20 node.
 fn blocks_missing(brick: &Brick, touched: &BlockMask) -> usize {
     let mut n = 0;
-    for (w, &t) in touched.iter().enumerate() {
+    for (w, &t) in touched.words().iter().enumerate() {
         if t == 0 {
             continue;
         }
@@ -343,15 +329,15 @@ fn apply_brick(
         brick.nodes = Vec::with_capacity(8 * (1 + blocks_missing(brick, &touched)));
         brick.nodes.extend_from_slice(&[fill; 8]);
     }
-    for (w, &t) in touched.iter().enumerate() {
+    for (w, &t) in touched.words().iter().enumerate() {
         if t == 0 {
             continue;
         }
         // Node `w` at depth 19 holds the 64 cells of word `w`; byte `j` of the word is its
         // child `j` at depth 20; bit `k` of the byte is that node's leaf `k`.
         let word_mask = |bits: u64| {
-            let mut m = [0u64; WORDS];
-            m[w] = bits;
+            let mut m = BlockMask::EMPTY;
+            m.words_mut()[w] = bits;
             m
         };
         let Some(c19) = brick.children_for_update(w, |v| change.changes(&word_mask(t), v)) else {
@@ -778,7 +764,7 @@ impl Octree {
                 values.resize(BLOCK_CELLS, v);
                 let k = 3 * (BRICK_DEPTH - depth);
                 for off in 0..(1u64 << k) {
-                    visit(p << k | off, &[u64::MAX; WORDS], values);
+                    visit(p << k | off, &BlockMask::FULL, values);
                 }
             }
             return;
@@ -796,13 +782,14 @@ impl Octree {
             return;
         }
         let brick = &self.bricks[(n.children - 1) as usize].nodes;
-        let mut known = [0u64; WORDS];
+        let mut known = BlockMask::EMPTY;
+        let words = known.words_mut();
         values.clear();
         for w in 0..8.min(brick.len()) {
             let n19 = brick[w];
             if n19.children == NONE {
                 if let Some(v) = n19.known() {
-                    known[w] = u64::MAX;
+                    words[w] = u64::MAX;
                     values.extend_from_slice(&[v; 64]);
                 }
                 continue;
@@ -811,14 +798,14 @@ impl Octree {
                 let Some(&n20) = brick.get(n19.children as usize + j) else { continue };
                 if n20.children == NONE {
                     if let Some(v) = n20.known() {
-                        known[w] |= 0xff << (8 * j);
+                        words[w] |= 0xff << (8 * j);
                         values.extend_from_slice(&[v; 8]);
                     }
                     continue;
                 }
                 for k in 0..8 {
                     if let Some(v) = brick.get(n20.children as usize + k).and_then(Node::known) {
-                        known[w] |= 1 << (8 * j + k);
+                        words[w] |= 1 << (8 * j + k);
                         values.push(v);
                     }
                 }
@@ -991,13 +978,13 @@ impl OccupancyStore for Octree {
             .into_par_iter()
             .map(|part| {
                 part.sort_unstable_by_key(|s| (s.0, s.1));
-                let mut touched = [0u64; WORDS];
+                let mut touched = BlockMask::EMPTY;
                 let mut values = Vec::with_capacity(part.len());
                 for (j, s) in part.iter().enumerate() {
                     if part.get(j + 1).is_some_and(|n| n.0 == s.0) {
                         continue;
                     }
-                    touched[s.0 as usize >> 6] |= 1 << (s.0 & 63);
+                    touched.set(s.0 as usize);
                     values.push(s.2);
                 }
                 (touched, values)

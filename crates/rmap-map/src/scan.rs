@@ -15,9 +15,7 @@ use crate::hashing::U64Map;
 use crate::{Error, Result};
 
 pub use rmap_geom::block::{BLOCK_CELLS, BLOCK_LEVEL, BlockMask};
-pub(crate) use rmap_geom::block::{
-    BLOCK_WORDS, block_code, local, local_bit, packed_block, unpack_block,
-};
+pub(crate) use rmap_geom::block::{block_code, local, local_bit, packed_block, unpack_block};
 
 /// How a scan is integrated.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -148,15 +146,12 @@ impl ScanUpdate {
     pub fn retain_known_free(&mut self, mut known: impl FnMut(u64) -> BlockMask) {
         let mut free = 0;
         for b in &mut self.blocks {
-            if b.free.iter().any(|&w| w != 0) {
-                let k = known(b.code);
-                for (f, k) in b.free.iter_mut().zip(k) {
-                    *f &= k;
-                }
-                free += b.free.iter().map(|w| w.count_ones() as usize).sum::<usize>();
+            if !b.free.is_empty() {
+                b.free &= known(b.code);
+                free += b.free.count();
             }
         }
-        self.blocks.retain(|b| b.free.iter().chain(&b.occupied).any(|&w| w != 0));
+        self.blocks.retain(|b| !(b.free | b.occupied).is_empty());
         self.free = free;
     }
 
@@ -164,23 +159,16 @@ impl ScanUpdate {
     /// [`crate::Tile`]): whole blocks go, free and occupied alike.
     pub fn retain_blocks(&mut self, mut keep: impl FnMut(u64) -> bool) {
         self.blocks.retain(|b| keep(b.code));
-        let count = |m: &BlockMask| m.iter().map(|w| w.count_ones() as usize).sum::<usize>();
-        self.free = self.blocks.iter().map(|b| count(&b.free)).sum();
-        self.occupied = self.blocks.iter().map(|b| count(&b.occupied)).sum();
+        self.free = self.blocks.iter().map(|b| b.free.count()).sum();
+        self.occupied = self.blocks.iter().map(|b| b.occupied.count()).sum();
     }
 
     /// Visit every updated cell in Morton order with `true` for occupied.
     #[inline]
     pub fn for_each(&self, mut visit: impl FnMut(CellKey, bool)) {
         for b in &self.blocks {
-            for w in 0..BLOCK_WORDS {
-                let mut bits = b.free[w] | b.occupied[w];
-                while bits != 0 {
-                    let i = bits.trailing_zeros();
-                    bits &= bits - 1;
-                    let bit = w as u32 * 64 + i;
-                    visit(b.key(bit), b.occupied[w] >> i & 1 == 1);
-                }
+            for bit in (b.free | b.occupied).iter() {
+                visit(b.key(bit as u32), b.occupied.contains(bit));
             }
         }
     }
@@ -238,8 +226,8 @@ impl ScanUpdate {
                 let to = starts.get(g + 1).copied().unwrap_or(entries.len());
                 let mut b = UpdateBlock {
                     code: entries[from].0,
-                    free: [0; BLOCK_WORDS],
-                    occupied: [0; BLOCK_WORDS],
+                    free: BlockMask::EMPTY,
+                    occupied: BlockMask::EMPTY,
                 };
                 for &(_, tag, i) in &entries[from..to] {
                     let (sets, out) = if tag >> 31 == 1 {
@@ -249,21 +237,16 @@ impl ScanUpdate {
                     };
                     let set = &sets[(tag & !(1 << 31)) as usize];
                     if let Some(m) = set.masks.get(i as usize) {
-                        for w in 0..BLOCK_WORDS {
-                            out[w] |= m.0[w];
-                        }
+                        *out |= m.0;
                     }
                 }
-                for w in 0..BLOCK_WORDS {
-                    b.free[w] &= !b.occupied[w];
-                }
+                b.free = b.free.and_not(&b.occupied);
                 b
             })
             .collect();
-        let count = |m: &BlockMask| m.iter().map(|w| w.count_ones() as usize).sum::<usize>();
         let (free, occupied) = blocks
             .par_iter()
-            .map(|b| (count(&b.free), count(&b.occupied)))
+            .map(|b| (b.free.count(), b.occupied.count()))
             .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
         ScanUpdate { blocks, free, occupied, hits: None }
     }
@@ -347,7 +330,7 @@ impl BlockSet {
     fn set(&mut self, block: usize, bit: usize) {
         // `block` always indexes `masks`: it was pushed when first handed out.
         if let Some(m) = self.masks.get_mut(block) {
-            m.0[bit >> 6] |= 1 << (bit & 63);
+            m.0.set(bit);
         }
     }
 
@@ -364,9 +347,7 @@ impl BlockSink for BlockSet {
         let b = self.packed_block(packed);
         // `b` always indexes `masks`: it was pushed when first handed out.
         if let Some(m) = self.masks.get_mut(b) {
-            for (w, a) in m.0.iter_mut().zip(bits) {
-                *w |= *a;
-            }
+            m.0 |= *bits;
         }
     }
 }

@@ -190,7 +190,7 @@ pub(crate) fn for_each_block_sorted(
     visit: &mut dyn FnMut(u64, &BlockMask, &[f32]),
 ) {
     let mut values: Vec<f32> = Vec::with_capacity(BLOCK_CELLS);
-    let mut known: BlockMask = [0; BLOCK_CELLS / 64];
+    let mut known = BlockMask::EMPTY;
     let mut code = None;
     for (m, v) in cells {
         let c = m >> (3 * BLOCK_LEVEL);
@@ -199,11 +199,10 @@ pub(crate) fn for_each_block_sorted(
                 visit(prev, &known, &values);
             }
             code = Some(c);
-            known = [0; BLOCK_CELLS / 64];
+            known = BlockMask::EMPTY;
             values.clear();
         }
-        let bit = (m as usize) & (BLOCK_CELLS - 1);
-        known[bit >> 6] |= 1 << (bit & 63);
+        known.set((m as usize) & (BLOCK_CELLS - 1));
         values.push(v);
     }
     if let Some(prev) = code {
@@ -242,31 +241,14 @@ pub(crate) fn set_cells_in_place(store: &mut impl InPlaceOrBatch, cells: &[(Cell
     store.add_new(fresh);
 }
 
-/// Call `visit(bit, rank)` for every set bit of `mask` in increasing order, `rank` counting
-/// the set bits before it.
-#[inline]
-pub(crate) fn for_each_bit(mask: &BlockMask, mut visit: impl FnMut(usize, usize)) {
-    let mut r = 0;
-    for (w, &word) in mask.iter().enumerate() {
-        let mut bits = word;
-        while bits != 0 {
-            visit(w * 64 + bits.trailing_zeros() as usize, r);
-            bits &= bits - 1;
-            r += 1;
-        }
-    }
-}
-
 /// The cells of `blocks`, sorted by key `(z, y, x)`.
 pub(crate) fn block_cells(blocks: Vec<CellBlock>) -> Vec<(CellKey, f32)> {
     let n = blocks.iter().map(|b| b.values.len()).sum();
     let mut cells = Vec::with_capacity(n);
     for b in &blocks {
-        for_each_bit(&b.known, |bit, r| {
-            if let Some(&v) = b.values.get(r) {
-                cells.push((CellKey::from_morton(b.code << (3 * BLOCK_LEVEL) | bit as u64), v));
-            }
-        });
+        for (bit, &v) in b.known.iter().zip(&b.values) {
+            cells.push((CellKey::from_morton(b.code << (3 * BLOCK_LEVEL) | bit as u64), v));
+        }
     }
     drop(blocks);
     cells.par_sort_unstable_by_key(|c| c.0);

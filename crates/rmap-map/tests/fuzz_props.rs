@@ -8,7 +8,7 @@ use std::path::Path;
 
 use proptest::prelude::*;
 use rmap_geom::{Grid, Point3};
-use rmap_map::{InsertOptions, MapParams, OccupancyMap, Structure};
+use rmap_map::{BlockMask, InsertOptions, MapParams, OccupancyMap, Structure};
 
 // Versions 2 and 3 start their cells at byte 128. Version 2: the cell count is the u64 at
 // byte 120, cells 16 bytes each. Version 3: blocks of a code (u64), a mask (8 × u64) and a
@@ -47,10 +47,8 @@ fn repair(b: &mut Vec<u8>) {
         let end = b.len() - TRAILER;
         let (mut at, mut blocks, mut cells) = (HEADER, 0u64, 0u64);
         while at + BLOCK_HEAD <= end {
-            let k: usize = (0..8)
-                .map(|w| u64::from_le_bytes(b[at + 8 + 8 * w..][..8].try_into().unwrap()))
-                .map(|w| w.count_ones() as usize)
-                .sum();
+            let word = |w: usize| u64::from_le_bytes(b[at + 8 + 8 * w..][..8].try_into().unwrap());
+            let k = BlockMask::from_words(std::array::from_fn(word)).count();
             if at + BLOCK_HEAD + 4 * k > end {
                 break;
             }

@@ -79,17 +79,9 @@ pub(super) fn scan_codes<'a>(
 ) -> impl Iterator<Item = (u64, Change<'a>)> + 'a {
     scan.blocks().iter().flat_map(move |b| {
         let base = b.code << (3 * BLOCK_LEVEL);
-        (0..b.free.len()).flat_map(move |w| {
-            let (occupied, mut bits) = (b.occupied[w], b.free[w] | b.occupied[w]);
-            std::iter::from_fn(move || {
-                if bits == 0 {
-                    return None;
-                }
-                let i = bits.trailing_zeros();
-                bits &= bits - 1;
-                let u = if occupied >> i & 1 == 1 { hit } else { miss };
-                Some((base | (w as u64 * 64 + i as u64), Change::Update(u)))
-            })
+        (b.free | b.occupied).iter().map(move |bit| {
+            let u = if b.occupied.contains(bit) { hit } else { miss };
+            (base | bit as u64, Change::Update(u))
         })
     })
 }

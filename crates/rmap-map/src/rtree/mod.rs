@@ -43,7 +43,7 @@ use rstar::{AABB, ParentNode, RTree, RTreeNode};
 use crate::model::Update;
 use crate::scan::{BLOCK_LEVEL, BlockMask, ScanUpdate};
 use crate::store::{
-    CellBlock, OccupancyStore, apply_scan_in_place, block_cells, for_each_bit, set_cells_in_place,
+    CellBlock, OccupancyStore, apply_scan_in_place, block_cells, set_cells_in_place,
 };
 
 mod incremental;
@@ -380,11 +380,9 @@ impl OccupancyStore for RTreeStore {
                 let mut cells = Vec::with_capacity(n);
                 for b in &blocks {
                     let base = b.code << (3 * BLOCK_LEVEL);
-                    for_each_bit(&b.known, |bit, r| {
-                        if let Some(&value) = b.values.get(r) {
-                            cells.push(Leaf { code: base | bit as u64, value });
-                        }
-                    });
+                    for (bit, &value) in b.known.iter().zip(&b.values) {
+                        cells.push(Leaf { code: base | bit as u64, value });
+                    }
                 }
                 drop(blocks);
                 p.cells = cells;
@@ -395,11 +393,9 @@ impl OccupancyStore for RTreeStore {
                 let mut incoming = Vec::with_capacity(n);
                 for b in &blocks {
                     let base = b.code << (3 * BLOCK_LEVEL);
-                    for_each_bit(&b.known, |bit, r| {
-                        if let Some(&v) = b.values.get(r) {
-                            incoming.push((base | bit as u64, Change::Set(v)));
-                        }
-                    });
+                    for (bit, &v) in b.known.iter().zip(&b.values) {
+                        incoming.push((base | bit as u64, Change::Set(v)));
+                    }
                 }
                 drop(blocks);
                 p.merge(incoming.into_iter(), n);
@@ -710,16 +706,15 @@ mod tests {
                 })
                 .collect();
             let far = CellKey::new(-800, 8, 16);
-            let mut known = [0; 8];
-            known[0] = 1;
+            let known = BlockMask::single(0);
             more.push(CellBlock { code: far.morton() >> 9, known, values: vec![1.25] });
             more.sort_by_key(|b| b.code);
             assert!(more.windows(2).all(|w| w[0].code < w[1].code), "a block of its own");
             let mut cells = std::collections::BTreeMap::new();
             for b in want.iter().chain(&more) {
-                for_each_bit(&b.known, |bit, r| {
-                    cells.insert(CellKey::from_morton(b.code << 9 | bit as u64), b.values[r]);
-                });
+                for (bit, &v) in b.known.iter().zip(&b.values) {
+                    cells.insert(CellKey::from_morton(b.code << 9 | bit as u64), v);
+                }
             }
             loaded.set_blocks(more);
             let mut got = std::collections::BTreeMap::new();
