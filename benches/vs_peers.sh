@@ -37,7 +37,7 @@ for _ in $(seq "$rounds"); do
   octomap_row "$rows" "$input" "$res"
   for s in hash octree; do
     for t in 1 2; do
-      rmap_row "$rows" "$s" "$t" "$res" "$input"
+      rmap_row "$rows" "$s" "$t" "$res" "" "$input"
     done
   done
 done

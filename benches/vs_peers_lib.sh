@@ -79,21 +79,25 @@ octomap_row() {
   echo "octomap,octomap,1,$wall,$rss,$ins,$occ,$fre,$scans,$pts" | tee -a "$rows"
 }
 
-# `rmap_row ROWS STRUCTURE THREADS RES INPUT...`: `rmap insert --octomap-arith` (OctoMap's
-# cells exactly), its metrics row checked.
+# `rmap_row ROWS STRUCTURE THREADS RES FLAGS INPUT...`: `rmap insert --octomap-arith`
+# (OctoMap's cells exactly) with the insert flags in FLAGS (a word list, may be empty; the
+# row's structure is then named STRUCTURE+FLAGS), its metrics row checked.
 rmap_row() {
-  local rows=$1 s=$2 t=$3 res=$4 wall rss
-  shift 4
+  local rows=$1 s=$2 t=$3 res=$4 flags=$5 tag wall rss
+  shift 5
+  tag=${flags//--/}
+  tag=${tag// /}
   rm -f "$work/metrics"
+  # shellcheck disable=SC2086 # FLAGS is a list of flags
   timed "$work/out" "$target/release/rmap" insert "$@" --res "$res" --structure "$s" \
-    --threads "$t" --octomap-arith --metrics "$work/metrics"
+    --threads "$t" --octomap-arith $flags --metrics "$work/metrics"
   read -r wall rss <"$work/time"
   # structure,resolution,scans,points,cells,occupied,free,insert_seconds,memory_bytes
-  tail -n 1 "$work/metrics" | awk -F, -v s="$s" -v t="$t" -v w="$wall" -v m="$rss" '
+  tail -n 1 "$work/metrics" | awk -F, -v s="$s" -v n="$s${tag:++$tag}" -v t="$t" -v w="$wall" -v m="$rss" '
     NF != 9 || $1 != s { bad = 1 }
     { for (c = 2; c <= 9; c++) if ($c !~ /^[0-9]+(\.[0-9]+)?([eE][-+]?[0-9]+)?$/) bad = 1 }
     bad { print "vs_peers: malformed rmap metrics row: " $0 > "/dev/stderr"; exit 1 }
-    { printf "rmap,%s,%s,%s,%s,%s,%s,%s,%s,%s\n", s, t, w, m, $8, $6, $7, $3, $4 }' \
+    { printf "rmap,%s,%s,%s,%s,%s,%s,%s,%s,%s\n", n, t, w, m, $8, $6, $7, $3, $4 }' \
     >"$work/row" || exit 1
   tee -a "$rows" <"$work/row"
 }
@@ -109,7 +113,7 @@ same_input() {
 # counts, and the ratios against Bonxai's medians (insertion speed; rmap's whole process
 # against Bonxai's insertion alone; peak RSS). Then how Bonxai's free cells differ.
 summarize() {
-  same_input "$1"
+  same_input "$1" || exit 1
   echo "configuration,median_wall_s,median_insert_s,median_peak_rss_mib,occupied,free,insert_speed_vs_bonxai,wall_vs_bonxai_insert,rss_vs_bonxai"
   awk -F, '
     function median(key, col,   i, j, n, v, tmp) {
@@ -126,6 +130,10 @@ summarize() {
         printf "%s,%.3f,%.3f,%.1f,%s,%s,%.2f,%.2f,%.2f\n", k, w, ins, m / 1024, occ[k], free[k], bi / ins, bi / w, m / bm
       }
     }' "$1" | sort
-  awk -F, '$1 == "bonxai" { bo = $7; bf = $8 } $1 == "rmap" { ro = $7; rf = $8 }
-    END { if (bf != "" && rf != "") printf "# bonxai: %d occupied, %d free; rmap (OctoMap'"'"'s cells): %d occupied, %d free; bonxai marks %.1f %% fewer free cells\n", bo, bf, ro, rf, 100 * (rf - bf) / rf }' "$1"
+  awk -F, '$1 == "bonxai" { bo = $7; bf = $8 } $1 == "rmap" && $2 !~ /[+]/ { ro = $7; rf = $8 }
+    $1 == "rmap" && $2 ~ /[+]discretize/ { dof = $7 " occupied, " $8 " free" }
+    END {
+      if (bf != "" && rf != "") printf "# bonxai: %d occupied, %d free; rmap (OctoMap'"'"'s cells): %d occupied, %d free; bonxai marks %.1f %% fewer free cells\n", bo, bf, ro, rf, 100 * (rf - bf) / rf
+      if (dof != "") print "# rmap --discretize (OctoMap'"'"'s discretized cells): " dof
+    }' "$1"
 }

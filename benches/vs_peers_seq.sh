@@ -17,7 +17,11 @@
 # ProbabilisticMap, timing insertPointCloud alone. Bonxai is given --maxrange 1000 (rmap's
 # default is no maximum range; export_scans prints the farthest point of each scan, well
 # within it). rmap runs with --octomap-arith (OctoMap's cells exactly), hash and octree, 1 and
-# 2 threads. OCTOMAP=1 adds OctoMap (the octomap_insert example: minutes per round).
+# 2 threads, and on one thread also with --discretize: Bonxai casts one ray per distinct
+# endpoint cell (ProbabilisticMap::addHitPoint queues a cell's ray only for its first point in
+# a scan), which is OctoMap's discretized insertion, so `+discretize` is the like-for-like row
+# (its rays start at the endpoint cell's centre, Bonxai's integer walk at the cell's index).
+# OCTOMAP=1 adds OctoMap (the octomap_insert example: minutes per round).
 #
 # Prints the CSV rows of every run, then per input the medians and the ratios against
 # Bonxai's median insertion time. A tool that fails or prints anything malformed, or two
@@ -77,8 +81,10 @@ for _ in $(seq "$rounds"); do
     for s in hash octree; do
       for t in 1 2; do
         # shellcheck disable=SC2046
-        rmap_row "$work/$c.rows" "$s" "$t" "$res" $(inputs "$c") | sed "s/^/$c,/"
+        rmap_row "$work/$c.rows" "$s" "$t" "$res" "" $(inputs "$c") | sed "s/^/$c,/"
       done
+      # shellcheck disable=SC2046
+      rmap_row "$work/$c.rows" "$s" 1 "$res" --discretize $(inputs "$c") | sed "s/^/$c,/"
     done
   done
 done
