@@ -71,6 +71,11 @@ for c in $cases; do
   "$target/release/examples/export_scans" "$work/$c.scans" $(inputs "$c") 2>"$work/$c.export" ||
     { cat "$work/$c.export" >&2; peers_die "export_scans failed on $c"; }
   sed "s/^/# $c: /" "$work/$c.export"
+  "$bonxai_seq" "$work/$c.scans" --res "$res" --maxrange 1000 --count-rays >"$work/out" ||
+    peers_die "bonxai_seq --count-rays failed on $c"
+  vals=$(json_fields "$work/out" points rays) || peers_die "malformed output of bonxai_seq --count-rays"
+  read -r pts rays <<<"$vals"
+  echo "# $c: Bonxai casts $rays rays (one per distinct endpoint cell of a scan) for $pts points at $res m"
 done
 
 echo "case,tool,structure,threads,wall_s,peak_rss_kib,insert_s,occupied,free,scans,points"

@@ -3,7 +3,12 @@
 // memory as one JSON line, in the shape of ../shared/peers/bonxai_bench.cpp (the one-frame
 // driver) plus "scans".
 //
-// usage: bonxai_seq FILE.scans [--res 0.1] [--maxrange 1000]
+// usage: bonxai_seq FILE.scans [--res 0.1] [--maxrange 1000] [--count-rays]
+//
+// --count-rays inserts nothing and prints {"scans": S, "points": P, "rays": R}: R is the number
+// of rays Bonxai casts, one per distinct endpoint cell of each scan (ProbabilisticMap::
+// addHitPoint queues a cell's ray for its first point in a scan only), points within the
+// maximum range counted as hits.
 //
 // FILE.scans is what `cargo run -p rmap-io --example export_scans -- FILE.scans INPUT...`
 // writes: the points rmap's readers give (metres, world frame, poses applied), so Bonxai gets
@@ -25,6 +30,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <string>
+#include <unordered_set>
 #include <vector>
 
 #include "bonxai_map/probabilistic_map.hpp"
@@ -68,8 +74,13 @@ int main(int argc, char** argv) {
   }
   const std::string path = argv[1];
   double res = 0.1, maxrange = 1000.0;
+  bool count_rays = false;
   for (int i = 2; i < argc; ++i) {
     const std::string a = argv[i];
+    if (a == "--count-rays") {
+      count_rays = true;
+      continue;
+    }
     if (i + 1 >= argc) {
       std::fprintf(stderr, "missing value for %s\n", a.c_str());
       return 2;
@@ -91,7 +102,7 @@ int main(int argc, char** argv) {
   Bonxai::ProbabilisticMap map(res);  // default Options: OctoMap's 0.7/0.4/0.12/0.97/0.5
   std::vector<Eigen::Vector3d> points;
   std::vector<unsigned char> raw;
-  size_t scans = 0, total = 0;
+  size_t scans = 0, total = 0, rays = 0;
   double insert_s = 0, load_s = 0;
   for (;;) {
     const auto t_load0 = std::chrono::steady_clock::now();
@@ -114,6 +125,21 @@ int main(int argc, char** argv) {
       points.emplace_back(le_f64(p), le_f64(p + 8), le_f64(p + 16));
     }
     total += n;
+    if (count_rays) {
+      // Bonxai's keys (VoxelGrid::posToCoord), packed 21 bits an axis (±104 km at 0.1 m).
+      // A hit and a miss (a point beyond the range, cut to it) share the "updated" mark.
+      std::unordered_set<uint64_t> ends;
+      const double max_sqr = maxrange * maxrange;
+      for (const auto& p : points) {
+        const Eigen::Vector3d v = p - origin;
+        const Eigen::Vector3d end = v.squaredNorm() < max_sqr ? p : Eigen::Vector3d(origin + v / v.norm() * maxrange);
+        const Bonxai::CoordT c = map.grid().posToCoord(end.x(), end.y(), end.z());
+        ends.insert((uint64_t(uint32_t(c.x) & 0x1fffff) << 42) |
+                    (uint64_t(uint32_t(c.y) & 0x1fffff) << 21) | (uint32_t(c.z) & 0x1fffff));
+      }
+      rays += ends.size();
+      continue;
+    }
     const auto t0 = std::chrono::steady_clock::now();
     load_s += std::chrono::duration<double>(t0 - t_load0).count();
     map.insertPointCloud(points, origin, maxrange);
@@ -121,6 +147,10 @@ int main(int argc, char** argv) {
   }
   std::fclose(f);
   if (scans == 0) fail(path + ": no scans");
+  if (count_rays) {
+    std::printf("{\"scans\": %zu, \"points\": %zu, \"rays\": %zu}\n", scans, total, rays);
+    return 0;
+  }
 
   std::vector<Bonxai::CoordT> occ, fre;
   map.getOccupiedVoxels(occ);
