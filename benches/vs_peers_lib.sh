@@ -133,7 +133,8 @@ summarize() {
   awk -F, '$1 == "bonxai" { bo = $7; bf = $8 } $1 == "rmap" && $2 !~ /[+]/ { ro = $7; rf = $8 }
     $1 == "rmap" && $2 ~ /[+]discretize/ { dof = $7 " occupied, " $8 " free" }
     END {
-      if (bf != "" && rf != "") printf "# bonxai: %d occupied, %d free; rmap (OctoMap'"'"'s cells): %d occupied, %d free; bonxai marks %.1f %% fewer free cells\n", bo, bf, ro, rf, 100 * (rf - bf) / rf
+      if (bf != "" && rf > 0) d = 100 * (rf - bf) / rf
+      if (bf != "" && rf > 0) printf "# bonxai: %d occupied, %d free; rmap (OctoMap'"'"'s cells): %d occupied, %d free; bonxai marks %.1f %% %s free cells\n", bo, bf, ro, rf, (d < 0 ? -d : d), (d < 0 ? "more" : "fewer")
       if (dof != "") print "# rmap --discretize (OctoMap'"'"'s discretized cells): " dof
     }' "$1"
 }
