@@ -235,6 +235,15 @@ fn bad_tiles_and_bad_merges_are_one_line_errors_and_write_nothing() {
         1,
         &["corrupt.rmap", "checksum"],
     );
+    // Cut after its header: the merge streams the first input out before it meets the cut.
+    dir.create("cut.rmap", &whole[..whole.len() - 9]);
+    let e = fails(
+        &rmap(&["merge", &p("whole.rmap"), &p("cut.rmap"), "--out", &m]),
+        1,
+        &["cut.rmap: byte", "truncated or corrupt"],
+    );
+    assert_eq!(e.lines().count(), 1, "{e}");
+    std::fs::remove_file(p("cut.rmap")).unwrap();
     fails(
         &rmap(&["merge", &p("whole.rmap"), &p("whole.rmap"), "--out", &p("m.txt")]),
         2,

@@ -39,8 +39,9 @@
 //! ([`OccupancyMap::write_to`], [`OccupancyMap::from_bytes`]) is kept apart from the file
 //! I/O ([`OccupancyMap::save`], [`OccupancyMap::load`]).
 
-use std::io::Write;
-use std::path::Path;
+use std::fs::File;
+use std::io::{BufRead, BufReader, Read, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
 
 use rmap_geom::{CellKey, Grid, Vector3};
 
@@ -231,45 +232,12 @@ impl OccupancyMap {
 
     /// The header as a map with an empty store, and the checked cells.
     fn parse(b: &[u8], path: &Path) -> Result<(Self, FileCells)> {
-        let bad = |offset: usize, reason: String| Error::BadMapFile {
-            path: path.to_path_buf(),
-            offset: offset as u64,
-            reason,
-        };
-        if b.len() < MAGIC.len() || &b[..MAGIC.len()] != MAGIC {
-            return Err(bad(0, "not an rmap map file (bad magic)".into()));
-        }
-        if b.len() < MAGIC.len() + 4 {
-            return Err(bad(b.len(), format!("truncated: {} bytes, no version", b.len())));
-        }
-        let u32_at = |o: usize| u32::from_le_bytes([b[o], b[o + 1], b[o + 2], b[o + 3]]);
-        let u64_at = |o: usize| {
-            let mut a = [0u8; 8];
-            a.copy_from_slice(&b[o..o + 8]);
-            u64::from_le_bytes(a)
-        };
-        let f64_at = |o: usize| f64::from_bits(u64_at(o));
-        let version = u32_at(8);
-        let (header, tail) = match version {
-            1 => (HEADER_V1, 4),
-            2 => (HEADER, 4),
-            VERSION => (HEADER, TRAILER),
-            _ => {
-                return Err(bad(
-                    8,
-                    format!("unsupported version {version} (this build reads 1 to {VERSION})"),
-                ));
-            }
-        };
-        if b.len() < header + tail {
-            return Err(bad(
-                b.len(),
-                format!("truncated: {} bytes, the header needs {}", b.len(), header + tail),
-            ));
-        }
+        let bad = bad_in(path);
+        let version = check_start(b, b.len(), &bad)?;
+        let header = if version == 1 { HEADER_V1 } else { HEADER };
         if version < VERSION {
             let count_at = if version == 1 { 96 } else { 120 };
-            let n = u64_at(count_at);
+            let n = u64_at(b, count_at);
             let want = (n as u128) * CELL as u128 + header as u128 + 4;
             if want != b.len() as u128 {
                 return Err(bad(
@@ -282,69 +250,15 @@ impl OccupancyMap {
             }
         }
         let body = b.len() - 4;
-        let stored = u32_at(body);
+        let stored = u32::from_le_bytes(b[body..].try_into().expect("4 bytes"));
         let crc = crc32fast::hash(&b[..body]);
         if crc != stored {
-            return Err(bad(
-                body,
-                // Version 3's counts come last, so a cut file is told only by its checksum.
-                format!(
-                    "checksum mismatch (stored {stored:08x}, computed {crc:08x}): {} file",
-                    if version == VERSION { "truncated or corrupt" } else { "corrupt" }
-                ),
-            ));
+            return Err(checksum_mismatch(stored, crc, version, body, &bad));
         }
-        let structure = Structure::from_code(b[12])
-            .ok_or_else(|| bad(12, format!("unknown structure code {}", b[12])))?;
-        let rtree_anchor = match b[13] {
-            0 => RTreeAnchor::Grid,
-            1 => RTreeAnchor::Point,
-            c => return Err(bad(13, format!("unknown R-tree anchor code {c}"))),
-        };
-        // Byte 14 was reserved (written 0) before it named the free-space model.
-        let free_space = match b[14] {
-            0 => FreeSpace::Full,
-            1 => FreeSpace::Dynamic,
-            c => return Err(bad(14, format!("unknown free-space model code {c}"))),
-        };
-        let grid = Grid::cuboid([f64_at(16), f64_at(24), f64_at(32)])
-            .map_err(|e| bad(16, e.to_string()))?;
-        let model = SensorModel {
-            p_hit: f64_at(40),
-            p_miss: f64_at(48),
-            clamp_min: f64_at(56),
-            clamp_max: f64_at(64),
-            occupied_threshold: f64_at(72),
-        };
-        model.validate().map_err(|e| bad(40, e.to_string()))?;
-        let (scans, points) = (u64_at(80), u64_at(88));
-        let offset = if version == 1 {
-            Vector3::zeros()
-        } else {
-            let o = Vector3::new(f64_at(96), f64_at(104), f64_at(112));
-            if !o.iter().all(|c| c.is_finite()) {
-                return Err(bad(96, format!("offset {:?} is not finite", [o.x, o.y, o.z])));
-            }
-            o
-        };
-        // Byte 15 was reserved (written 0) before version 3 named a tile's split there.
-        let tile = match (version, b[15]) {
-            (_, 0) if version < VERSION || u64_at(120) == 0 => None,
-            (VERSION, code) => Some(
-                Tile::from_code(code, u64_at(120)).map_err(|e| bad(15, format!("tile: {e}")))?,
-            ),
-            (_, c) => {
-                return Err(bad(
-                    15,
-                    format!("reserved byte is {c}, not 0 (a tile needs version {VERSION})"),
-                ));
-            }
-        };
-        let params =
-            MapParams { model, rtree_anchor, free_space, ..MapParams::new(structure, grid) };
+        let map = parse_header(b, version, &bad)?;
         let cells = if version == VERSION {
             let blocks = parse_blocks(b, &bad)?;
-            if let Some(t) = tile {
+            if let Some(t) = map.tile() {
                 let mut at = HEADER;
                 for (i, blk) in blocks.iter().enumerate() {
                     if !t.contains_block(blk.code) {
@@ -357,11 +271,129 @@ impl OccupancyMap {
         } else {
             FileCells::Sorted(parse_cells(&b[header..body], header, &bad)?)
         };
-        let store = structure.create(&params)?;
-        let mut map = OccupancyMap::from_parts(params, store, scans, points, offset);
-        map.set_loaded_tile(tile);
         Ok((map, cells))
     }
+}
+
+/// The error maker of a map file's checks: `bad(offset, reason)`.
+fn bad_in(path: &Path) -> impl Fn(usize, String) -> Error + '_ {
+    move |offset, reason| Error::BadMapFile {
+        path: path.to_path_buf(),
+        offset: offset as u64,
+        reason,
+    }
+}
+
+fn u64_at(b: &[u8], o: usize) -> u64 {
+    u64::from_le_bytes(b[o..o + 8].try_into().expect("8 bytes"))
+}
+
+/// The magic, the version and the length of a file of `len` bytes whose first bytes are
+/// `b` (at least its first 12, or all of a shorter file): the version.
+fn check_start(b: &[u8], len: usize, bad: &dyn Fn(usize, String) -> Error) -> Result<u32> {
+    if len < MAGIC.len() || &b[..MAGIC.len()] != MAGIC {
+        return Err(bad(0, "not an rmap map file (bad magic)".into()));
+    }
+    if len < MAGIC.len() + 4 {
+        return Err(bad(len, format!("truncated: {len} bytes, no version")));
+    }
+    let version = u32::from_le_bytes(b[8..12].try_into().expect("4 bytes"));
+    let (header, tail) = match version {
+        1 => (HEADER_V1, 4),
+        2 => (HEADER, 4),
+        VERSION => (HEADER, TRAILER),
+        _ => {
+            return Err(bad(
+                8,
+                format!("unsupported version {version} (this build reads 1 to {VERSION})"),
+            ));
+        }
+    };
+    if len < header + tail {
+        return Err(bad(
+            len,
+            format!("truncated: {len} bytes, the header needs {}", header + tail),
+        ));
+    }
+    Ok(version)
+}
+
+fn checksum_mismatch(
+    stored: u32,
+    computed: u32,
+    version: u32,
+    body: usize,
+    bad: &dyn Fn(usize, String) -> Error,
+) -> Error {
+    bad(
+        body,
+        // Version 3's counts come last, so a cut file is told only by its checksum.
+        format!(
+            "checksum mismatch (stored {stored:08x}, computed {computed:08x}): {} file",
+            if version == VERSION { "truncated or corrupt" } else { "corrupt" }
+        ),
+    )
+}
+
+/// The header's fields (`b` holds at least the header), checked: the map with an empty
+/// store and the file's tile.
+fn parse_header(
+    b: &[u8],
+    version: u32,
+    bad: &dyn Fn(usize, String) -> Error,
+) -> Result<OccupancyMap> {
+    let f64_at = |o: usize| f64::from_bits(u64_at(b, o));
+    let structure = Structure::from_code(b[12])
+        .ok_or_else(|| bad(12, format!("unknown structure code {}", b[12])))?;
+    let rtree_anchor = match b[13] {
+        0 => RTreeAnchor::Grid,
+        1 => RTreeAnchor::Point,
+        c => return Err(bad(13, format!("unknown R-tree anchor code {c}"))),
+    };
+    // Byte 14 was reserved (written 0) before it named the free-space model.
+    let free_space = match b[14] {
+        0 => FreeSpace::Full,
+        1 => FreeSpace::Dynamic,
+        c => return Err(bad(14, format!("unknown free-space model code {c}"))),
+    };
+    let grid =
+        Grid::cuboid([f64_at(16), f64_at(24), f64_at(32)]).map_err(|e| bad(16, e.to_string()))?;
+    let model = SensorModel {
+        p_hit: f64_at(40),
+        p_miss: f64_at(48),
+        clamp_min: f64_at(56),
+        clamp_max: f64_at(64),
+        occupied_threshold: f64_at(72),
+    };
+    model.validate().map_err(|e| bad(40, e.to_string()))?;
+    let (scans, points) = (u64_at(b, 80), u64_at(b, 88));
+    let offset = if version == 1 {
+        Vector3::zeros()
+    } else {
+        let o = Vector3::new(f64_at(96), f64_at(104), f64_at(112));
+        if !o.iter().all(|c| c.is_finite()) {
+            return Err(bad(96, format!("offset {:?} is not finite", [o.x, o.y, o.z])));
+        }
+        o
+    };
+    // Byte 15 was reserved (written 0) before version 3 named a tile's split there.
+    let tile = match (version, b[15]) {
+        (_, 0) if version < VERSION || u64_at(b, 120) == 0 => None,
+        (VERSION, code) => {
+            Some(Tile::from_code(code, u64_at(b, 120)).map_err(|e| bad(15, format!("tile: {e}")))?)
+        }
+        (_, c) => {
+            return Err(bad(
+                15,
+                format!("reserved byte is {c}, not 0 (a tile needs version {VERSION})"),
+            ));
+        }
+    };
+    let params = MapParams { model, rtree_anchor, free_space, ..MapParams::new(structure, grid) };
+    let store = structure.create(&params)?;
+    let mut map = OccupancyMap::from_parts(params, store, scans, points, offset);
+    map.set_loaded_tile(tile);
+    Ok(map)
 }
 
 /// A file's cells as stored: version 3's blocks, or older versions' cells sorted by key.
@@ -373,61 +405,333 @@ enum FileCells {
 /// Version 3's blocks (the bytes from [`HEADER`] to the trailer), checked.
 fn parse_blocks(b: &[u8], bad: &dyn Fn(usize, String) -> Error) -> Result<Vec<CellBlock>> {
     let end = b.len() - TRAILER;
-    let u64_at = |o: usize| {
-        let mut a = [0u8; 8];
-        a.copy_from_slice(&b[o..o + 8]);
-        u64::from_le_bytes(a)
-    };
-    let (m, n) = (u64_at(end), u64_at(end + 8));
-    // Every block takes at least BLOCK_HEAD + 4 bytes: a lying count allocates no more.
-    if m > ((end - HEADER) / (BLOCK_HEAD + 4)) as u64 {
-        return Err(bad(end, format!("{m} blocks do not fit in the file's {} bytes", b.len())));
+    let mut list = BlockList::new(b.len(), u64_at(b, end), u64_at(b, end + 8), bad)?;
+    let mut blocks = Vec::with_capacity(list.blocks as usize);
+    while list.more() {
+        list.room_for_head(bad)?;
+        let head = b[list.at..list.at + BLOCK_HEAD].try_into().expect("a block head");
+        let (code, known, k) = list.head(head, bad)?;
+        let mut values = Vec::with_capacity(k);
+        let from = list.at + BLOCK_HEAD;
+        list.values(&b[from..from + 4 * k], &mut values, bad)?;
+        blocks.push(CellBlock { code, known, values });
     }
-    let mut blocks = Vec::with_capacity(m as usize);
-    let (mut at, mut cells, mut prev) = (HEADER, 0u64, None);
-    for i in 0..m {
-        if at + BLOCK_HEAD > end {
-            return Err(bad(at, format!("block {i}: truncated (the file holds {m} blocks)")));
+    list.finish(bad)?;
+    Ok(blocks)
+}
+
+/// Version 3's block list checked one block at a time, by the whole-file parse and the
+/// streaming reader alike: `room_for_head`, `head`, `values` per block while `more`, then
+/// `finish`.
+#[derive(Debug)]
+struct BlockList {
+    /// Blocks and cells the trailer gives.
+    blocks: u64,
+    cells: u64,
+    /// The file's length and the trailer's offset.
+    len: usize,
+    end: usize,
+    /// The next block: its offset and index; cells seen and the last code.
+    at: usize,
+    next: u64,
+    seen: u64,
+    prev: Option<u64>,
+}
+
+impl BlockList {
+    fn new(
+        len: usize,
+        blocks: u64,
+        cells: u64,
+        bad: &dyn Fn(usize, String) -> Error,
+    ) -> Result<Self> {
+        let end = len - TRAILER;
+        // Every block takes at least BLOCK_HEAD + 4 bytes: a lying count allocates no more.
+        if blocks > ((end - HEADER) / (BLOCK_HEAD + 4)) as u64 {
+            return Err(bad(end, format!("{blocks} blocks do not fit in the file's {len} bytes")));
         }
-        let code = u64_at(at);
+        Ok(BlockList { blocks, cells, len, end, at: HEADER, next: 0, seen: 0, prev: None })
+    }
+
+    fn more(&self) -> bool {
+        self.next < self.blocks
+    }
+
+    fn room_for_head(&self, bad: &dyn Fn(usize, String) -> Error) -> Result<()> {
+        if self.at + BLOCK_HEAD > self.end {
+            let (i, m) = (self.next, self.blocks);
+            return Err(bad(self.at, format!("block {i}: truncated (the file holds {m} blocks)")));
+        }
+        Ok(())
+    }
+
+    /// The block head at `at`, checked: code, mask and known cells, whose values fit.
+    fn head(
+        &mut self,
+        head: &[u8; BLOCK_HEAD],
+        bad: &dyn Fn(usize, String) -> Error,
+    ) -> Result<(u64, BlockMask, usize)> {
+        let (i, at) = (self.next, self.at);
+        let code = u64_at(head, 0);
         if code >= CODE_LIMIT {
             return Err(bad(at, format!("block {i}: code {code} outside the key range")));
         }
-        if prev.is_some_and(|p| p >= code) {
+        if self.prev.is_some_and(|p| p >= code) {
             return Err(bad(at, format!("block {i}: codes not strictly increasing")));
         }
-        prev = Some(code);
+        self.prev = Some(code);
         let mut known: BlockMask = [0; BLOCK_CELLS / 64];
         for (w, word) in known.iter_mut().enumerate() {
-            *word = u64_at(at + 8 + 8 * w);
+            *word = u64_at(head, 8 + 8 * w);
         }
         let k = known.iter().map(|w| w.count_ones() as usize).sum::<usize>();
         if k == 0 {
             return Err(bad(at + 8, format!("block {i}: no known cell")));
         }
         let from = at + BLOCK_HEAD;
-        if from + 4 * k > end {
+        if from + 4 * k > self.end {
             return Err(bad(from, format!("block {i}: {k} values run past the block list")));
         }
-        let mut values = Vec::with_capacity(k);
-        for (j, c) in b[from..from + 4 * k].chunks_exact(4).enumerate() {
+        Ok((code, known, k))
+    }
+
+    /// The values after the head, checked into `values`; the list moves to the next block.
+    fn values(
+        &mut self,
+        bytes: &[u8],
+        values: &mut Vec<f32>,
+        bad: &dyn Fn(usize, String) -> Error,
+    ) -> Result<()> {
+        let (i, from) = (self.next, self.at + BLOCK_HEAD);
+        values.clear();
+        for (j, c) in bytes.chunks_exact(4).enumerate() {
             let v = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
             if !v.is_finite() {
                 return Err(bad(from + 4 * j, format!("block {i}: log-odds {v} is not finite")));
             }
             values.push(v);
         }
-        blocks.push(CellBlock { code, known, values });
-        cells += k as u64;
-        at = from + 4 * k;
+        self.seen += values.len() as u64;
+        self.at = from + bytes.len();
+        self.next += 1;
+        Ok(())
     }
-    if at != end {
-        return Err(bad(at, format!("{} bytes after the {m} blocks", end - at)));
+
+    /// After the last block: nothing left before the trailer, the cell count right.
+    fn finish(&self, bad: &dyn Fn(usize, String) -> Error) -> Result<()> {
+        let (at, end, m) = (self.at, self.end, self.blocks);
+        if at != end {
+            return Err(bad(at, format!("{} bytes after the {m} blocks", end - at)));
+        }
+        if self.seen != self.cells {
+            let (n, seen) = (self.cells, self.seen);
+            return Err(bad(end + 8, format!("the cell count says {n}, the blocks hold {seen}")));
+        }
+        Ok(())
     }
-    if cells != n {
-        return Err(bad(end + 8, format!("the cell count says {n}, the blocks hold {cells}")));
+}
+
+/// A version-3 map file read block by block with the checks of [`OccupancyMap::load`], for
+/// a merge that holds one block per input (`rmap merge`). The checksum is verified when
+/// the last block has been read; an error met before is reported as the checksum's when
+/// the file's checksum is wrong, as the whole-file parse would.
+#[derive(Debug)]
+pub(crate) struct MapFileBlocks {
+    path: PathBuf,
+    input: BufReader<File>,
+    crc: crc32fast::Hasher,
+    stored_crc: u32,
+    list: BlockList,
+    tile: Option<Tile>,
+    bytes: Vec<u8>,
+}
+
+impl MapFileBlocks {
+    /// Read buffer per input: a merge of many inputs holds one each.
+    const BUFFER: usize = 1 << 16;
+
+    /// Open `path` and check its header: the map with its header and no cells, and its
+    /// blocks to read. `None` for a version-1 or -2 map file (cells, not blocks).
+    pub(crate) fn open(path: &Path) -> Result<Option<(OccupancyMap, MapFileBlocks)>> {
+        let bad = bad_in(path);
+        let mut file = File::open(path).map_err(io_err(path))?;
+        let len = file.metadata().map_err(io_err(path))?.len();
+        let len = usize::try_from(len).map_err(|_| bad(0, format!("{len} bytes: too large")))?;
+        let mut head = vec![0u8; len.min(HEADER)];
+        file.read_exact(&mut head).map_err(io_err(path))?;
+        let version = check_start(&head, len, &bad)?;
+        if version != VERSION {
+            return Ok(None);
+        }
+        let mut tail = [0u8; TRAILER];
+        file.seek(SeekFrom::Start((len - TRAILER) as u64))
+            .and_then(|_| file.read_exact(&mut tail))
+            .map_err(io_err(path))?;
+        let stored_crc = u32::from_le_bytes(tail[16..].try_into().expect("4 bytes"));
+        let opened = parse_header(&head, version, &bad).and_then(|map| {
+            let list = BlockList::new(len, u64_at(&tail, 0), u64_at(&tail, 8), &bad)?;
+            Ok((map, list))
+        });
+        let (map, list) = match opened {
+            Ok(o) => o,
+            Err(e) => return Err(checksum_first(path, e)),
+        };
+        file.seek(SeekFrom::Start(HEADER as u64)).map_err(io_err(path))?;
+        let mut crc = crc32fast::Hasher::new();
+        crc.update(&head);
+        let blocks = MapFileBlocks {
+            path: path.to_path_buf(),
+            input: BufReader::with_capacity(Self::BUFFER, file),
+            crc,
+            stored_crc,
+            list,
+            tile: map.tile(),
+            bytes: Vec::with_capacity(4 * BLOCK_CELLS),
+        };
+        Ok(Some((map, blocks)))
     }
-    Ok(blocks)
+
+    /// The file read.
+    pub(crate) fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Read the next block into `block`: false after the last, whose file's counts and
+    /// checksum are then verified.
+    pub(crate) fn next_block(&mut self, block: &mut CellBlock) -> Result<bool> {
+        match self.read_block(block) {
+            Ok(more) => Ok(more),
+            Err(e) => Err(checksum_first(&self.path, e)),
+        }
+    }
+
+    fn read_block(&mut self, block: &mut CellBlock) -> Result<bool> {
+        let path = self.path.clone();
+        let bad = bad_in(&path);
+        if !self.list.more() {
+            self.list.finish(&bad)?;
+            let mut counts = [0u8; 16];
+            self.read(16, &mut counts)?;
+            let computed = self.crc.clone().finalize();
+            if computed != self.stored_crc {
+                let body = self.list.len - 4;
+                return Err(checksum_mismatch(self.stored_crc, computed, VERSION, body, &bad));
+            }
+            return Ok(false);
+        }
+        self.list.room_for_head(&bad)?;
+        let mut head = [0u8; BLOCK_HEAD];
+        self.read(BLOCK_HEAD, &mut head)?;
+        let at = self.list.at;
+        let (code, known, k) = self.list.head(&head, &bad)?;
+        let mut bytes = std::mem::take(&mut self.bytes);
+        bytes.resize(4 * k, 0);
+        let read = self.read(4 * k, &mut bytes);
+        let checked = read.and_then(|()| self.list.values(&bytes, &mut block.values, &bad));
+        self.bytes = bytes;
+        checked?;
+        if let Some(t) = self.tile
+            && !t.contains_block(code)
+        {
+            let i = self.list.next - 1;
+            return Err(bad(at, format!("block {i}: lies outside the map's tile {t}")));
+        }
+        block.code = code;
+        block.known = known;
+        Ok(true)
+    }
+
+    /// Read `n` bytes into `into`, into the checksum too.
+    fn read(&mut self, n: usize, into: &mut [u8]) -> Result<()> {
+        let into = &mut into[..n];
+        self.input.read_exact(into).map_err(io_err(&self.path))?;
+        self.crc.update(into);
+        Ok(())
+    }
+}
+
+/// `e` (an error met in `path` before its checksum was verified), or the checksum's error
+/// when the whole file's checksum is wrong: what [`OccupancyMap::load`] reports.
+fn checksum_first(path: &Path, e: Error) -> Error {
+    if !matches!(e, Error::BadMapFile { .. }) {
+        return e;
+    }
+    let crc = || -> std::io::Result<Option<(u32, u32, usize)>> {
+        let mut file = File::open(path)?;
+        let len = file.metadata()?.len() as usize;
+        if len < 4 {
+            return Ok(None);
+        }
+        let body = len - 4;
+        let mut input = BufReader::with_capacity(1 << 16, (&mut file).take(body as u64));
+        let mut crc = crc32fast::Hasher::new();
+        loop {
+            let chunk = input.fill_buf()?;
+            if chunk.is_empty() {
+                break;
+            }
+            crc.update(chunk);
+            let n = chunk.len();
+            input.consume(n);
+        }
+        let mut stored = [0u8; 4];
+        file.read_exact(&mut stored)?;
+        Ok(Some((u32::from_le_bytes(stored), crc.finalize(), body)))
+    };
+    match crc() {
+        Ok(Some((stored, computed, body))) if stored != computed => {
+            checksum_mismatch(stored, computed, VERSION, body, &bad_in(path))
+        }
+        _ => e,
+    }
+}
+
+/// A version-3 map file written block by block ([`OccupancyMap::write_to`]'s bytes for a
+/// map of the same header and cells): `rmap merge` streams its output through it.
+pub(crate) struct MapFileWriter<W: Write> {
+    out: CrcWriter<W>,
+    blocks: u64,
+    cells: u64,
+    bytes: Vec<u8>,
+}
+
+impl<W: Write> MapFileWriter<W> {
+    /// Start with the header of `map` (its cells are not written).
+    pub(crate) fn new(map: &OccupancyMap, out: W) -> std::io::Result<Self> {
+        let mut out = CrcWriter::new(out);
+        out.put(&map.header())?;
+        Ok(MapFileWriter { out, blocks: 0, cells: 0, bytes: Vec::with_capacity(4 * BLOCK_CELLS) })
+    }
+
+    /// The next block: codes strictly increasing, `values` the known cells' in bit order.
+    pub(crate) fn put_block(
+        &mut self,
+        code: u64,
+        known: &BlockMask,
+        values: &[f32],
+    ) -> std::io::Result<()> {
+        let mut head = [0u8; BLOCK_HEAD];
+        head[..8].copy_from_slice(&code.to_le_bytes());
+        for (i, word) in known.iter().enumerate() {
+            head[8 + 8 * i..16 + 8 * i].copy_from_slice(&word.to_le_bytes());
+        }
+        self.bytes.clear();
+        for v in values {
+            self.bytes.extend_from_slice(&v.to_le_bytes());
+        }
+        self.out.put(&head)?;
+        self.out.put(&self.bytes)?;
+        self.blocks += 1;
+        self.cells += values.len() as u64;
+        Ok(())
+    }
+
+    /// The counts and the checksum.
+    pub(crate) fn finish(mut self) -> std::io::Result<()> {
+        self.out.put(&self.blocks.to_le_bytes())?;
+        self.out.put(&self.cells.to_le_bytes())?;
+        self.out.finish()
+    }
 }
 
 /// Version 1/2 cells (`cells` starts at byte `header`), checked.

@@ -16,7 +16,8 @@ log-odds.
 * [`Structure`] picks a backend; [`OccupancyMap`] puts it together with its
   [`MapParams`] and offers queries, map files ([`OccupancyMap::save`]) and dumps.
 * [`Tile`]: one of `N` parts of the key space a process builds alone;
-  [`Merger`] merges maps (tiles exactly) under a [`MergePolicy`].
+  [`Merger`] merges maps (tiles exactly) under a [`MergePolicy`]; [`StreamingMerge`]
+  merges map files block by block in bounded memory.
 * [`testkit::conformance`] is the test suite every backend passes.
 
 # Example
@@ -72,7 +73,7 @@ pub use hash::BlockHash;
 pub use hash::PlainHash;
 pub use kdtree::KdTreeStore;
 pub use map::{CellCounts, OccupancyMap, RayCast, ScanStats};
-pub use merge::{MergePolicy, Merger};
+pub use merge::{MergePolicy, Merger, StreamingMerge};
 pub use model::{CellState, SensorModel, Update, logodds, probability};
 pub use octomap::octomap_bytes;
 pub use octree::Octree;

@@ -1,17 +1,23 @@
 //! Merging maps of one grid (`rmap merge`): cell by cell under a policy, in argument
 //! order, so the same inputs give the same map.
 //!
-//! Maps are added one at a time ([`Merger::add`]): what is held is the merged cells so far
+//! Map files of version 3 merge block by block ([`StreamingMerge`]): the inputs' blocks
+//! come sorted, so what is held is one block per input, whatever the maps' size. Other
+//! maps are added one at a time ([`Merger::add`]): what is held is the merged cells so far
 //! plus one input. Tile maps (`rmap insert --tile`) merge only with tiles of the same split,
 //! each tile once: their keys are disjoint, and the union of all `N` is the map one process
 //! builds from the same inputs.
 
-use std::cmp::Ordering;
+use std::cmp::{Ordering, Reverse};
+use std::collections::BinaryHeap;
 use std::path::{Path, PathBuf};
 
 use rmap_geom::CellKey;
 
+use crate::file::{MapFileBlocks, MapFileWriter};
 use crate::map::OccupancyMap;
+use crate::scan::{BLOCK_CELLS, BLOCK_LEVEL};
+use crate::store::{CellBlock, for_each_bit};
 use crate::structure::{MapParams, Structure};
 use crate::tile::Tile;
 use crate::{Error, Result};
@@ -88,6 +94,52 @@ impl Merger {
         map: OccupancyMap,
         cells: Vec<(CellKey, f32)>,
     ) -> Result<()> {
+        let first = self.first.is_none();
+        self.admit(path, &map)?;
+        drop(map);
+        if first {
+            self.cells = cells;
+            return Ok(());
+        }
+        let bad = |reason: String| Error::Merge { path: path.to_path_buf(), reason };
+        let (tiled, combine) = self.combine();
+        let old = std::mem::take(&mut self.cells);
+        let new = cells;
+        let mut out = Vec::with_capacity(old.len() + new.len());
+        let (mut i, mut j) = (0, 0);
+        while i < old.len() && j < new.len() {
+            match old[i].0.cmp(&new[j].0) {
+                Ordering::Less => {
+                    out.push(old[i]);
+                    i += 1;
+                }
+                Ordering::Greater => {
+                    out.push(new[j]);
+                    j += 1;
+                }
+                Ordering::Equal => {
+                    if tiled {
+                        // The loader checks each tile's cells: only a lying file gets here.
+                        return Err(bad(format!(
+                            "cell {:?} is also in an earlier tile: tiles overlap",
+                            new[j].0.to_array()
+                        )));
+                    }
+                    out.push((old[i].0, combine(old[i].1, new[j].1)));
+                    i += 1;
+                    j += 1;
+                }
+            }
+        }
+        out.extend_from_slice(&old[i..]);
+        out.extend_from_slice(&new[j..]);
+        self.cells = out;
+        Ok(())
+    }
+
+    /// Check `map`'s header against the first input's (or make it the first) and count
+    /// its tile, scans and points: everything [`Merger::add`] checks but the cells.
+    fn admit(&mut self, path: &Path, map: &OccupancyMap) -> Result<()> {
         let bad = |reason: String| Error::Merge { path: path.to_path_buf(), reason };
         let Some(first) = &self.first else {
             self.first = Some(First {
@@ -103,7 +155,6 @@ impl Merger {
             }
             self.scans = map.scans();
             self.points = map.points();
-            self.cells = cells;
             return Ok(());
         };
         let (p, q) = (&first.params, map.params());
@@ -179,49 +230,32 @@ impl Merger {
                 self.tiles.push((b.index(), path.to_path_buf()));
             }
         }
-        let tiled = first.tile.is_some();
+        Ok(())
+    }
+
+    /// Whether the inputs are tiles, and how an earlier and a later value of one cell
+    /// combine. Only after the first input.
+    fn combine(&self) -> (bool, impl Fn(f32, f32) -> f32 + use<>) {
+        let first = self.first.as_ref().expect("an input");
         let (lo, hi) = (first.params.model.min_log(), first.params.model.max_log());
         let policy = self.policy;
-        let old = std::mem::take(&mut self.cells);
-        let new = cells;
-        drop(map);
-        let mut out = Vec::with_capacity(old.len() + new.len());
-        let (mut i, mut j) = (0, 0);
-        while i < old.len() && j < new.len() {
-            match old[i].0.cmp(&new[j].0) {
-                Ordering::Less => {
-                    out.push(old[i]);
-                    i += 1;
-                }
-                Ordering::Greater => {
-                    out.push(new[j]);
-                    j += 1;
-                }
-                Ordering::Equal => {
-                    if tiled {
-                        // The loader checks each tile's cells: only a lying file gets here.
-                        return Err(bad(format!(
-                            "cell {:?} is also in an earlier tile: tiles overlap",
-                            new[j].0.to_array()
-                        )));
-                    }
-                    let (a, b) = (old[i].1, new[j].1);
-                    let v = match policy {
-                        // OctoMap's addValue then clamp, in f32.
-                        MergePolicy::Sum => (a + b).clamp(lo, hi),
-                        MergePolicy::Max => a.max(b),
-                        MergePolicy::Newer => b,
-                    };
-                    out.push((old[i].0, v));
-                    i += 1;
-                    j += 1;
-                }
-            }
-        }
-        out.extend_from_slice(&old[i..]);
-        out.extend_from_slice(&new[j..]);
-        self.cells = out;
-        Ok(())
+        let combine = move |a: f32, b: f32| match policy {
+            // OctoMap's addValue then clamp, in f32.
+            MergePolicy::Sum => (a + b).clamp(lo, hi),
+            MergePolicy::Max => a.max(b),
+            MergePolicy::Newer => b,
+        };
+        (first.tile.is_some(), combine)
+    }
+
+    /// The merged map's header (no cells) on `structure` (default: the first input's).
+    fn header(&self, structure: Option<Structure>) -> Result<Option<OccupancyMap>> {
+        let Some(first) = &self.first else { return Ok(None) };
+        let params =
+            MapParams { structure: structure.unwrap_or(first.params.structure), ..first.params };
+        params.model.validate()?;
+        let store = params.structure.create(&params)?;
+        Ok(Some(OccupancyMap::from_parts(params, store, self.scans, self.points, first.offset)))
     }
 
     /// For merged tiles: the split's tile count and the indices no input held, ascending.
@@ -242,13 +276,151 @@ impl Merger {
     /// The merged map, on `structure` (default: the first input's). Its scans and points
     /// are the inputs' sums, or for tiles the count each tile holds. `None` before any input.
     pub fn finish(self, structure: Option<Structure>) -> Result<Option<OccupancyMap>> {
-        let Some(first) = self.first else { return Ok(None) };
-        let params =
-            MapParams { structure: structure.unwrap_or(first.params.structure), ..first.params };
-        params.model.validate()?;
-        let mut store = params.structure.create(&params)?;
-        store.set_cells(&self.cells);
-        Ok(Some(OccupancyMap::from_parts(params, store, self.scans, self.points, first.offset)))
+        let Some(mut map) = self.header(structure)? else { return Ok(None) };
+        map.store_mut().set_cells(&self.cells);
+        Ok(Some(map))
+    }
+}
+
+/// Version-3 map files merged block by block into a map file: the inputs' blocks come in
+/// one order (increasing code), so a k-way merge holds one block per input and writes
+/// each merged block as it is complete. Memory is a read buffer and a block per input,
+/// whatever the maps' size. The bytes are [`Merger`]'s map saved ([`OccupancyMap::save`]):
+/// a map file's blocks do not depend on its structure, only byte 12 names it.
+#[derive(Debug)]
+pub struct StreamingMerge {
+    policy: MergePolicy,
+    paths: Vec<PathBuf>,
+    /// The headers' checks and counts (no cells).
+    merger: Merger,
+    inputs: Vec<MapFileBlocks>,
+}
+
+impl StreamingMerge {
+    /// Open every input and check the headers as [`Merger::add`] does, in order. `None`
+    /// when an input is not a version-3 map file (an older one: merge through [`Merger`]).
+    pub fn open(policy: MergePolicy, paths: &[PathBuf]) -> Result<Option<Self>> {
+        if paths.is_empty() {
+            return Ok(None);
+        }
+        let mut merger = Merger::new(policy);
+        let mut inputs = Vec::with_capacity(paths.len());
+        for path in paths {
+            let Some((map, blocks)) = MapFileBlocks::open(path)? else { return Ok(None) };
+            merger.admit(path, &map)?;
+            inputs.push(blocks);
+        }
+        Ok(Some(StreamingMerge { policy, paths: paths.to_vec(), merger, inputs }))
+    }
+
+    /// As [`Merger::missing_tiles`].
+    pub fn missing_tiles(&self) -> Option<(u64, Vec<u64>)> {
+        self.merger.missing_tiles()
+    }
+
+    /// Merge into `out` (a map file on `structure`, default the first input's) through
+    /// [`rmap_io::AtomicFile`]: it appears only when every input was read whole and
+    /// checked. To a device or a pipe, which cannot wait, the inputs are read and checked
+    /// once before (twice the reading, still bounded memory).
+    pub fn write(self, structure: Option<Structure>, out: &Path) -> Result<()> {
+        let to_err = |e: rmap_io::Error| {
+            let source = match e {
+                rmap_io::Error::Io { err, .. } => err,
+                other => std::io::Error::other(other.to_string()),
+            };
+            Error::Io { path: out.to_path_buf(), source }
+        };
+        let mut file = rmap_io::AtomicFile::create(out).map_err(to_err)?;
+        let this = if file.is_deferred() {
+            self
+        } else {
+            let (policy, paths) = (self.policy, self.paths.clone());
+            self.merge_into(structure, std::io::sink(), out)?;
+            Self::open(policy, &paths)?.expect("the same inputs")
+        };
+        this.merge_into(structure, &mut file, out)?;
+        file.commit().map_err(to_err)
+    }
+
+    /// The k-way merge: the smallest code among the inputs' current blocks, its cells
+    /// combined in input order (as [`Merger`] does), written; those inputs read on.
+    fn merge_into(
+        mut self,
+        structure: Option<Structure>,
+        out: impl std::io::Write,
+        out_path: &Path,
+    ) -> Result<()> {
+        let io = |source| Error::Io { path: out_path.to_path_buf(), source };
+        let header = self.merger.header(structure)?.expect("two inputs or more");
+        let (tiled, combine) = self.merger.combine();
+        let mut w = MapFileWriter::new(&header, out).map_err(io)?;
+        let empty = || CellBlock { code: 0, known: [0; BLOCK_CELLS / 64], values: Vec::new() };
+        let mut current: Vec<CellBlock> = self.inputs.iter().map(|_| empty()).collect();
+        let mut next = BinaryHeap::with_capacity(self.inputs.len());
+        for (i, input) in self.inputs.iter_mut().enumerate() {
+            if input.next_block(&mut current[i])? {
+                next.push(Reverse((current[i].code, i)));
+            }
+        }
+        let mut group: Vec<usize> = Vec::with_capacity(self.inputs.len());
+        let mut values = [0f32; BLOCK_CELLS];
+        let mut packed: Vec<f32> = Vec::with_capacity(BLOCK_CELLS);
+        while let Some(Reverse((code, i))) = next.pop() {
+            group.clear();
+            group.push(i);
+            while let Some(&Reverse((c, j))) = next.peek()
+                && c == code
+            {
+                next.pop();
+                group.push(j);
+            }
+            if let [i] = group[..] {
+                let b = &current[i];
+                w.put_block(b.code, &b.known, &b.values).map_err(io)?;
+            } else {
+                // Combined in input (argument) order: `newer` and `sum`'s clamps need it.
+                group.sort_unstable();
+                let mut known = current[group[0]].known;
+                for_each_bit(&known, |bit, r| values[bit] = current[group[0]].values[r]);
+                for &j in &group[1..] {
+                    let b = &current[j];
+                    if tiled {
+                        // Each tile's blocks lie in it (checked as read): only a lying
+                        // file gets here.
+                        let word = (0..known.len()).find(|&w| known[w] & b.known[w] != 0);
+                        let bit = word.map_or(0, |w| {
+                            64 * w + (known[w] & b.known[w]).trailing_zeros() as usize
+                        });
+                        let key = CellKey::from_morton(code << (3 * BLOCK_LEVEL) | bit as u64);
+                        return Err(Error::Merge {
+                            path: self.inputs[j].path().to_path_buf(),
+                            reason: format!(
+                                "cell {:?} is also in an earlier tile: tiles overlap",
+                                key.to_array()
+                            ),
+                        });
+                    }
+                    for_each_bit(&b.known, |bit, r| {
+                        let (word, mask) = (bit >> 6, 1u64 << (bit & 63));
+                        values[bit] = if known[word] & mask != 0 {
+                            combine(values[bit], b.values[r])
+                        } else {
+                            b.values[r]
+                        };
+                        known[word] |= mask;
+                    });
+                }
+                packed.clear();
+                for_each_bit(&known, |bit, _| packed.push(values[bit]));
+                w.put_block(code, &known, &packed).map_err(io)?;
+            }
+            for &j in &group {
+                if self.inputs[j].next_block(&mut current[j])? {
+                    next.push(Reverse((current[j].code, j)));
+                }
+            }
+        }
+        w.finish().map_err(io)
     }
 }
 
@@ -286,6 +458,31 @@ mod tests {
         m.finish(None).unwrap().unwrap()
     }
 
+    /// `maps` saved, merged by [`StreamingMerge`] on `structure` and by [`Merger`]: both
+    /// files' bytes.
+    fn both_ways(
+        policy: MergePolicy,
+        maps: &[OccupancyMap],
+        structure: Option<Structure>,
+    ) -> (Vec<u8>, Vec<u8>) {
+        let dir = tempfile::tempdir().unwrap();
+        let paths: Vec<PathBuf> = (0..maps.len())
+            .map(|i| {
+                let p = dir.path().join(format!("m{i}.rmap"));
+                maps[i].save(&p).unwrap();
+                p
+            })
+            .collect();
+        let out = dir.path().join("out.rmap");
+        StreamingMerge::open(policy, &paths).unwrap().unwrap().write(structure, &out).unwrap();
+        let mut m = Merger::new(policy);
+        for p in &paths {
+            m.add(p, OccupancyMap::load(p).unwrap()).unwrap();
+        }
+        let in_memory = m.finish(structure).unwrap().unwrap().to_bytes();
+        (std::fs::read(&out).unwrap(), in_memory)
+    }
+
     #[test]
     fn eight_tiles_merge_to_the_whole_map_byte_for_byte() {
         for s in [Structure::Octree, Structure::Hash] {
@@ -294,11 +491,15 @@ mod tests {
                 .map(|i| map(s, Some(Tile::new(i, 8, TileSplit::Octants).unwrap()), &[0, 1, 2]))
                 .collect();
             assert!(tiles.iter().filter(|t| !t.store().is_empty()).count() >= 4);
+            let (streamed, in_memory) = both_ways(MergePolicy::Sum, &tiles, None);
+            assert!(streamed == whole.to_bytes() && in_memory == streamed, "{s}");
             assert_eq!(merged(MergePolicy::Sum, tiles).to_bytes(), whole.to_bytes());
             let xy: Vec<OccupancyMap> = (0..16)
                 .rev()
                 .map(|i| map(s, Some(Tile::new(i, 16, TileSplit::Xy).unwrap()), &[0, 1, 2]))
                 .collect();
+            let (streamed, in_memory) = both_ways(MergePolicy::Max, &xy, None);
+            assert!(streamed == whole.to_bytes() && in_memory == streamed, "{s}");
             assert_eq!(merged(MergePolicy::Max, xy).to_bytes(), whole.to_bytes());
         }
     }
@@ -385,5 +586,139 @@ mod tests {
         m.add(Path::new("t5.rmap"), t(5)).unwrap();
         let (n, missing) = m.missing_tiles().unwrap();
         assert_eq!((n, missing), (8, vec![0, 1, 2, 4, 6, 7]));
+    }
+
+    #[test]
+    fn streaming_writes_the_in_memory_merges_bytes_on_every_structure() {
+        // Three overlapping maps of different structures: shared cells under every policy.
+        let maps = [
+            map(Structure::Hash, None, &[0]),
+            map(Structure::Octree, None, &[1, 2]),
+            map(Structure::KdTree, None, &[3]),
+        ];
+        let (a, b) = (maps[0].cells_sorted(), maps[1].cells_sorted());
+        assert!(a.iter().filter(|c| b.binary_search_by_key(&c.0, |d| d.0).is_ok()).count() > 50);
+        for policy in [MergePolicy::Sum, MergePolicy::Max, MergePolicy::Newer] {
+            let (streamed, in_memory) = both_ways(policy, &maps, None);
+            assert!(streamed == in_memory, "{policy:?}");
+            assert_eq!(streamed[12], Structure::Hash.code());
+            for s in Structure::ALL {
+                let (streamed, in_memory) = both_ways(policy, &maps, Some(s));
+                assert!(streamed == in_memory, "{policy:?} on {s}");
+            }
+        }
+        // The first input's R-tree anchor is the output's (byte 13).
+        let mut p = MapParams::new(Structure::RTree, Grid::cubic(0.2).unwrap());
+        p.rtree_anchor = crate::RTreeAnchor::Point;
+        let mut point = OccupancyMap::new(p).unwrap();
+        point
+            .insert_scan(&Point3::new(0.1, -0.05, 0.3), &scan(4), &InsertOptions::default())
+            .unwrap();
+        let maps = [point, map(Structure::Hash, None, &[0])];
+        let (streamed, in_memory) = both_ways(MergePolicy::Sum, &maps, None);
+        assert!(streamed == in_memory && streamed[13] == 1);
+    }
+
+    /// One map per KITTI frame (`None` without the real data), each frame inserted at the
+    /// origin so that the maps share most cells, at `res` m.
+    fn kitti_maps(res: f64) -> Option<Vec<OccupancyMap>> {
+        let mut maps = Vec::new();
+        for i in 0..3 {
+            let p = rmap_testdata::data(&format!("lidar/kitti_velodyne_{i:06}.bin"))?;
+            let b = std::fs::read(p).unwrap();
+            let f = |c: &[u8]| f32::from_le_bytes(c.try_into().unwrap()) as f64;
+            let pts: Vec<Point3> = b
+                .chunks_exact(16)
+                .map(|c| Point3::new(f(&c[..4]), f(&c[4..8]), f(&c[8..12])))
+                .collect();
+            let s = [Structure::Hash, Structure::Octree, Structure::Hash][i];
+            let mut m = OccupancyMap::new(MapParams::new(s, Grid::cubic(res).unwrap())).unwrap();
+            m.insert_scan(&Point3::origin(), &pts, &InsertOptions::default()).unwrap();
+            maps.push(m);
+        }
+        Some(maps)
+    }
+
+    #[test]
+    fn streaming_and_in_memory_merges_agree_on_kitti_frames() {
+        let Some(maps) = kitti_maps(0.8) else { return };
+        let n = maps[0].store().len();
+        assert!(n > 10_000, "{n} cells");
+        let mut files = Vec::new();
+        for policy in [MergePolicy::Sum, MergePolicy::Max, MergePolicy::Newer] {
+            let (streamed, in_memory) = both_ways(policy, &maps, None);
+            assert!(streamed == in_memory, "{policy:?}");
+            files.push(streamed);
+        }
+        // The policies differ on these maps: the test compares merges that combine cells.
+        assert!(files[0] != files[1] && files[1] != files[2] && files[0] != files[2]);
+    }
+
+    #[test]
+    fn a_bad_input_mid_stream_is_an_error_with_its_offset_and_nothing_is_written() {
+        let dir = tempfile::tempdir().unwrap();
+        let good = dir.path().join("good.rmap");
+        map(Structure::Hash, None, &[0]).save(&good).unwrap();
+        let bytes = std::fs::read(&good).unwrap();
+        let out = dir.path().join("out.rmap");
+        let run = |bad: &[u8]| {
+            let p = dir.path().join("bad.rmap");
+            std::fs::write(&p, bad).unwrap();
+            let paths = [good.clone(), p];
+            let e = match StreamingMerge::open(MergePolicy::Sum, &paths) {
+                Ok(m) => m.unwrap().write(None, &out).unwrap_err(),
+                Err(e) => e,
+            };
+            // Only the inputs: no output, no temporary.
+            let names = std::fs::read_dir(dir.path()).unwrap().count();
+            assert_eq!(names, 2, "{e}");
+            // The whole-file parse reports the same.
+            let whole = OccupancyMap::from_bytes(bad, &paths[1]).unwrap_err();
+            assert_eq!(e.to_string(), whole.to_string());
+            e.to_string()
+        };
+        // Cut in the middle, and a byte changed: the checksum tells, at its offset.
+        let cut = bytes.len() / 2;
+        let e = run(&bytes[..cut]);
+        assert!(e.contains("bad.rmap: byte") && e.contains("truncated or corrupt"), "{e}");
+        let mut flipped = bytes.clone();
+        flipped[cut] ^= 4;
+        assert!(run(&flipped).contains("checksum mismatch"));
+        // A lying block with a right checksum: the block's own error and offset.
+        let mut lying = bytes.clone();
+        let nan = f32::NAN.to_le_bytes();
+        let first_value = 128 + 8 + 64;
+        lying[first_value..first_value + 4].copy_from_slice(&nan);
+        let n = lying.len() - 4;
+        let crc = crc32fast::hash(&lying[..n]);
+        lying[n..].copy_from_slice(&crc.to_le_bytes());
+        let e = run(&lying);
+        assert!(e.contains(&format!("byte {first_value}")) && e.contains("not finite"), "{e}");
+        // To a device, written as it goes, the inputs are checked in a first pass.
+        let device = dir.path().join("null.rmap");
+        std::os::unix::fs::symlink("/dev/null", &device).unwrap();
+        let bad = dir.path().join("bad.rmap");
+        let paths = [good.clone(), bad.clone()];
+        let merge = StreamingMerge::open(MergePolicy::Sum, &paths).unwrap().unwrap();
+        let e = merge.write(None, &device).unwrap_err().to_string();
+        assert!(e.contains("bad.rmap: byte") && e.contains("not finite"), "{e}");
+        std::fs::copy(&good, &bad).unwrap();
+        let merge = StreamingMerge::open(MergePolicy::Sum, &paths).unwrap().unwrap();
+        merge.write(None, &device).unwrap();
+        std::fs::remove_file(&device).unwrap();
+        // Tiles checked from the headers: overlap, another split.
+        let t =
+            |i, n| map(Structure::Hash, Some(Tile::new(i, n, TileSplit::Octants).unwrap()), &[0]);
+        let paths: Vec<PathBuf> =
+            ["t3.rmap", "t3b.rmap", "x.rmap"].iter().map(|n| dir.path().join(n)).collect();
+        t(3, 8).save(&paths[0]).unwrap();
+        t(3, 8).save(&paths[1]).unwrap();
+        t(3, 64).save(&paths[2]).unwrap();
+        let e = StreamingMerge::open(MergePolicy::Sum, &paths[..2]).unwrap_err().to_string();
+        assert!(e.contains("t3b.rmap") && e.contains("overlaps"), "{e}");
+        let e = StreamingMerge::open(MergePolicy::Sum, &[paths[0].clone(), paths[2].clone()])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("splits differ"), "{e}");
     }
 }

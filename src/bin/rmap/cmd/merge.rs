@@ -1,11 +1,11 @@
 //! `rmap merge`: maps of one resolution into one, cell by cell (tiles exactly).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context;
 use rmap_io::OctomapFormat;
-use rmap_map::{MergePolicy, Merger, OccupancyMap, Structure};
+use rmap_map::{MergePolicy, Merger, OccupancyMap, StreamingMerge, Structure};
 
 use super::convert::read_map_file;
 use crate::usage;
@@ -39,6 +39,15 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if out_format.is_none() && !is_rmap {
         usage!("--out {}: the output must end in .rmap, .bt or .ot", args.out.display());
     }
+    // Map files of version 3 into a map file stream block by block: memory is a block per
+    // input, not the map. Other inputs (OctoMap files, older map files) are read whole.
+    if is_rmap && !args.inputs.iter().any(|p| OctomapFormat::is_octomap_file(p)) {
+        if let Some(merge) = StreamingMerge::open(args.policy, &args.inputs)? {
+            warn_missing_tiles(merge.missing_tiles(), &args.out);
+            merge.write(args.structure, &args.out)?;
+            return Ok(ExitCode::SUCCESS);
+        }
+    }
     let mut merger = Merger::new(args.policy);
     for path in &args.inputs {
         // One input at a time: what is held is the merge so far and this map. A `.rmap`'s
@@ -53,18 +62,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             merger.add_cells(path, map, cells)?;
         }
     }
-    if let Some((count, missing)) = merger.missing_tiles()
-        && !missing.is_empty()
-    {
-        let list: Vec<String> = missing.iter().take(8).map(u64::to_string).collect();
-        let more = if missing.len() > 8 { ", ..." } else { "" };
-        eprintln!(
-            "rmap: warning: {}: merged {} of {count} tiles; the map lacks tile {}{more}",
-            args.out.display(),
-            count as usize - missing.len(),
-            list.join(", ")
-        );
-    }
+    warn_missing_tiles(merger.missing_tiles(), &args.out);
     let Some(map) = merger.finish(args.structure)? else {
         usage!("no map to merge");
     };
@@ -73,4 +71,20 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         None => map.save(&args.out)?,
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Warn when merged tiles (`count` in the split) lack some (`missing`).
+fn warn_missing_tiles(tiles: Option<(u64, Vec<u64>)>, out: &Path) {
+    let Some((count, missing)) = tiles else { return };
+    if missing.is_empty() {
+        return;
+    }
+    let list: Vec<String> = missing.iter().take(8).map(u64::to_string).collect();
+    let more = if missing.len() > 8 { ", ..." } else { "" };
+    eprintln!(
+        "rmap: warning: {}: merged {} of {count} tiles; the map lacks tile {}{more}",
+        out.display(),
+        count as usize - missing.len(),
+        list.join(", ")
+    );
 }
