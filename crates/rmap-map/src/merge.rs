@@ -602,10 +602,10 @@ mod tests {
             let (streamed, in_memory) = both_ways(policy, &maps, None);
             assert!(streamed == in_memory, "{policy:?}");
             assert_eq!(streamed[12], Structure::Hash.code());
-            for s in Structure::ALL {
-                let (streamed, in_memory) = both_ways(policy, &maps, Some(s));
-                assert!(streamed == in_memory, "{policy:?} on {s}");
-            }
+        }
+        for s in Structure::ALL {
+            let (streamed, in_memory) = both_ways(MergePolicy::Sum, &maps, Some(s));
+            assert!(streamed == in_memory && streamed[12] == s.code(), "{s}");
         }
         // The first input's R-tree anchor is the output's (byte 13).
         let mut p = MapParams::new(Structure::RTree, Grid::cubic(0.2).unwrap());
