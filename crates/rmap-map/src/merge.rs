@@ -16,8 +16,8 @@ use rmap_geom::CellKey;
 
 use crate::file::{MapFileBlocks, MapFileWriter};
 use crate::map::OccupancyMap;
-use crate::scan::{BLOCK_CELLS, BLOCK_LEVEL};
-use crate::store::{CellBlock, for_each_bit};
+use crate::scan::{BLOCK_CELLS, BLOCK_LEVEL, BlockMask};
+use crate::store::CellBlock;
 use crate::structure::{MapParams, Structure};
 use crate::tile::Tile;
 use crate::{Error, Result};
@@ -354,7 +354,7 @@ impl StreamingMerge {
         let header = self.merger.header(structure)?.expect("two inputs or more");
         let (tiled, combine) = self.merger.combine();
         let mut w = MapFileWriter::new(&header, out).map_err(io)?;
-        let empty = || CellBlock { code: 0, known: [0; BLOCK_CELLS / 64], values: Vec::new() };
+        let empty = || CellBlock { code: 0, known: BlockMask::EMPTY, values: Vec::new() };
         let mut current: Vec<CellBlock> = self.inputs.iter().map(|_| empty()).collect();
         let mut next = BinaryHeap::with_capacity(self.inputs.len());
         for (i, input) in self.inputs.iter_mut().enumerate() {
@@ -381,16 +381,15 @@ impl StreamingMerge {
                 // Combined in input (argument) order: `newer` and `sum`'s clamps need it.
                 group.sort_unstable();
                 let mut known = current[group[0]].known;
-                for_each_bit(&known, |bit, r| values[bit] = current[group[0]].values[r]);
+                for (bit, &v) in known.iter().zip(&current[group[0]].values) {
+                    values[bit] = v;
+                }
                 for &j in &group[1..] {
                     let b = &current[j];
                     if tiled {
                         // Each tile's blocks lie in it (checked as read): only a lying
                         // file gets here.
-                        let word = (0..known.len()).find(|&w| known[w] & b.known[w] != 0);
-                        let bit = word.map_or(0, |w| {
-                            64 * w + (known[w] & b.known[w]).trailing_zeros() as usize
-                        });
+                        let bit = known.and(&b.known).iter().next().unwrap_or(0);
                         let key = CellKey::from_morton(code << (3 * BLOCK_LEVEL) | bit as u64);
                         return Err(Error::Merge {
                             path: self.inputs[j].path().to_path_buf(),
@@ -400,18 +399,13 @@ impl StreamingMerge {
                             ),
                         });
                     }
-                    for_each_bit(&b.known, |bit, r| {
-                        let (word, mask) = (bit >> 6, 1u64 << (bit & 63));
-                        values[bit] = if known[word] & mask != 0 {
-                            combine(values[bit], b.values[r])
-                        } else {
-                            b.values[r]
-                        };
-                        known[word] |= mask;
-                    });
+                    for (bit, &v) in b.known.iter().zip(&b.values) {
+                        values[bit] = if known.contains(bit) { combine(values[bit], v) } else { v };
+                    }
+                    known |= b.known;
                 }
                 packed.clear();
-                for_each_bit(&known, |bit, _| packed.push(values[bit]));
+                packed.extend(known.iter().map(|bit| values[bit]));
                 w.put_block(code, &known, &packed).map_err(io)?;
             }
             for &j in &group {
