@@ -41,12 +41,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     // Map files of version 3 into a map file stream block by block: memory is a block per
     // input, not the map. Other inputs (OctoMap files, older map files) are read whole.
-    if is_rmap && !args.inputs.iter().any(|p| OctomapFormat::is_octomap_file(p)) {
-        if let Some(merge) = StreamingMerge::open(args.policy, &args.inputs)? {
-            warn_missing_tiles(merge.missing_tiles(), &args.out);
-            merge.write(args.structure, &args.out)?;
-            return Ok(ExitCode::SUCCESS);
-        }
+    if is_rmap
+        && !args.inputs.iter().any(|p| OctomapFormat::is_octomap_file(p))
+        && let Some(merge) = StreamingMerge::open(args.policy, &args.inputs)?
+    {
+        warn_missing_tiles(merge.missing_tiles(), &args.out);
+        merge.write(args.structure, &args.out)?;
+        return Ok(ExitCode::SUCCESS);
     }
     let mut merger = Merger::new(args.policy);
     for path in &args.inputs {
