@@ -415,9 +415,9 @@ mod tests {
                 prop_assert_eq!(ma.rank(i), xa[..i].iter().filter(|&&x| x).count());
             }
             prop_assert_eq!(ma.union(&mb).iter().collect::<Vec<_>>(), set(&|i| xa[i] || xb[i]));
-            prop_assert_eq!((ma | mb), ma.union(&mb));
+            prop_assert_eq!(ma | mb, ma.union(&mb));
             prop_assert_eq!(ma.and(&mb).iter().collect::<Vec<_>>(), set(&|i| xa[i] && xb[i]));
-            prop_assert_eq!((ma & mb), ma.and(&mb));
+            prop_assert_eq!(ma & mb, ma.and(&mb));
             prop_assert_eq!(ma.and_not(&mb).iter().collect::<Vec<_>>(), set(&|i| xa[i] && !xb[i]));
             prop_assert_eq!(ma.intersects(&mb), (0..BLOCK_CELLS).any(|i| xa[i] && xb[i]));
             prop_assert_eq!(BlockMask::from_words(*ma.words()), ma);
