@@ -39,6 +39,18 @@ pub enum Error {
         /// What it said.
         message: String,
     },
+    /// A `compare` run stopped on its source: `results` keeps the `kept` rows measured
+    /// before.
+    #[error("{}", stopped(.kept, .results))]
+    Stopped {
+        /// Rows measured before.
+        kept: usize,
+        /// The results file that keeps them.
+        results: PathBuf,
+        /// Why the run stopped.
+        #[source]
+        source: Box<Error>,
+    },
     /// Drawing a plot failed.
     #[error("plot {path}: {message}")]
     Plot {
@@ -56,5 +68,14 @@ impl Error {
     /// An I/O error on `path`.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Error {
         Error::Io { path: path.into(), source }
+    }
+}
+
+/// What a stopped `compare` run kept, for [`Error::Stopped`].
+fn stopped(kept: &usize, results: &std::path::Path) -> String {
+    if *kept == 0 {
+        "compare: nothing was measured".to_owned()
+    } else {
+        format!("compare stopped: {} keeps the {kept} rows measured before", results.display())
     }
 }

@@ -34,9 +34,7 @@ pub use compare::{ApproxSweep, ComparePlan, CompareWorkload, RandomGrid, RandomR
 pub use error::{Error, Result};
 pub use figures::draw_figures;
 pub use measure::{Progress, Row, RowSink, Spread};
-pub use output::{
-    Machine, Series, StreamingCsv, Summary, series, stage_report, stage_results_csv, stage_summary,
-};
+pub use output::{CompareOutput, Machine, Series, Summary, series};
 pub use per_scan::{PER_SCAN_HEADER, PerScanRun, draw_per_scan, read_per_scan};
 pub use plan::{Experiment, Scale, Structure, thesis_plan};
 pub use plots::plots_available;

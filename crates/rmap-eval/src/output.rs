@@ -3,12 +3,12 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::measure::{COLUMNS, Row, RowSink, Spread, fmt_num, fmt_opt, series_key};
 
 /// Write the tidy rows, columns in the fixed `COLUMNS` order, rows in measurement order; the file
 /// appears when the caller commits it (with the other outputs, [`rmap_io::commit_all`]).
-pub fn stage_results_csv(path: &Path, rows: &[Row]) -> Result<rmap_io::AtomicFile> {
+pub(crate) fn stage_results_csv(path: &Path, rows: &[Row]) -> Result<rmap_io::AtomicFile> {
     stage(path, |w| {
         writeln!(w, "{}", COLUMNS.join(","))?;
         for r in rows {
@@ -36,19 +36,19 @@ pub fn stage_results_csv(path: &Path, rows: &[Row]) -> Result<rmap_io::AtomicFil
 /// `results.csv` rewritten (atomically: a temporary file renamed over it) after every
 /// finished measurement, so an interrupted or failed run keeps every row it measured.
 #[derive(Debug)]
-pub struct StreamingCsv {
+pub(crate) struct StreamingCsv {
     path: PathBuf,
     rows: Vec<Row>,
 }
 
 impl StreamingCsv {
     /// A sink writing to `path` (nothing is written before the first rows).
-    pub fn new(path: &Path) -> StreamingCsv {
+    pub(crate) fn new(path: &Path) -> StreamingCsv {
         StreamingCsv { path: path.to_path_buf(), rows: Vec::new() }
     }
 
     /// The rows so far, in measurement order.
-    pub fn rows(&self) -> &[Row] {
+    pub(crate) fn rows(&self) -> &[Row] {
         &self.rows
     }
 }
@@ -57,6 +57,71 @@ impl RowSink for StreamingCsv {
     fn put(&mut self, rows: Vec<Row>) -> Result<()> {
         self.rows.extend(rows);
         Ok(stage_results_csv(&self.path, &self.rows)?.commit()?)
+    }
+}
+
+/// The output folder of one `compare` run. `results.csv` is rewritten after every
+/// measurement, so a run that stops keeps the rows measured before it; at the end
+/// `results.csv`, `summary.json` and `report.md` appear together (the plots in `plots/`,
+/// drawn before, each appear whole on their own).
+#[derive(Debug)]
+pub struct CompareOutput {
+    dir: PathBuf,
+    /// Whether the folder was there before the run: one that measures nothing removes only
+    /// a folder it made.
+    existed: bool,
+    rows: StreamingCsv,
+}
+
+impl CompareOutput {
+    /// Make `dir` for a run that reads `inputs`. The inputs are looked at first: a missing
+    /// one makes no folder.
+    pub fn create(dir: &Path, inputs: &[PathBuf]) -> Result<CompareOutput> {
+        for input in inputs {
+            std::fs::metadata(input)
+                .map_err(|e| rmap_io::Error::io(&input.display().to_string(), e))?;
+        }
+        let existed = dir.exists();
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        let rows = StreamingCsv::new(&dir.join("results.csv"));
+        Ok(CompareOutput { dir: dir.to_path_buf(), existed, rows })
+    }
+
+    /// The rows measured so far, in measurement order.
+    pub fn rows(&self) -> &[Row] {
+        self.rows.rows()
+    }
+
+    /// The folder of the plots, made.
+    pub fn plot_dir(&self) -> Result<PathBuf> {
+        let dir = self.dir.join("plots");
+        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+        Ok(dir)
+    }
+
+    /// The run stopped on `error`: what `results.csv` keeps, as the error's context. A folder
+    /// this run made goes again when nothing was measured (and it is still empty).
+    pub fn stopped(self, error: Error) -> Error {
+        let kept = self.rows().len();
+        if kept == 0 && !self.existed {
+            let _ = std::fs::remove_dir(&self.dir);
+        }
+        Error::Stopped { kept, results: self.rows.path, source: Box::new(error) }
+    }
+
+    /// Write `results.csv`, `summary.json` and `report.md` (with `plots`, (title, file)
+    /// pairs relative to the folder), committed together.
+    pub fn finish(self, summary: &Summary, plots: &[(String, String)]) -> Result<()> {
+        let results = stage_results_csv(&self.rows.path, self.rows())?;
+        let summary_file = stage_summary(&self.dir.join("summary.json"), summary)?;
+        let report = stage_report(&self.dir.join("report.md"), summary, plots)?;
+        Ok(rmap_io::commit_all([results, summary_file, report])?)
+    }
+}
+
+impl RowSink for CompareOutput {
+    fn put(&mut self, rows: Vec<Row>) -> Result<()> {
+        self.rows.put(rows)
     }
 }
 
@@ -199,7 +264,7 @@ pub struct Summary {
 }
 
 /// Write `summary.json` (pretty, keys in a fixed order), not committed.
-pub fn stage_summary(path: &Path, summary: &Summary) -> Result<rmap_io::AtomicFile> {
+pub(crate) fn stage_summary(path: &Path, summary: &Summary) -> Result<rmap_io::AtomicFile> {
     let text = serde_json::to_string_pretty(summary)?;
     stage(path, |w| writeln!(w, "{text}"))
 }
@@ -244,7 +309,7 @@ fn sparse_regime(series: &[Series]) -> Vec<String> {
 
 /// Write `report.md`: machine, parameters, seed, the plots and tables of medians (min–max),
 /// not committed.
-pub fn stage_report(
+pub(crate) fn stage_report(
     path: &Path,
     summary: &Summary,
     plots: &[(String, String)],
@@ -385,6 +450,40 @@ pub(crate) fn stage(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_run_that_measures_nothing_leaves_no_folder_it_made() {
+        let root = std::env::temp_dir().join(format!("rmap-eval-output-{}", std::process::id()));
+        let dir = root.join("out");
+        let missing = [root.join("missing.xyz")];
+        assert!(CompareOutput::create(&dir, &missing).is_err());
+        assert!(!dir.exists(), "a missing input made the folder");
+        let e = CompareOutput::create(&dir, &[]).unwrap().stopped(Error::Invalid("x".into()));
+        assert_eq!(e.to_string(), "compare: nothing was measured");
+        assert!(!dir.exists(), "the folder this run made stayed");
+        // A folder that was there stays, and a run that measured says what it kept.
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut out = CompareOutput::create(&dir, &[]).unwrap();
+        let row = Row {
+            experiment: "occupancy",
+            workload: "random",
+            input: "all".into(),
+            structure: "hash".into(),
+            points: 1,
+            extent: None,
+            resolution: Some(0.1),
+            epsilon: None,
+            metric: "time_s",
+            unit: "s",
+            repeat: 1,
+            value: 0.5,
+        };
+        out.put(vec![row.clone(), row]).unwrap();
+        let e = out.stopped(Error::Invalid("x".into()));
+        assert!(e.to_string().ends_with("results.csv keeps the 2 rows measured before"), "{e}");
+        assert!(dir.join("results.csv").exists());
+        std::fs::remove_dir_all(&root).unwrap();
+    }
 
     fn share(eps: f64, values: &[f64]) -> Series {
         Series {

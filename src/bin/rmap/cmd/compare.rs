@@ -4,10 +4,9 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
-use anyhow::Context;
 use rmap_eval::{
-    ApproxSweep, ComparePlan, CompareWorkload, Integration, MapFactory, Progress, Structure,
-    SubjectFactory, Summary,
+    ApproxSweep, CompareOutput, ComparePlan, CompareWorkload, Integration, MapFactory, Progress,
+    Structure, SubjectFactory, Summary,
 };
 use rmap_map::RTreeBuild;
 
@@ -207,45 +206,18 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let seed = plan.urban.seed;
     let mut parameters = plan.parameters(&factory);
 
-    // A missing input is found before the output folder is made.
-    for input in &plan.inputs {
-        std::fs::metadata(input)
-            .map_err(|e| rmap_io::Error::io(&input.display().to_string(), e))?;
-    }
-    let out_existed = args.out.exists();
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
+    let mut output = CompareOutput::create(&args.out, &plan.inputs)?;
     let mut progress: Box<dyn Progress> = Box::new(super::progress::Stages::new(args.quiet.quiet));
-    let results_path = args.out.join("results.csv");
-    let mut rows = rmap_eval::StreamingCsv::new(&results_path);
-    let measured = plan.measure(&factory, progress.as_mut(), &mut parameters, &mut rows);
+    let measured = plan.measure(&factory, progress.as_mut(), &mut parameters, &mut output);
     drop(progress);
     if let Err(e) = measured {
-        let kept = rows.rows().len();
-        if kept == 0 && !out_existed {
-            // Nothing measured: the folder this run made goes again (if it is still empty).
-            let _ = std::fs::remove_dir(&args.out);
-        }
-        return Err(anyhow::Error::new(e).context(if kept == 0 {
-            "compare: nothing was measured".to_owned()
-        } else {
-            format!(
-                "compare stopped: {} keeps the {kept} rows measured before",
-                results_path.display()
-            )
-        }));
+        return Err(output.stopped(e).into());
     }
-    let rows = rows.rows().to_vec();
-
-    // results.csv, summary.json and report.md appear together (the plots, drawn between,
-    // each appear whole on their own).
-    let results = rmap_eval::stage_results_csv(&args.out.join("results.csv"), &rows)?;
-    let series = rmap_eval::series(&rows);
+    let series = rmap_eval::series(output.rows());
     let mut plots = Vec::new();
     if !args.no_plots {
         if rmap_eval::plots_available() {
-            let dir = args.out.join("plots");
-            std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+            let dir = output.plot_dir()?;
             plots = rmap_eval::draw_figures(&dir, &series)?
                 .into_iter()
                 .map(|(title, file)| (title, format!("plots/{file}")))
@@ -257,6 +229,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             eprintln!("rmap compare: no TrueType font found (set RMAP_FONT): plots skipped");
         }
     }
+    let rows = output.rows().len();
     let summary = Summary {
         version: env!("CARGO_PKG_VERSION"),
         machine: rmap_eval::Machine::detect(),
@@ -267,15 +240,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         wall_s: started.elapsed().as_secs_f64(),
         series,
     };
-    let summary_file = rmap_eval::stage_summary(&args.out.join("summary.json"), &summary)?;
-    let report = rmap_eval::stage_report(&args.out.join("report.md"), &summary, &plots)?;
-    rmap_io::commit_all([results, summary_file, report])?;
+    output.finish(&summary, &plots)?;
     if args.quiet.quiet {
         return Ok(ExitCode::SUCCESS);
     }
     eprintln!(
         "rmap compare: {} rows, {} plots in {} ({:.1} s)",
-        rows.len(),
+        rows,
         plots.len(),
         args.out.display(),
         started.elapsed().as_secs_f64()
