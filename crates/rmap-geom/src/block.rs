@@ -411,10 +411,10 @@ mod tests {
             prop_assert_eq!(ma.count(), xa.iter().filter(|&&x| x).count());
             prop_assert_eq!(ma.is_empty(), !xa.contains(&true));
             let mut below = 0;
-            for i in 0..BLOCK_CELLS {
-                prop_assert_eq!(ma.contains(i), xa[i]);
+            for (i, &x) in xa.iter().enumerate() {
+                prop_assert_eq!(ma.contains(i), x);
                 prop_assert_eq!(ma.rank(i), below);
-                below += xa[i] as usize;
+                below += x as usize;
             }
             prop_assert_eq!(ma.union(&mb).iter().collect::<Vec<_>>(), set(&|i| xa[i] || xb[i]));
             prop_assert_eq!(ma | mb, ma.union(&mb));
