@@ -1,0 +1,90 @@
+//! The three kinds of change a batch applies to a block: a scan's, a map file's, one cell's.
+
+use super::*;
+
+/// What one batch does to the cells of one 8³ block.
+pub(super) trait BlockChange: Sync {
+    /// The block's Morton code (its cells' codes shifted right by 9).
+    fn code(&self) -> u64;
+    /// The cells it changes (local Morton index).
+    fn touched(&self) -> BlockMask;
+    /// The new value of cell `bit`, touched, whose value is `old`.
+    fn value(&self, bit: usize, old: Option<f32>) -> f32;
+    /// Whether a cell of `cells` (a subset of `touched`) would change if it held `v` (a
+    /// pruned node's value).
+    fn changes(&self, cells: &BlockMask, v: f32) -> bool {
+        cells.iter().any(|b| self.value(b, Some(v)) != v)
+    }
+}
+
+/// A scan's update of one block: `hit` for occupied cells, `miss` for free ones.
+pub(super) struct ScanChange<'a> {
+    pub(super) block: &'a UpdateBlock,
+    pub(super) hit: &'a Update,
+    pub(super) miss: &'a Update,
+}
+
+impl BlockChange for ScanChange<'_> {
+    fn code(&self) -> u64 {
+        self.block.code
+    }
+
+    fn touched(&self) -> BlockMask {
+        self.block.free | self.block.occupied
+    }
+
+    #[inline(always)]
+    fn value(&self, bit: usize, old: Option<f32>) -> f32 {
+        if self.block.occupied.contains(bit) { self.hit.apply(old) } else { self.miss.apply(old) }
+    }
+
+    fn changes(&self, cells: &BlockMask, v: f32) -> bool {
+        let (free, occupied) =
+            (cells.intersects(&self.block.free), cells.intersects(&self.block.occupied));
+        (free && self.miss.apply(Some(v)) != v) || (occupied && self.hit.apply(Some(v)) != v)
+    }
+}
+
+/// Cells of one block set to given values (`values` in local Morton order).
+pub(super) struct SetChange<'a> {
+    pub(super) code: u64,
+    pub(super) touched: BlockMask,
+    pub(super) values: &'a [f32],
+}
+
+impl BlockChange for SetChange<'_> {
+    fn code(&self) -> u64 {
+        self.code
+    }
+
+    fn touched(&self) -> BlockMask {
+        self.touched
+    }
+
+    #[inline]
+    fn value(&self, bit: usize, _old: Option<f32>) -> f32 {
+        // The rank of `bit` among the touched cells indexes `values`.
+        self.values.get(self.touched.rank(bit)).copied().unwrap_or(UNKNOWN)
+    }
+}
+
+/// One cell changed by a function of its value.
+pub(super) struct CellChange<F> {
+    pub(super) code: u64,
+    pub(super) bit: usize,
+    pub(super) f: F,
+}
+
+impl<F: Fn(Option<f32>) -> f32 + Sync> BlockChange for CellChange<F> {
+    fn code(&self) -> u64 {
+        self.code
+    }
+
+    fn touched(&self) -> BlockMask {
+        BlockMask::single(self.bit)
+    }
+
+    fn value(&self, _bit: usize, old: Option<f32>) -> f32 {
+        (self.f)(old)
+    }
+}

@@ -1,0 +1,272 @@
+//! The two-tier, three-pass update (see the module documentation).
+
+use super::change::{BlockChange, CellChange};
+use super::prune::{Summary, summarize};
+use super::*;
+
+/// The blocks of 8 that `touched` adds to a brick (released blocks count as room): for an
+/// empty brick, one per touched depth-19 node and one per touched depth-20 node.
+pub(super) fn blocks_missing(brick: &Brick, touched: &BlockMask) -> usize {
+    let mut n = 0;
+    for (w, &t) in touched.words().iter().enumerate() {
+        if t == 0 {
+            continue;
+        }
+        let bytes = (0..8).filter(|j| (t >> (8 * j)) & 0xff != 0);
+        match brick.nodes.get(w) {
+            Some(node) if node.children != NONE => {
+                let c = node.children as usize;
+                n += bytes
+                    .filter(|&j| brick.nodes.get(c + j).is_some_and(|k| k.children == NONE))
+                    .count();
+            }
+            _ => n += 1 + bytes.count(),
+        }
+    }
+    n.saturating_sub(brick.free_blocks.len())
+}
+
+/// What applying a change did to a brick, for the tree's running totals.
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct BrickDelta {
+    /// Change in the known finest cells.
+    pub(super) known: isize,
+    /// Change in the known finest cells at or above the tracked threshold.
+    pub(super) at_least: isize,
+    /// Change in the brick's capacity in bytes.
+    pub(super) bytes: isize,
+}
+
+/// Whether `v` (a cell's value, `None` when unknown) counts at or above `threshold`.
+#[inline]
+pub(super) fn at_least(v: Option<f32>, threshold: f32) -> isize {
+    v.is_some_and(|v| v >= threshold) as isize
+}
+
+/// Apply `change` to one brick; returns what its 8 top nodes make of the depth-18 node, and
+/// what changed in the brick's cells (`threshold` is the tracked one, NaN for none) and
+/// bytes. Only finest-level leaves change value: expanding or pruning a node keeps the
+/// cells it stands for.
+pub(super) fn apply_brick(
+    brick: &mut Brick,
+    change: &impl BlockChange,
+    fill: Option<Node>,
+    threshold: f32,
+) -> (Summary, BrickDelta) {
+    let bytes_before = brick.capacity_bytes();
+    let mut delta = BrickDelta::default();
+    let touched = change.touched();
+    if let Some(fill) = fill {
+        // A new brick: every block it may need, in one allocation.
+        brick.nodes = Vec::with_capacity(8 * (1 + blocks_missing(brick, &touched)));
+        brick.nodes.extend_from_slice(&[fill; 8]);
+    }
+    for (w, &t) in touched.words().iter().enumerate() {
+        if t == 0 {
+            continue;
+        }
+        // Node `w` at depth 19 holds the 64 cells of word `w`; byte `j` of the word is its
+        // child `j` at depth 20; bit `k` of the byte is that node's leaf `k`.
+        let word_mask = |bits: u64| {
+            let mut m = BlockMask::EMPTY;
+            m.words_mut()[w] = bits;
+            m
+        };
+        let Some(c19) = brick.children_for_update(w, |v| change.changes(&word_mask(t), v)) else {
+            continue;
+        };
+        for j in 0..8usize {
+            let byte = (t >> (8 * j)) & 0xff;
+            if byte == 0 {
+                continue;
+            }
+            let n20 = c19 as usize + j;
+            let bits = byte << (8 * j);
+            let Some(c20) = brick.children_for_update(n20, |v| change.changes(&word_mask(bits), v))
+            else {
+                continue;
+            };
+            let mut b = byte;
+            while b != 0 {
+                let k = b.trailing_zeros() as usize;
+                b &= b - 1;
+                let leaf = &mut brick.nodes[c20 as usize + k];
+                let old = leaf.known();
+                leaf.value = change.value(w * 64 + j * 8 + k, old);
+                let new = leaf.known();
+                delta.known += new.is_some() as isize - old.is_some() as isize;
+                delta.at_least += at_least(new, threshold) - at_least(old, threshold);
+            }
+            brick.recompute(n20);
+        }
+        brick.recompute(w);
+    }
+    delta.bytes = brick.capacity_bytes() as isize - bytes_before as isize;
+    (summarize(&brick.nodes[0..8]), delta)
+}
+
+/// Pass 2's work on one brick.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct BrickJob {
+    /// Index of the change applied.
+    pub(super) change: usize,
+    /// The brick's depth-18 node in the top arena.
+    pub(super) node: usize,
+    /// For a new brick, what its 8 top nodes start as.
+    pub(super) fill: Option<Node>,
+}
+
+/// The path from the root to the last depth-18 node visited, in the top arena.
+pub(super) struct Path {
+    pub(super) nodes: [usize; BRICK_DEPTH + 1],
+    /// Depth down to which `nodes` is the path of the previous block.
+    pub(super) valid: usize,
+    pub(super) prev: Option<u64>,
+}
+
+impl Path {
+    pub(super) fn new() -> Self {
+        Path { nodes: [0; BRICK_DEPTH + 1], valid: 0, prev: None }
+    }
+
+    /// The depth shared with the previous block `code` walked, capped at `valid`.
+    #[inline]
+    pub(super) fn shared(&self, code: u64) -> usize {
+        let shared = match self.prev {
+            // Block codes have 3 bits per level from the root down to depth 18.
+            Some(p) if p != code => {
+                BRICK_DEPTH - 1 - ((63 - (p ^ code).leading_zeros()) / 3) as usize
+            }
+            Some(_) => BRICK_DEPTH,
+            None => 0,
+        };
+        shared.min(self.valid)
+    }
+}
+
+impl Octree {
+    /// Fold a brick's delta into the running totals.
+    pub(super) fn account(&mut self, d: BrickDelta) {
+        self.len = self.len.saturating_add_signed(d.known);
+        self.brick_bytes = self.brick_bytes.saturating_add_signed(d.bytes);
+        if let Some(t) = &mut self.tracked {
+            t.at_least = t.at_least.saturating_add_signed(d.at_least);
+        }
+    }
+
+    /// Apply `changes` (sorted by block code, each block once): the three passes described
+    /// in the module documentation.
+    pub(super) fn apply_changes<C: BlockChange>(&mut self, changes: &[C]) {
+        // Pass 1: paths and brick slots, in Morton order.
+        let mut jobs: Vec<(usize, BrickJob)> = Vec::with_capacity(changes.len());
+        let mut path = Path::new();
+        for (ci, change) in changes.iter().enumerate() {
+            let code = change.code();
+            let start = path.shared(code);
+            path.prev = Some(code);
+            path.valid = start;
+            let touched = change.touched();
+            let mut i = path.nodes[start];
+            let mut reached = true;
+            for d in start..BRICK_DEPTH {
+                let Some(c) = self.top.children_for_update(i, |v| change.changes(&touched, v))
+                else {
+                    reached = false;
+                    break;
+                };
+                i = (c + digit(code << (3 * BLOCK_LEVEL), d)) as usize;
+                path.nodes[d + 1] = i;
+                path.valid = d + 1;
+            }
+            if !reached {
+                continue;
+            }
+            let n = self.top.nodes[i];
+            let brick = if n.children != NONE {
+                let b = n.children - 1;
+                // Room for the blocks this change adds, made here: growing in the parallel
+                // pass reallocated across the threads' allocator arenas and stopped scaling.
+                let brick = &mut self.bricks[b as usize];
+                let need = 8 * blocks_missing(brick, &touched);
+                if need > brick.nodes.capacity() - brick.nodes.len() {
+                    let before = brick.capacity_bytes();
+                    brick.nodes.reserve_exact(need);
+                    self.brick_bytes += brick.capacity_bytes() - before;
+                }
+                (b, None)
+            } else {
+                let fill = match n.known() {
+                    Some(v) if !change.changes(&touched, v) => continue,
+                    Some(v) => Node { value: v, children: NONE },
+                    None => Node::EMPTY,
+                };
+                let b = self.new_brick();
+                self.top.nodes[i].children = b + 1;
+                (b, Some(fill))
+            };
+            jobs.push((brick.0 as usize, BrickJob { change: ci, node: i, fill: brick.1 }));
+        }
+
+        // Pass 2: the bricks, in parallel.
+        jobs.sort_unstable_by_key(|j| j.0);
+        let threshold = self.threshold();
+        let results = for_each_disjoint(&mut self.bricks, &jobs, &|brick, job| {
+            apply_brick(brick, &changes[job.change], job.fill, threshold)
+        });
+        let mut summaries = Vec::with_capacity(results.len());
+        for (summary, delta) in results {
+            self.account(delta);
+            summaries.push(summary);
+        }
+
+        // Pass 3: depth-18 values, then every ancestor once, deepest first, in Morton order.
+        let mut done: Vec<(u64, usize)> = Vec::with_capacity(jobs.len());
+        for (&(brick, BrickJob { change: ci, node: i, .. }), summary) in jobs.iter().zip(summaries)
+        {
+            match summary {
+                Summary::Pruned(v) => {
+                    self.top.nodes[i] = Node { value: v, children: NONE };
+                    let released = std::mem::take(&mut self.bricks[brick]);
+                    self.brick_bytes -= released.capacity_bytes();
+                    self.free_bricks.push(brick as u32);
+                }
+                Summary::Max(v) => self.top.nodes[i].value = v,
+            }
+            done.push((changes[ci].code(), i));
+        }
+        done.sort_unstable_by_key(|d| d.0);
+        let mut path = Path::new();
+        for &(code, _) in &done {
+            let start = path.shared(code);
+            for d in (start + 1..=path.valid.min(BRICK_DEPTH - 1)).rev() {
+                self.top.recompute(path.nodes[d]);
+            }
+            path.prev = Some(code);
+            path.valid = start;
+            let mut i = path.nodes[start];
+            for d in start..BRICK_DEPTH {
+                let c = self.top.nodes[i].children;
+                if c == NONE {
+                    // Pruned by a recompute above: nothing below it left to fix.
+                    break;
+                }
+                i = (c + digit(code << (3 * BLOCK_LEVEL), d)) as usize;
+                path.nodes[d + 1] = i;
+                path.valid = d + 1;
+            }
+        }
+        if path.prev.is_some() {
+            for d in (0..=path.valid.min(BRICK_DEPTH - 1)).rev() {
+                self.top.recompute(path.nodes[d]);
+            }
+        }
+    }
+
+    /// Change one cell by `f` of its value; returns the cell's value after.
+    pub(super) fn modify(&mut self, key: CellKey, f: impl Fn(Option<f32>) -> f32 + Sync) -> f32 {
+        let m = key.morton();
+        let change = CellChange { code: m >> (3 * BLOCK_LEVEL), bit: (m as usize) & 511, f };
+        self.apply_changes(std::slice::from_ref(&change));
+        self.search(key, DEPTH as u32).unwrap_or(UNKNOWN)
+    }
+}
