@@ -19,8 +19,13 @@
 //!    (and pruned) once, when the walk leaves it.
 //!
 //! The result is the same tree whatever the number of threads.
+//!
+//! A map file's blocks load into an empty tree bottom-up instead (`build.rs`): every brick
+//! on its own, in parallel, then the top arena in one Morton-order pass that creates each
+//! inner node once, already summarized and pruned: the tree the passes above would build.
 
 mod arena;
+mod build;
 mod change;
 mod prune;
 mod update;
@@ -268,6 +273,12 @@ impl OccupancyStore for Octree {
     }
 
     fn set_blocks(&mut self, blocks: Vec<CellBlock>) {
+        // A map file into an empty tree: built bottom-up, not change by change.
+        let sorted = blocks.windows(2).all(|w| w[0].code < w[1].code);
+        let in_range = blocks.last().is_none_or(|b| b.code < 1 << (3 * BRICK_DEPTH));
+        if self.is_bare() && sorted && in_range {
+            return self.build_from_blocks(blocks);
+        }
         let changes: Vec<SetChange> = blocks
             .iter()
             .map(|b| SetChange { code: b.code, touched: b.known, values: &b.values })

@@ -1,0 +1,380 @@
+//! Loading blocks into an empty tree bottom-up (a map file's load).
+//!
+//! The change path a scan takes ([`Octree::apply_changes`]) descends to every block, gives
+//! each node 8 children on the way and prunes them again in a last pass. A map file's blocks
+//! come in Morton order, each once, so the tree can instead be built from the leaves up: each
+//! brick on its own (in parallel), then the top arena in one pass that closes a node's 8
+//! children when the walk leaves it, allocating them only if they do not prune. Every node is
+//! summarized exactly as a recompute would ([`summarize`]), so the tree is the one the change
+//! path builds, node for node, without the released blocks.
+
+use rayon::prelude::*;
+
+use rmap_geom::block::BLOCK_WORDS;
+
+use super::prune::{Summary, summarize};
+use super::{Arena, BRICK_DEPTH, Brick, NONE, Node, Octree};
+use crate::store::CellBlock;
+
+/// Stands in for a child index until the children are placed: any value but `NONE`, so that
+/// [`summarize`] sees an inner node.
+const PENDING: u32 = u32::MAX;
+
+/// The 8 leaves (depth 21) below the depth-20 node `byte` of a block's mask: bit `k` set is a
+/// known leaf of `values[rank + its rank in byte]`.
+#[inline]
+fn leaves(byte: u64, values: &[f32], rank: usize) -> [Node; 8] {
+    let mut out = [Node::EMPTY; 8];
+    let mut b = byte;
+    let mut r = rank;
+    while b != 0 {
+        let k = b.trailing_zeros() as usize;
+        b &= b - 1;
+        // A missing value is an unknown leaf, as the change path sets it.
+        out[k].value = values.get(r).copied().unwrap_or(f32::NAN);
+        r += 1;
+    }
+    out
+}
+
+/// A node from its children's summary: a pruned leaf, or an inner node whose children are
+/// placed later.
+#[inline]
+fn parent(summary: Summary) -> Node {
+    match summary {
+        Summary::Pruned(v) => Node { value: v, children: NONE },
+        Summary::Max(v) => Node { value: v, children: PENDING },
+    }
+}
+
+/// One block built: its depth-18 node's summary, its brick unless that pruned, and the
+/// counts for the running totals.
+struct BuiltBlock {
+    summary: Summary,
+    brick: Option<Brick>,
+    known: usize,
+    at_least: usize,
+}
+
+/// Build one block's brick (`threshold` is the tracked one, NaN for none).
+fn build_brick(block: &CellBlock, threshold: f32) -> BuiltBlock {
+    let known_mask = block.known.words();
+    let values = &block.values;
+    // Word `w` of the mask is depth-19 node `w`, its byte `j` that node's child `j`.
+    let mut n19 = [Node::EMPTY; BLOCK_WORDS];
+    let mut n20 = [[Node::EMPTY; 8]; BLOCK_WORDS];
+    // Per word, the depth-20 nodes that keep their leaves; the rank of the word's first cell.
+    let mut inner20 = [0u8; BLOCK_WORDS];
+    let mut ranks = [0usize; BLOCK_WORDS];
+    let (mut known, mut at_least, mut rank) = (0, 0, 0);
+    for w in 0..BLOCK_WORDS {
+        ranks[w] = rank;
+        let t = known_mask[w];
+        if t == 0 {
+            continue;
+        }
+        for j in 0..8 {
+            let byte = (t >> (8 * j)) & 0xff;
+            if byte == 0 {
+                continue;
+            }
+            let kids = leaves(byte, values, rank);
+            for k in &kids {
+                if let Some(v) = k.known() {
+                    known += 1;
+                    at_least += (v >= threshold) as usize;
+                }
+            }
+            rank += byte.count_ones() as usize;
+            n20[w][j] = parent(summarize(&kids));
+            if n20[w][j].children != NONE {
+                inner20[w] |= 1 << j;
+            }
+        }
+        n19[w] = parent(summarize(&n20[w]));
+    }
+    let summary = summarize(&n19);
+    if let Summary::Pruned(_) = summary {
+        // Eight equal leaves at depth 19: the depth-18 node is a leaf, no brick.
+        return BuiltBlock { summary, brick: None, known, at_least };
+    }
+    let blocks = 1
+        + (0..BLOCK_WORDS)
+            .filter(|&w| n19[w].children != NONE)
+            .map(|w| 1 + inner20[w].count_ones() as usize)
+            .sum::<usize>();
+    let mut nodes = Vec::with_capacity(8 * blocks);
+    nodes.extend_from_slice(&n19);
+    // The layout the change path makes: a depth-19 node's children, then theirs.
+    for w in 0..BLOCK_WORDS {
+        if n19[w].children == NONE {
+            continue;
+        }
+        let c19 = nodes.len();
+        nodes[w].children = c19 as u32;
+        nodes.extend_from_slice(&n20[w]);
+        let t = known_mask[w];
+        for j in 0..8 {
+            if inner20[w] >> j & 1 == 0 {
+                continue;
+            }
+            nodes[c19 + j].children = nodes.len() as u32;
+            let below = t & ((1u64 << (8 * j)) - 1);
+            let rank = ranks[w] + below.count_ones() as usize;
+            nodes.extend_from_slice(&leaves((t >> (8 * j)) & 0xff, values, rank));
+        }
+    }
+    debug_assert_eq!(nodes.len(), nodes.capacity());
+    BuiltBlock { summary, brick: Some(Arena { nodes, free_blocks: Vec::new() }), known, at_least }
+}
+
+/// The digit of the depth-`d` node (1..=18) on the path to the depth-18 node `code`.
+#[inline]
+fn digit18(code: u64, d: usize) -> usize {
+    ((code >> (3 * (BRICK_DEPTH - d))) & 7) as usize
+}
+
+impl Octree {
+    /// Whether the tree holds nothing: just an unknown root.
+    pub(super) fn is_bare(&self) -> bool {
+        self.top.nodes.len() == 1 && self.top.nodes[0].children == NONE && self.bricks.is_empty()
+    }
+
+    /// Build the empty tree from `blocks` (strictly increasing codes), bottom-up: the tree
+    /// [`Octree::apply_changes`] would build from the same blocks, node for node.
+    pub(super) fn build_from_blocks(&mut self, blocks: Vec<CellBlock>) {
+        debug_assert!(self.is_bare());
+        let threshold = self.threshold();
+        let built: Vec<BuiltBlock> = blocks.par_iter().map(|b| build_brick(b, threshold)).collect();
+        let codes: Vec<u64> = blocks.iter().map(|b| b.code).collect();
+        drop(blocks);
+        let with_brick = built.iter().filter(|b| b.brick.is_some()).count();
+        self.bricks.reserve_exact(with_brick);
+        // The open group of 8 children at each depth 1..=18 (index 0 unused).
+        let mut groups = [[Node::EMPTY; 8]; BRICK_DEPTH + 1];
+        let (mut known, mut at_least) = (0usize, 0usize);
+        let mut prev: Option<u64> = None;
+        for (code, b) in codes.into_iter().zip(built) {
+            if let Some(p) = prev {
+                // Close every group whose parent the walk leaves (deeper than the depth the
+                // two blocks share).
+                let shared = BRICK_DEPTH - 1 - ((63 - (p ^ code).leading_zeros()) / 3) as usize;
+                for d in (shared + 2..=BRICK_DEPTH).rev() {
+                    let node = self.close(&mut groups[d]);
+                    groups[d - 1][digit18(p, d - 1)] = node;
+                }
+            }
+            known += b.known;
+            at_least += b.at_least;
+            let node = match b.brick {
+                Some(brick) => {
+                    self.brick_bytes += brick.capacity_bytes();
+                    self.bricks.push(brick);
+                    // A depth-18 node holds 1 + its brick's index.
+                    Node { value: parent(b.summary).value, children: self.bricks.len() as u32 }
+                }
+                None => parent(b.summary),
+            };
+            groups[BRICK_DEPTH][digit18(code, BRICK_DEPTH)] = node;
+            prev = Some(code);
+        }
+        if let Some(p) = prev {
+            for d in (2..=BRICK_DEPTH).rev() {
+                let node = self.close(&mut groups[d]);
+                groups[d - 1][digit18(p, d - 1)] = node;
+            }
+            self.top.nodes[0] = self.close(&mut groups[1]);
+        }
+        self.len = known;
+        if let Some(t) = &mut self.tracked {
+            t.at_least = at_least;
+        }
+    }
+
+    /// The parent of the 8 nodes of `group`, which is left empty: a pruned leaf, or an inner
+    /// node whose children are copied to the top arena.
+    fn close(&mut self, group: &mut [Node; 8]) -> Node {
+        let mut node = parent(summarize(group));
+        if node.children != NONE {
+            node.children = self.top.nodes.len() as u32;
+            self.top.nodes.extend_from_slice(group);
+        }
+        *group = [Node::EMPTY; 8];
+        node
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use proptest::prelude::*;
+    use rmap_geom::{CellKey, Grid};
+
+    use super::super::{NONE, ROOT, SetChange};
+    use super::*;
+    use crate::model::SensorModel;
+    use crate::scan::{BLOCK_CELLS, BlockMask, InsertOptions, compute_scan_update};
+    use crate::store::OccupancyStore;
+
+    /// Every node depth first: its depth, its value (`None` when unknown), whether it has
+    /// children. Two trees with the same shape are the same tree but for arena indices.
+    fn shape(t: &Octree) -> Vec<(usize, Option<u32>, bool)> {
+        let mut out = Vec::new();
+        t.visit_nodes(ROOT, 0, &mut |n, d| {
+            out.push((d, n.known().map(f32::to_bits), n.children != NONE))
+        });
+        out
+    }
+
+    /// The blocks a map file holds of `t`.
+    fn blocks_of(t: &Octree) -> Vec<CellBlock> {
+        let mut blocks = Vec::new();
+        t.for_each_block(&mut |code, known, values| {
+            blocks.push(CellBlock { code, known: *known, values: values.to_vec() })
+        });
+        blocks
+    }
+
+    /// The tree the change path builds from `blocks` (how `set_blocks` loaded before).
+    fn by_changes(blocks: &[CellBlock], threshold: f32) -> Octree {
+        let mut t = Octree::new();
+        t.track_threshold(threshold);
+        let changes: Vec<SetChange> = blocks
+            .iter()
+            .map(|b| SetChange { code: b.code, touched: b.known, values: &b.values })
+            .collect();
+        t.apply_changes(&changes);
+        t
+    }
+
+    /// A map file's load: `blocks` into an empty tree tracking `threshold`.
+    fn loaded(blocks: Vec<CellBlock>, threshold: f32) -> Octree {
+        let mut t = Octree::new();
+        t.track_threshold(threshold);
+        t.set_blocks(blocks);
+        t
+    }
+
+    /// `got`, built bottom-up, is `want` node for node, with the same running totals, its
+    /// byte count true, and no released block or brick (the change path's would show).
+    fn assert_same_tree(got: &Octree, want: &Octree, threshold: f32) {
+        assert_eq!(shape(got), shape(want));
+        assert_eq!(got.len(), want.len());
+        assert_eq!(got.count_split(threshold), want.count_split(threshold));
+        assert_eq!(got.count_split(threshold), got.count_walked(threshold));
+        let bytes: usize = got.bricks.iter().map(Arena::capacity_bytes).sum();
+        assert_eq!(got.brick_bytes, bytes);
+        assert!(got.top.free_blocks.is_empty() && got.free_bricks.is_empty());
+    }
+
+    #[test]
+    fn a_loaded_map_is_the_inserted_tree_on_real_scans() {
+        let Some(data) = rmap_testdata::data_dir() else { return };
+        let model = SensorModel::default();
+        let threshold = model.threshold_log();
+        // Coarse cells, short rays and every third point, to keep the test quick.
+        let cases = [("lidar/kitti_velodyne_000000.bin", 0.2, 12.0), ("uos_3dtk", 0.2, 10.0)];
+        let mut whole_block = false;
+        for (rel, res, range) in cases {
+            let scans = rmap_io::read_all(data.join(rel), &rmap_io::ReadOptions::default())
+                .unwrap_or_else(|e| panic!("{e}"));
+            let grid = Grid::cubic(res).unwrap();
+            let options = InsertOptions { max_range: Some(range), ..InsertOptions::default() };
+            let mut inserted = Octree::new();
+            inserted.track_threshold(threshold);
+            for s in &scans {
+                let points: Vec<_> = s.points.iter().step_by(2).copied().collect();
+                let scan = compute_scan_update(&grid, &s.info.origin, &points, &options).unwrap();
+                inserted.apply_scan(&scan, &model.hit(), &model.miss());
+            }
+            // Pruned nodes (a whole block in the KITTI frame; the proptest below prunes above
+            // the blocks too).
+            assert!(inserted.leaf_count() < inserted.len(), "{rel}");
+            whole_block |=
+                shape(&inserted).iter().any(|n| n.0 == BRICK_DEPTH && n.1.is_some() && !n.2);
+            let back = loaded(blocks_of(&inserted), threshold);
+            assert_same_tree(&back, &inserted, threshold);
+        }
+        assert!(whole_block, "a whole block pruned");
+    }
+
+    const VALUES: [f32; 3] = [-0.4, 0.85, 2.0];
+
+    /// Cells of 8 siblings (value indices into `VALUES`): none, all of one value, or any.
+    fn eight() -> impl Strategy<Value = Vec<Option<u8>>> {
+        prop_oneof![
+            Just(vec![None; 8]),
+            (0..3u8).prop_map(|v| vec![Some(v); 8]),
+            prop::collection::vec(prop::option::of(0..3u8), 8),
+        ]
+    }
+
+    /// A depth-19 node's 64 cells: none, all of one value, or 8 groups of 8.
+    fn word() -> impl Strategy<Value = Vec<Option<u8>>> {
+        prop_oneof![
+            Just(vec![None; 64]),
+            (0..3u8).prop_map(|v| vec![Some(v); 64]),
+            prop::collection::vec(eight(), 8).prop_map(|g| g.concat()),
+        ]
+    }
+
+    /// A block's 512 cells: all of one value, or 8 words.
+    fn block() -> impl Strategy<Value = Vec<Option<u8>>> {
+        prop_oneof![
+            (0..3u8).prop_map(|v| vec![Some(v); BLOCK_CELLS]),
+            prop::collection::vec(word(), 8).prop_map(|w| w.concat()),
+        ]
+    }
+
+    fn cell_block(code: u64, cells: &[Option<u8>]) -> Option<CellBlock> {
+        let mut known = BlockMask::EMPTY;
+        let mut values = Vec::new();
+        for (bit, c) in cells.iter().enumerate() {
+            if let Some(v) = c {
+                known.set(bit);
+                values.push(VALUES[*v as usize]);
+            }
+        }
+        (!values.is_empty()).then_some(CellBlock { code, known, values })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(32))]
+
+        #[test]
+        fn the_build_is_the_change_path_on_random_blocks(
+            base in prop_oneof![
+                Just(0u64),
+                // Across the split of the root's children at the key origin.
+                Just((CellKey::new(0, 0, 0).morton() >> 9) - 256),
+                Just((1u64 << (3 * BRICK_DEPTH)) - 512),
+            ],
+            picked in prop::collection::btree_map(0u64..512, block(), 1..20),
+            // 8 or 64 sibling blocks full of one value, pruned above the bricks.
+            uniform in prop::option::of((0u64..8, prop_oneof![Just(8u64), Just(64)], 0..3u8)),
+        ) {
+            let mut cells = picked;
+            if let Some((g, n, v)) = uniform {
+                for c in g * n..(g + 1) * n {
+                    cells.insert(c % 512, vec![Some(v); BLOCK_CELLS]);
+                }
+            }
+            let blocks: Vec<CellBlock> =
+                cells.iter().filter_map(|(c, cells)| cell_block(base + c, cells)).collect();
+            let want = by_changes(&blocks, 0.0);
+            assert_same_tree(&loaded(blocks, 0.0), &want, 0.0);
+        }
+    }
+
+    #[test]
+    fn blocks_over_known_cells_take_the_change_path() {
+        let mut t = Octree::new();
+        t.set(CellKey::new(1, 2, 3), 0.5);
+        t.set(CellKey::new(9, 2, 3), 0.5);
+        let key = CellKey::new(1, 2, 3).morton();
+        let known = BlockMask::single(key as usize & (BLOCK_CELLS - 1));
+        t.set_blocks(vec![CellBlock { code: key >> 9, known, values: vec![-1.5] }]);
+        assert_eq!(t.get(CellKey::new(1, 2, 3)), Some(-1.5));
+        assert_eq!(t.get(CellKey::new(9, 2, 3)), Some(0.5));
+        assert_eq!(t.len(), 2);
+    }
+}
