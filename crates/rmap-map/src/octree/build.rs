@@ -124,7 +124,7 @@ fn build_brick(block: &CellBlock, threshold: f32) -> BuiltBlock {
             nodes.extend_from_slice(&leaves((t >> (8 * j)) & 0xff, values, rank));
         }
     }
-    debug_assert_eq!(nodes.len(), nodes.capacity());
+    debug_assert_eq!(nodes.len(), 8 * blocks);
     BuiltBlock { summary, brick: Some(Arena { nodes, free_blocks: Vec::new() }), known, at_least }
 }
 
