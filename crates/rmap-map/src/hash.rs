@@ -221,8 +221,11 @@ impl BlockHash {
 
 impl Block {
     /// Apply one scan's update to this block; `threshold` is the tracked one (NaN: none).
-    /// Only the touched cells are visited: a cell's position among the values is counted
-    /// from the masks, so a full block costs no more than an empty one.
+    /// Only the touched cells are visited, a word of the masks at a time. A cell's position
+    /// among the values is its rank among the known cells; counting it per cell was a third
+    /// of the update (`count_ones` is a dozen instructions without the `popcnt` extension),
+    /// so where every known cell of a word is touched (every word of a new block) the
+    /// positions are taken in order, and where most are, the known cells are walked.
     fn apply(
         &mut self,
         ub: &UpdateBlock,
@@ -233,18 +236,55 @@ impl Block {
         let before = self.values.len();
         let touched = ub.free | ub.occupied;
         let capacity = self.grow(&touched);
-        let mut at_least_change = 0isize;
-        // `for_each`, not `for`: the iterator's fold is the two loops, word and bit.
-        touched.iter_ranked(&self.known).for_each(|(bit, r)| {
-            let u = if ub.occupied.contains(bit) { hit } else { miss };
-            if let Some(v) = self.values.get_mut(r) {
-                let old = if v.is_nan() { None } else { Some(*v) };
-                *v = u.apply(old);
-                at_least_change += at_least(Some(*v), threshold) - at_least(old, threshold);
+        let mut change = 0isize;
+        let mut below = 0usize;
+        let words = touched.words().iter().zip(self.known.words()).zip(ub.occupied.words());
+        for ((&touched, &known), &occupied) in words {
+            let n = known.count_ones() as usize;
+            // `grow` made every touched cell known: the word's values are `below..below + n`.
+            let Some(values) = self.values.get_mut(below..below + n) else { break };
+            below += n;
+            if touched == 0 {
+                continue;
             }
-        });
-        BlockDelta { added: self.values.len() - before, at_least: at_least_change, capacity }
+            if touched == known && occupied == 0 {
+                values.iter_mut().for_each(|v| update_cell(v, miss, threshold, &mut change));
+            } else if touched == known || n <= 2 * touched.count_ones() as usize {
+                // The known cells in order, updating the touched ones.
+                let mut bits = known;
+                for v in values.iter_mut() {
+                    let i = bits.trailing_zeros();
+                    bits &= bits - 1;
+                    if touched >> i & 1 == 1 {
+                        let u = if occupied >> i & 1 == 1 { hit } else { miss };
+                        update_cell(v, u, threshold, &mut change);
+                    }
+                }
+            } else {
+                let mut bits = touched;
+                while bits != 0 {
+                    let i = bits.trailing_zeros();
+                    bits &= bits - 1;
+                    let u = if occupied >> i & 1 == 1 { hit } else { miss };
+                    let r = (known & ((1u64 << i) - 1)).count_ones() as usize;
+                    if let Some(v) = values.get_mut(r) {
+                        update_cell(v, u, threshold, &mut change);
+                    }
+                }
+            }
+        }
+        BlockDelta { added: self.values.len() - before, at_least: change, capacity }
     }
+}
+
+/// Update one cell's value (NaN: unknown) and the change in the cells at or above
+/// `threshold` (NaN compares false: an unknown cell, or no threshold, counts nowhere).
+#[inline(always)]
+fn update_cell(v: &mut f32, u: &Update, threshold: f32, change: &mut isize) {
+    let old = *v;
+    let new = u.apply((!old.is_nan()).then_some(old));
+    *change += (new >= threshold) as isize - (old >= threshold) as isize;
+    *v = new;
 }
 
 impl BlockHash {
