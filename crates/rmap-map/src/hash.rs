@@ -459,6 +459,43 @@ mod tests {
     }
 
     #[test]
+    fn scans_of_every_density_match_the_plain_table() {
+        // Words all, most and few of whose known cells a scan touches, in blocks partly known
+        // already: every path of `Block::apply`.
+        let m = crate::model::SensorModel::default();
+        let mut rng = crate::testkit::Rng::new(11);
+        let (mut blocks, mut plain) = (BlockHash::new(), PlainHash::new());
+        blocks.track_threshold(m.threshold_log());
+        let sorted = |s: &dyn OccupancyStore| {
+            let mut c = Vec::new();
+            s.for_each_cell(&mut |k, v| c.push((k.morton(), v)));
+            c.sort_by_key(|c| c.0);
+            c
+        };
+        for round in 0..15 {
+            let one_in = [1, 2, 3, 16, 64][round % 5];
+            let (mut free, mut occupied) = (Vec::new(), Vec::new());
+            for x in 0..16 {
+                for y in 0..16 {
+                    for z in 0..8 {
+                        if rng.next_u64() % one_in == 0 {
+                            let k = CellKey::new(x, y, z);
+                            if rng.next_u64() % 5 == 0 { occupied.push(k) } else { free.push(k) }
+                        }
+                    }
+                }
+            }
+            let scan = ScanUpdate::from_keys(&free, &occupied);
+            blocks.apply_scan(&scan, &m.hit(), &m.miss());
+            plain.apply_scan(&scan, &m.hit(), &m.miss());
+            assert_eq!(sorted(&blocks), sorted(&plain), "round {round}");
+            let walked = blocks.count_walked(m.threshold_log());
+            assert_eq!(blocks.count_split(m.threshold_log()).0, walked, "round {round}");
+        }
+        assert!(blocks.count_split(m.threshold_log()).0 > 0);
+    }
+
+    #[test]
     fn running_totals_match_a_walk() {
         let m = crate::model::SensorModel::default();
         let mut rng = crate::testkit::Rng::new(7);
