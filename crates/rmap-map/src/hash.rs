@@ -478,9 +478,13 @@ mod tests {
             for x in 0..16 {
                 for y in 0..16 {
                     for z in 0..8 {
-                        if rng.next_u64() % one_in == 0 {
+                        if rng.next_u64().is_multiple_of(one_in) {
                             let k = CellKey::new(x, y, z);
-                            if rng.next_u64() % 5 == 0 { occupied.push(k) } else { free.push(k) }
+                            if rng.next_u64().is_multiple_of(5) {
+                                occupied.push(k)
+                            } else {
+                                free.push(k)
+                            }
                         }
                     }
                 }
