@@ -71,6 +71,18 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
     move |source| Error::Io { path: path.to_path_buf(), source }
 }
 
+/// An [`rmap_io::AtomicFile`] error as this crate's, naming `path` (the file the user asked
+/// for, not the temporary one) and keeping the I/O source.
+pub(crate) fn atomic_err(path: &Path) -> impl Fn(rmap_io::Error) -> Error + Copy + '_ {
+    move |e| {
+        let source = match e {
+            rmap_io::Error::Io { err, .. } => err,
+            other => std::io::Error::other(other.to_string()),
+        };
+        Error::Io { path: path.to_path_buf(), source }
+    }
+}
+
 /// A writer that computes the CRC-32 of what passes through it, in chunks.
 struct CrcWriter<W: Write> {
     out: W,
@@ -188,13 +200,7 @@ impl OccupancyMap {
     /// Write the map to `path` atomically through [`rmap_io::AtomicFile`]: a temporary
     /// file beside it renamed into place (a link followed, a device written through).
     pub fn save(&self, path: &Path) -> Result<()> {
-        let to_err = |e: rmap_io::Error| {
-            let source = match e {
-                rmap_io::Error::Io { err, .. } => err,
-                other => std::io::Error::other(other.to_string()),
-            };
-            Error::Io { path: path.to_path_buf(), source }
-        };
+        let to_err = atomic_err(path);
         let mut out = rmap_io::AtomicFile::create(path).map_err(to_err)?;
         self.write_to(&mut out).map_err(|e| to_err(rmap_io::Error::io(out.name(), e)))?;
         out.commit().map_err(to_err)

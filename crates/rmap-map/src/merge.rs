@@ -323,20 +323,19 @@ impl StreamingMerge {
     /// checked. To a device or a pipe, which cannot wait, the inputs are read and checked
     /// once before (twice the reading, still bounded memory).
     pub fn write(self, structure: Option<Structure>, out: &Path) -> Result<()> {
-        let to_err = |e: rmap_io::Error| {
-            let source = match e {
-                rmap_io::Error::Io { err, .. } => err,
-                other => std::io::Error::other(other.to_string()),
-            };
-            Error::Io { path: out.to_path_buf(), source }
-        };
+        let to_err = crate::file::atomic_err(out);
         let mut file = rmap_io::AtomicFile::create(out).map_err(to_err)?;
         let this = if file.is_deferred() {
             self
         } else {
             let (policy, paths) = (self.policy, self.paths.clone());
             self.merge_into(structure, std::io::sink(), out)?;
-            Self::open(policy, &paths)?.expect("the same inputs")
+            // The first pass read version-3 files; one replaced meanwhile is an error, not a
+            // fallback, since the output has begun.
+            Self::open(policy, &paths)?.ok_or_else(|| Error::Merge {
+                path: paths.first().cloned().unwrap_or_default(),
+                reason: "an input changed between the checking pass and the merge".into(),
+            })?
         };
         this.merge_into(structure, &mut file, out)?;
         file.commit().map_err(to_err)
@@ -351,7 +350,10 @@ impl StreamingMerge {
         out_path: &Path,
     ) -> Result<()> {
         let io = |source| Error::Io { path: out_path.to_path_buf(), source };
-        let header = self.merger.header(structure)?.expect("two inputs or more");
+        let header = self.merger.header(structure)?.ok_or_else(|| Error::Merge {
+            path: out_path.to_path_buf(),
+            reason: "no input to merge".into(),
+        })?;
         let (tiled, combine) = self.merger.combine();
         let mut w = MapFileWriter::new(&header, out).map_err(io)?;
         let empty = || CellBlock { code: 0, known: BlockMask::EMPTY, values: Vec::new() };
