@@ -45,6 +45,52 @@ assert_eq!(map.state_at(&Point3::new(0.0, 3.0, 0.0)).unwrap().0, CellState::Unkn
 #[cfg(test)]
 use {criterion as _, proptest as _, rmap_octomap as _, rmap_testdata as _};
 
+/// `as_str`, `FromStr` and `Display` of an enum whose variants are flag values
+/// (`--free-space full|dynamic`, ...): one table of names, so the three cannot disagree and the
+/// error lists exactly the names accepted.
+macro_rules! flag_names {
+    ($ty:ident, $what:literal, { $($variant:ident => $name:literal),+ $(,)? }) => {
+        impl $ty {
+            /// The flag value.
+            pub fn as_str(self) -> &'static str {
+                match self {
+                    $($ty::$variant => $name,)+
+                }
+            }
+        }
+
+        impl std::str::FromStr for $ty {
+            type Err = String;
+
+            fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+                $(if s == $name {
+                    return Ok($ty::$variant);
+                })+
+                Err(format!(
+                    concat!("unknown ", $what, " '{}' (expected {})"),
+                    s,
+                    crate::expected_names(&[$($name),+])
+                ))
+            }
+        }
+
+        impl std::fmt::Display for $ty {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str(self.as_str())
+            }
+        }
+    };
+}
+
+/// `a`, `a or b`, `a, b or c`: the names a flag accepts, for its error.
+fn expected_names(names: &[&str]) -> String {
+    match names {
+        [] => String::new(),
+        [one] => (*one).to_owned(),
+        [rest @ .., last] => format!("{} or {last}", rest.join(", ")),
+    }
+}
+
 mod alloc;
 mod error;
 mod file;
@@ -85,3 +131,32 @@ pub use scan::{
 pub use store::{CellBlock, CoarseKey, OccupancyStore};
 pub use structure::{FreeSpace, MapParams, Structure};
 pub use tile::{MAX_TILE_DEPTH, Tile, TileSplit};
+
+#[cfg(test)]
+mod flag_name_tests {
+    use super::*;
+
+    #[test]
+    fn flag_names_round_trip_and_errors_list_the_names() {
+        assert_eq!(expected_names(&["a"]), "a");
+        assert_eq!(expected_names(&["a", "b", "c"]), "a, b or c");
+        for p in [MergePolicy::Sum, MergePolicy::Max, MergePolicy::Newer] {
+            assert_eq!(p.as_str().parse::<MergePolicy>(), Ok(p));
+        }
+        for t in [TileSplit::Octants, TileSplit::Xy] {
+            assert_eq!(t.to_string().parse::<TileSplit>(), Ok(t));
+        }
+        assert_eq!(
+            "mean".parse::<MergePolicy>(),
+            Err("unknown merge policy 'mean' (expected sum, max or newer)".to_owned())
+        );
+        assert_eq!(
+            "z".parse::<RTreeAnchor>(),
+            Err("unknown R-tree anchor 'z' (expected grid or point)".to_owned())
+        );
+        assert_eq!(
+            "x".parse::<FreeSpace>(),
+            Err("unknown free-space model 'x' (expected full or dynamic)".to_owned())
+        );
+    }
+}

@@ -34,18 +34,7 @@ pub enum MergePolicy {
     Newer,
 }
 
-impl std::str::FromStr for MergePolicy {
-    type Err = String;
-
-    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
-        match s {
-            "sum" => Ok(MergePolicy::Sum),
-            "max" => Ok(MergePolicy::Max),
-            "newer" => Ok(MergePolicy::Newer),
-            other => Err(format!("unknown merge policy '{other}' (expected sum, max or newer)")),
-        }
-    }
-}
+flag_names!(MergePolicy, "merge policy", { Sum => "sum", Max => "max", Newer => "newer" });
 
 /// What the first input fixed, and where it came from.
 #[derive(Debug)]

@@ -120,33 +120,7 @@ pub enum FreeSpace {
     Dynamic,
 }
 
-impl FreeSpace {
-    /// The flag value: `full` or `dynamic`.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            FreeSpace::Full => "full",
-            FreeSpace::Dynamic => "dynamic",
-        }
-    }
-}
-
-impl std::str::FromStr for FreeSpace {
-    type Err = String;
-
-    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
-        match s {
-            "full" => Ok(FreeSpace::Full),
-            "dynamic" => Ok(FreeSpace::Dynamic),
-            other => Err(format!("unknown free-space model '{other}' (expected full or dynamic)")),
-        }
-    }
-}
-
-impl std::fmt::Display for FreeSpace {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
+flag_names!(FreeSpace, "free-space model", { Full => "full", Dynamic => "dynamic" });
 
 impl MapParams {
     /// Parameters with OctoMap's sensor model and grid-anchored cells.

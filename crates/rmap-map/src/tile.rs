@@ -27,39 +27,15 @@ pub enum TileSplit {
     Xy,
 }
 
-impl TileSplit {
-    /// The flag value: `xyz` or `xy`.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            TileSplit::Octants => "xyz",
-            TileSplit::Xy => "xy",
-        }
-    }
+flag_names!(TileSplit, "tile split", { Octants => "xyz", Xy => "xy" });
 
+impl TileSplit {
     /// Bits of the tile index per level of depth: 3 or 2.
     fn bits(self) -> u32 {
         match self {
             TileSplit::Octants => 3,
             TileSplit::Xy => 2,
         }
-    }
-}
-
-impl std::str::FromStr for TileSplit {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "xyz" => Ok(TileSplit::Octants),
-            "xy" => Ok(TileSplit::Xy),
-            other => Err(format!("unknown tile split '{other}' (expected xyz or xy)")),
-        }
-    }
-}
-
-impl std::fmt::Display for TileSplit {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.as_str())
     }
 }
 

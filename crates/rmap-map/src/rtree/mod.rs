@@ -67,33 +67,7 @@ pub enum RTreeAnchor {
     Point,
 }
 
-impl RTreeAnchor {
-    /// `grid` or `point`.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            RTreeAnchor::Grid => "grid",
-            RTreeAnchor::Point => "point",
-        }
-    }
-}
-
-impl std::str::FromStr for RTreeAnchor {
-    type Err = String;
-
-    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
-        match s {
-            "grid" => Ok(RTreeAnchor::Grid),
-            "point" => Ok(RTreeAnchor::Point),
-            other => Err(format!("unknown R-tree anchor '{other}' (expected grid or point)")),
-        }
-    }
-}
-
-impl std::fmt::Display for RTreeAnchor {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
+flag_names!(RTreeAnchor, "R-tree anchor", { Grid => "grid", Point => "point" });
 
 /// How the R-tree takes in new cuboids (`rmap insert --rtree-build bulk|incremental`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
@@ -105,33 +79,7 @@ pub enum RTreeBuild {
     Incremental,
 }
 
-impl RTreeBuild {
-    /// `bulk` or `incremental`.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            RTreeBuild::Bulk => "bulk",
-            RTreeBuild::Incremental => "incremental",
-        }
-    }
-}
-
-impl std::str::FromStr for RTreeBuild {
-    type Err = String;
-
-    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
-        match s {
-            "bulk" => Ok(RTreeBuild::Bulk),
-            "incremental" => Ok(RTreeBuild::Incremental),
-            other => Err(format!("unknown R-tree build '{other}' (expected bulk or incremental)")),
-        }
-    }
-}
-
-impl std::fmt::Display for RTreeBuild {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
+flag_names!(RTreeBuild, "R-tree build", { Bulk => "bulk", Incremental => "incremental" });
 
 /// Where the cuboids live: the packed tree or rstar's R*-tree.
 enum Cells {
