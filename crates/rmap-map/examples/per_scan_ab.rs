@@ -28,7 +28,7 @@
 
 use std::time::Instant;
 
-use rmap_geom::{Grid, Point3, RayArith, RayWalk};
+use rmap_geom::{Grid, Point3, RayArith};
 use rmap_map::{
     InsertOptions, MapParams, OccupancyMap, ScanUpdate, Structure, compute_scan_update,
     thread_pool_with_caller,
@@ -75,22 +75,9 @@ fn dump(what: String) {
     callgrind(DUMP_STATS_AT, c.as_ptr() as u64);
 }
 
-/// Cells every ray of the scan visits (the walk's steps), as the OctoMap-arithmetic walk
-/// makes them.
-fn ray_steps(grid: &Grid, origin: &Point3, points: &[Point3]) -> u64 {
-    let f = |p: &Point3| Point3::new(p.x as f32 as f64, p.y as f32 as f64, p.z as f32 as f64);
-    let o = f(origin);
-    let mut steps = 0u64;
-    for p in points {
-        if let Ok(Some(mut w)) = RayWalk::new(grid, &o, p, RayArith::OctoMapF32) {
-            steps += 1;
-            while w.advance().is_some() {
-                steps += 1;
-            }
-        }
-    }
-    steps
-}
+#[path = "common/walk_floor.rs"]
+mod walk_floor;
+use walk_floor::walk_floor;
 
 #[inline(never)]
 fn block_sets(
@@ -178,7 +165,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             pool.install(|| map.store_mut().apply_scan(&update, &hit, &miss));
             continue;
         }
-        let steps = ray_steps(&params.grid, origin, points);
+        let steps = walk_floor(&params.grid, origin, points);
         let before = map.store().len();
         let (update, empty, [sets, into_empty, into_grown]) =
             pool.install(|| probe_scan(i, &mut map, &params, origin, points, &opts))?;

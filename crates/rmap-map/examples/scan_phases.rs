@@ -16,22 +16,9 @@ use rmap_map::{
     InsertOptions, MapParams, OccupancyMap, Structure, compute_scan_update, thread_pool,
 };
 
-/// The walk floor: every ray from `origin` (rounded to f32, as the OctoMap walk does) to each
-/// point stepped to its end; returns the steps.
-fn walk_floor(grid: &Grid, origin: &Point3, points: &[Point3]) -> u64 {
-    let f = |p: &Point3| Point3::new(p.x as f32 as f64, p.y as f32 as f64, p.z as f32 as f64);
-    let o = f(origin);
-    let mut steps = 0u64;
-    for p in points {
-        if let Ok(Some(mut w)) = RayWalk::new(grid, &o, p, RayArith::OctoMapF32) {
-            steps += 1;
-            while w.advance().is_some() {
-                steps += 1;
-            }
-        }
-    }
-    steps
-}
+#[path = "common/walk_floor.rs"]
+mod walk_floor;
+use walk_floor::walk_floor;
 
 /// A sink that drops what it is given (keeping one word, so the walk is not optimised away).
 struct Discard(u64);
