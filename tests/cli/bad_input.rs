@@ -70,6 +70,34 @@ fn only_non_finite_points_end_and_fail_or_warn() {
 }
 
 #[test]
+fn a_folder_names_the_files_its_non_finite_points_came_from() {
+    let dir = TestDir::new();
+    let scans = dir.join("scans");
+    std::fs::create_dir(&scans).unwrap();
+    // The non-finite points of 1.xyz are its last lines: counted against it, not 2.xyz.
+    for (name, body) in [
+        ("0.xyz", "1 1 1\n"),
+        ("1.xyz", "1 1 1\nnan 0 0\n0 inf 0\n"),
+        ("2.xyz", "2 2 2\n"),
+        ("3.xyz", "nan nan nan\n3 3 3\n"),
+    ] {
+        std::fs::write(scans.join(name), body).unwrap();
+    }
+    let s = scans.to_str().unwrap();
+    let o = run(&["stats", s], "");
+    ok(&o);
+    let want = format!(
+        "rmap: warning: {s}: dropped 3 non-finite points (NaN/Inf) in 2 of 4 scans: 1.xyz 2, 3.xyz 1; --strict rejects them\n"
+    );
+    assert_eq!(stderr(&o), want);
+    // Commands that build from the points give the same line.
+    let map = dir.join("m.rmap");
+    let o = run(&["insert", s, "--no-rays", "--out", map.to_str().unwrap()], "");
+    ok(&o);
+    assert_eq!(stderr(&o), want);
+}
+
+#[test]
 fn a_scan_range_that_selects_nothing_fails_or_warns() {
     let graph = need_data!("octomap/spherical_scan.graph");
     let dir = TestDir::new();

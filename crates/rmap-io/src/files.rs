@@ -190,9 +190,10 @@ impl Backend for FilesBackend {
                 return Ok(false);
             }
             let Some(cur) = self.current.as_mut() else { return Ok(false) };
-            if cur.read_chunk(chunk, max)? {
-                let index = self.scans.len() - 1;
-                chunk.scan = index;
+            let more = cur.read_chunk(chunk, max)?;
+            let index = self.scans.len() - 1;
+            chunk.scan = index;
+            if more {
                 // This backend says its points are in the world frame: pose them here
                 // (unless `--poses` places them: the reader does, from the file's frame).
                 let own = self.scans[index].pose.filter(|_| self.opts.poses.is_none());
@@ -204,6 +205,10 @@ impl Backend for FilesBackend {
                 return Ok(true);
             }
             self.current = None;
+            // Points this file dropped at its very end are counted against it, not the next.
+            if chunk.skipped > 0 {
+                return Ok(true);
+            }
         }
     }
 

@@ -391,6 +391,8 @@ pub struct Reader {
     name: String,
     chunk_size: usize,
     skipped: u64,
+    /// `skipped` by scan index, so that a folder's warning can name its files.
+    skipped_by_scan: Vec<u64>,
     points: u64,
     warnings: Warnings,
     /// `ReadOptions::scans`, to say when it selects nothing.
@@ -450,6 +452,7 @@ impl Reader {
             name,
             chunk_size: opts.chunk_size.max(1),
             skipped: 0,
+            skipped_by_scan: Vec::new(),
             points: 0,
             warnings,
             range: opts.scans.clone(),
@@ -541,6 +544,15 @@ impl Reader {
         self.skipped
     }
 
+    /// Non-finite points dropped so far, by scan: `(scan name, count)` for each scan that
+    /// dropped any, in scan order. A folder's files are its scans, so this names them.
+    pub fn skipped_by_scan(&self) -> Vec<(&str, u64)> {
+        let scans = self.scans();
+        let name = |i: usize| scans.get(i).map_or(self.name.as_str(), |s| s.name.as_str());
+        let by_scan = self.skipped_by_scan.iter().enumerate();
+        by_scan.filter(|&(_, &k)| k > 0).map(|(i, &k)| (name(i), k)).collect()
+    }
+
     /// Why the input gave no finite point, once [`Reader::read_chunk`] has returned
     /// `false`: one line naming the input (`"x.xyz: no finite points (3 non-finite
     /// dropped)"`, or that `--scan-range` selects none of its scans). `None` when it gave points.
@@ -590,6 +602,12 @@ impl Reader {
             let now = chunk.skipped;
             chunk.skipped += carried;
             self.skipped += now;
+            if now > 0 {
+                if self.skipped_by_scan.len() <= chunk.scan {
+                    self.skipped_by_scan.resize(chunk.scan + 1, 0);
+                }
+                self.skipped_by_scan[chunk.scan] += now;
+            }
             if !more? {
                 return Ok(false);
             }

@@ -588,3 +588,23 @@ fn a_3dmatch_pose_log_is_not_taken_for_an_octomap_log() {
         .to_string();
     assert!(e.contains("before the first NODE line"), "{e}");
 }
+
+#[test]
+fn non_finite_points_are_counted_against_their_own_scan() {
+    let dir = tempfile::tempdir().unwrap();
+    let scans = dir.path().join("scans");
+    std::fs::create_dir(&scans).unwrap();
+    // 1.xyz ends in non-finite points; with one point a chunk they come after its last
+    // chunk of points, on their own.
+    write(&scans, "0.xyz", "0 0 1\n");
+    write(&scans, "1.xyz", "1 1 1\nnan 0 0\n0 inf 0\n");
+    write(&scans, "2.xyz", "nan 0 0\n2 2 2\n");
+    write(&scans, "3.xyz", "3 3 3\n");
+    for chunk_size in [1, 2, 1 << 16] {
+        let opts = ReadOptions { chunk_size, ..ReadOptions::default() };
+        let mut r = Reader::from_path(&scans, &opts).unwrap();
+        drain(&mut r).unwrap();
+        assert_eq!(r.skipped(), 3);
+        assert_eq!(r.skipped_by_scan(), [("1.xyz", 2), ("2.xyz", 1)], "chunks of {chunk_size}");
+    }
+}

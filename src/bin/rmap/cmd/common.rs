@@ -258,13 +258,41 @@ pub fn parse_floats(s: &str, n: usize) -> Result<Vec<f64>, String> {
     Ok(v)
 }
 
-/// Print the one warning line for dropped non-finite points.
-pub fn warn_skipped(name: &str, skipped: u64) {
-    if skipped > 0 {
-        eprintln!(
-            "rmap: warning: {name}: dropped {skipped} non-finite points (NaN/Inf); --strict rejects them"
-        );
+/// Print the one warning line for dropped non-finite points. An input of several scans
+/// (a folder's files) names the scans they came from, the first few with their counts.
+pub fn warn_skipped(reader: &Reader) {
+    if let Some(line) = skipped_warning(
+        reader.name(),
+        reader.skipped(),
+        &reader.skipped_by_scan(),
+        reader.scans().len(),
+    ) {
+        eprintln!("rmap: warning: {line}");
     }
+}
+
+/// The text of [`warn_skipped`]'s line, `None` when nothing was dropped.
+fn skipped_warning(
+    name: &str,
+    skipped: u64,
+    by_scan: &[(&str, u64)],
+    scans: usize,
+) -> Option<String> {
+    const NAMED: usize = 3;
+    if skipped == 0 {
+        return None;
+    }
+    let mut line = format!("{name}: dropped {skipped} non-finite points (NaN/Inf)");
+    if scans > 1 && !by_scan.is_empty() {
+        let named: Vec<String> =
+            by_scan.iter().take(NAMED).map(|(scan, k)| format!("{scan} {k}")).collect();
+        line += &format!(" in {} of {scans} scans: {}", by_scan.len(), named.join(", "));
+        if by_scan.len() > NAMED {
+            line += &format!(" and {} more", by_scan.len() - NAMED);
+        }
+    }
+    line += "; --strict rejects them";
+    Some(line)
 }
 
 /// After an input is read to its end, for commands that build something from its points:
@@ -275,7 +303,7 @@ pub fn end_of_input(reader: &Reader, warnings: Vec<String>) -> anyhow::Result<()
     if let Some(reason) = reader.no_points_reason() {
         anyhow::bail!("{reason}");
     }
-    warn_skipped(reader.name(), reader.skipped());
+    warn_skipped(reader);
     Ok(())
 }
 
@@ -289,6 +317,17 @@ pub fn print_warnings(warnings: Vec<String>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn skipped_warnings_name_the_first_scans() {
+        assert_eq!(skipped_warning("a.xyz", 0, &[], 1), None);
+        let one = "a.xyz: dropped 2 non-finite points (NaN/Inf); --strict rejects them";
+        assert_eq!(skipped_warning("a.xyz", 2, &[("a.xyz", 2)], 1).as_deref(), Some(one));
+        let by = [("0.pcd", 1), ("2.pcd", 2), ("5.pcd", 3), ("7.pcd", 4), ("9.pcd", 5)];
+        let many = "d/: dropped 15 non-finite points (NaN/Inf) in 5 of 10 scans: 0.pcd 1, \
+                    2.pcd 2, 5.pcd 3 and 2 more; --strict rejects them";
+        assert_eq!(skipped_warning("d/", 15, &by, 10).as_deref(), Some(many));
+    }
 
     #[test]
     fn ranges() {

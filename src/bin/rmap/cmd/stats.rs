@@ -83,7 +83,7 @@ fn collect(path: &Path, opts: &ReadOptions, quiet: bool) -> anyhow::Result<Stats
     }
     bar.finish_and_clear();
     let points = reader.points_read();
-    warn_skipped(reader.name(), reader.skipped());
+    warn_skipped(&reader);
     print_warnings(reader.take_warnings());
     // stats describes what is there, even nothing: a warning, and the row still printed.
     if let Some(reason) = reader.no_points_reason() {
