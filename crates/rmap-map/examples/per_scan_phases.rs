@@ -3,12 +3,19 @@
 //! (`apply_scan`, which does), and the cost of the `--metrics-per-scan` row (counts and bytes).
 //!
 //! `cargo run --release -p rmap-map --example per_scan_phases -- INPUT [RES] [STRUCTURE] [THREADS]`
-//! prints one CSV row per scan: `scan,blocks,new_cells,walk_s,store_s,row_s,walk_cpu_s,store_cpu_s`
-//! (wall and CPU seconds), then the means
-//! of the first and last 10 scans. Rays start at each scan's origin, with OctoMap's ray
+//! prints one CSV row per scan:
+//! `scan,blocks,new_cells,walk_s,store_s,row_s,walk_cpu_s,store_cpu_s,ray_cells` (wall and CPU
+//! seconds; `ray_cells` the cells the scan's rays visit, counted by a separate walk that is
+//! not timed), then the means of the first and last 10 scans, and the worst 10-scan mean of
+//! the insertion's CPU time (walk and store) per ray cell over the first 10 scans': a scan
+//! that does more work costs more, and this ratio is what is left when the work is divided
+//! out, the map's share of the growth. Rays start at each scan's origin, with OctoMap's ray
 //! arithmetic (as `benches/per_scan.sh` runs `rmap insert --octomap-arith`).
 
 use std::time::Instant;
+
+#[path = "common/walk_floor.rs"]
+mod walk_floor;
 
 use rmap_geom::{Grid, RayArith};
 use rmap_map::{
@@ -44,8 +51,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (hit, miss) = (params.model.hit(), params.model.miss());
     let pool = thread_pool(threads)?;
     let mut map = OccupancyMap::new(params)?;
-    let mut rows: Vec<[f64; 7]> = Vec::new();
-    println!("scan,blocks,new_cells,walk_s,store_s,row_s,walk_cpu_s,store_cpu_s");
+    let mut rows: Vec<[f64; 8]> = Vec::new();
+    println!("scan,blocks,new_cells,walk_s,store_s,row_s,walk_cpu_s,store_cpu_s,ray_cells");
     for (i, scan) in scans.iter().enumerate() {
         let before = map.store().len();
         let c = cpu_seconds();
@@ -67,10 +74,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let new = counts.total() - before;
         std::hint::black_box(bytes);
         let blocks = update.blocks().len();
-        println!("{i},{blocks},{new},{walk:.6},{store:.6},{row:.6},{walk_cpu:.6},{store_cpu:.6}");
-        rows.push([blocks as f64, new as f64, walk, store, row, walk_cpu, store_cpu]);
+        let cells = walk_floor::walk_floor(&params.grid, &scan.info.origin, &scan.points);
+        println!(
+            "{i},{blocks},{new},{walk:.6},{store:.6},{row:.6},{walk_cpu:.6},{store_cpu:.6},{cells}"
+        );
+        rows.push([blocks as f64, new as f64, walk, store, row, walk_cpu, store_cpu, cells as f64]);
     }
-    let mean = |r: &[[f64; 7]], c: usize| r.iter().map(|x| x[c]).sum::<f64>() / r.len() as f64;
+    let mean = |r: &[[f64; 8]], c: usize| r.iter().map(|x| x[c]).sum::<f64>() / r.len() as f64;
     let w = rows.len().min(10);
     for (name, r) in [("first", &rows[..w]), ("last", &rows[rows.len() - w..])] {
         eprintln!(
@@ -85,5 +95,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             mean(r, 6) / mean(r, 0) * 1e3,
         );
     }
+    // CPU seconds of the insertion per ray cell, 10 scans at a time.
+    let per_cell = |r: &[[f64; 8]]| (mean(r, 5) + mean(r, 6)) / mean(r, 7);
+    let first = per_cell(&rows[..w]);
+    let (worst_at, worst) = (0..=rows.len() - w)
+        .map(|s| (s, per_cell(&rows[s..s + w])))
+        .fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
+    let cpu = |r: &[[f64; 8]]| mean(r, 5) + mean(r, 6);
+    let worst_cpu = (0..=rows.len() - w).map(|s| cpu(&rows[s..s + w])).fold(0.0, f64::max);
+    eprintln!(
+        "insertion CPU per ray cell: first {w} {:.3} ns; worst {w}-scan mean (scans {worst_at}..{}) {:.3} ns = {:.2}x the first; insertion CPU alone: worst {w}-scan mean {:.2}x the first",
+        first * 1e9,
+        worst_at + w,
+        worst * 1e9,
+        worst / first,
+        worst_cpu / cpu(&rows[..w]),
+    );
     Ok(())
 }
