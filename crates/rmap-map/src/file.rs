@@ -512,7 +512,7 @@ impl BlockList {
             if !v.is_finite() {
                 return Err(bad(from + 4 * j, format!("block {i}: log-odds {v} is not finite")));
             }
-            values.push(v);
+            values.push(crate::model::read_log_odds(v));
         }
         self.seen += values.len() as u64;
         self.at = from + bytes.len();
@@ -766,7 +766,7 @@ fn parse_cells(
             return Err(bad(off, format!("cell {i}: keys not strictly increasing")));
         }
         prev = Some(k);
-        out.push((k, v));
+        out.push((k, crate::model::read_log_odds(v)));
     }
     Ok(out)
 }

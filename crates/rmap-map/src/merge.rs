@@ -468,6 +468,26 @@ mod tests {
         (std::fs::read(&out).unwrap(), in_memory)
     }
 
+    /// -0.0 and 0.0 are one log-odds, but an octree prunes eight equal children into one
+    /// and expands it on saving with one of their bit patterns: a file holding both must
+    /// merge to the same bytes whatever the structure and path (no insertion writes -0.0;
+    /// another tool's file may).
+    #[test]
+    fn negative_zero_log_odds_are_read_as_zero_on_every_structure() {
+        let mut m = map(Structure::Hash, None, &[]);
+        let octant = |i: i32| CellKey::new(2 + (i & 1), 4 + (i >> 1 & 1), 6 + (i >> 2));
+        let cells: Vec<_> = (0..8).map(|i| (octant(i), if i == 5 { -0.0 } else { 0.0 })).collect();
+        m.store_mut().set_cells(&cells);
+        for structure in Structure::ALL {
+            let (streamed, in_memory) =
+                both_ways(MergePolicy::Sum, std::slice::from_ref(&m), Some(structure));
+            assert_eq!(streamed, in_memory, "{structure}: streamed against in memory");
+            // One block: its eight values end just before the trailer (two counts, a CRC).
+            let values = &streamed[streamed.len() - 20 - 32..streamed.len() - 20];
+            assert_eq!(values, [0; 32], "{structure}: the values are not all 0.0");
+        }
+    }
+
     #[test]
     fn eight_tiles_merge_to_the_whole_map_byte_for_byte() {
         for s in [Structure::Octree, Structure::Hash] {

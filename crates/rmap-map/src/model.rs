@@ -14,6 +14,15 @@ pub fn probability(l: f32) -> f64 {
     1.0 - 1.0 / (1.0 + (l as f64).exp())
 }
 
+/// A log-odds read from a file, with -0.0 made 0.0. They are one value, but a structure
+/// that merges equal cells (the octree prunes eight equal children and expands one on
+/// saving) would write one bit pattern for both, and the map's bytes would depend on the
+/// structure. Insertion never makes -0.0 (`x + -x` is 0.0); another tool's file may hold it.
+#[inline]
+pub(crate) fn read_log_odds(v: f32) -> f32 {
+    v + 0.0
+}
+
 /// The state of a cell.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum CellState {

@@ -245,7 +245,7 @@ impl OccupancyMap {
                     for x in 0..n {
                         cells.push((
                             CellKey::new(base[0] + x, base[1] + y, base[2] + z),
-                            l.log_odds,
+                            crate::model::read_log_odds(l.log_odds),
                         ));
                     }
                 }
