@@ -273,3 +273,32 @@ fn bad_tiles_and_bad_merges_are_one_line_errors_and_write_nothing() {
     assert!(e.contains("merged 2 of 8 tiles; the map lacks tile 0, 1, 2, 4, 5, 6"), "{e}");
     assert!(std::fs::metadata(&m).is_ok());
 }
+
+#[test]
+fn a_merge_past_the_open_file_limit_says_what_to_raise() {
+    let dir = TestDir::new();
+    let a = wall(&dir, "a.xyz", 0.0);
+    let map = dir.join("m0.rmap");
+    let m = map.to_string_lossy().into_owned();
+    ok(&rmap(&["insert", a.as_str(), "--origin", "0.05,0.05,0.35", "--res", "0.1", "--out", &m]));
+    let inputs: Vec<String> = (1..40)
+        .map(|i| {
+            let p = dir.join(&format!("m{i}.rmap"));
+            std::fs::copy(&map, &p).unwrap();
+            p.to_string_lossy().into_owned()
+        })
+        .collect();
+    let out = dir.join("out.rmap");
+    let script =
+        format!("ulimit -n 24 && exec \"$RMAP\" merge {} --out \"$OUT\"", inputs.join(" "));
+    let o = std::process::Command::new("sh")
+        .arg("-c")
+        .arg(&script)
+        .env("RMAP", env!("CARGO_BIN_EXE_rmap"))
+        .env("OUT", &out)
+        .output()
+        .expect("sh");
+    let err = fails(&o, 1, &["Too many open files", "holds all 39 inputs open", "ulimit -n"]);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(!out.exists(), "a failed merge wrote its output");
+}

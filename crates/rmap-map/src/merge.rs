@@ -285,6 +285,23 @@ pub struct StreamingMerge {
     inputs: Vec<MapFileBlocks>,
 }
 
+/// The process's limit on open files stopped [`StreamingMerge::open`], which holds every
+/// input open at once: say so, and what to raise, instead of the bare system error.
+fn too_many_open(e: Error, inputs: usize) -> Error {
+    /// `EMFILE`, the same number on Linux, macOS and the BSDs.
+    const EMFILE: i32 = 24;
+    match e {
+        Error::Io { path, source } if cfg!(unix) && source.raw_os_error() == Some(EMFILE) => {
+            let reason = format!(
+                "{source}: the merge holds all {inputs} inputs open at once; raise the limit \
+                 (`ulimit -n`) above {inputs}"
+            );
+            Error::Merge { path, reason }
+        }
+        e => e,
+    }
+}
+
 impl StreamingMerge {
     /// Open every input and check the headers as [`Merger::add`] does, in order. `None`
     /// when an input is not a version-3 map file (an older one: merge through [`Merger`]).
@@ -295,7 +312,8 @@ impl StreamingMerge {
         let mut merger = Merger::new(policy);
         let mut inputs = Vec::with_capacity(paths.len());
         for path in paths {
-            let Some((map, blocks)) = MapFileBlocks::open(path)? else { return Ok(None) };
+            let opened = MapFileBlocks::open(path).map_err(|e| too_many_open(e, paths.len()))?;
+            let Some((map, blocks)) = opened else { return Ok(None) };
             merger.admit(path, &map)?;
             inputs.push(blocks);
         }
