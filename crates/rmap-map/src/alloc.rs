@@ -1,13 +1,18 @@
 //! A counting global allocator: live and peak heap bytes, so a structure's
 //! reported `memory_bytes()` can be set beside what the heap really holds.
 //!
+//! On Linux it also asks for transparent huge pages over its big buffers (a scan's block
+//! sets, the hash table's slab, a 0.05 m frame's update): first-touch page faults were a
+//! sixth of a fresh `rmap insert`'s time, and where THP is left to programs (`madvise`, the
+//! mode of many distributions) glibc does not ask by itself.
+//!
 //! The one counting allocator of the workspace: the `rmap` binary (for `rmap compare`'s
 //! heap columns), rmap-eval's tests and this crate's benches register it. It only counts
 //! when registered:
 //! `#[global_allocator] static ALLOC: rmap_map::CountingAlloc = rmap_map::CountingAlloc;`
 //! Without that, [`CountingAlloc::is_active`] is false and compare leaves the
 //! heap columns out rather than reporting zeros.
-#![allow(unsafe_code)] // implementing `GlobalAlloc` needs `unsafe impl`; it only forwards to `System`.
+#![allow(unsafe_code)] // `unsafe impl GlobalAlloc` forwarding to `System`, and `madvise`.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicIsize, AtomicUsize, Ordering};
@@ -55,6 +60,31 @@ impl CountingAlloc {
     }
 }
 
+/// Allocations at least this big get transparent huge pages where the kernel leaves that to
+/// the program (THP in `madvise` mode).
+const HUGE_MIN: usize = 2 << 20;
+/// The huge page size of x86-64 (and of arm64 with 4 KiB pages).
+const HUGE_PAGE: usize = 2 << 20;
+
+/// Ask for huge pages over the whole 2 MiB pages inside `[p, p + size)`: one fault instead of
+/// 512 as a big buffer is first written.
+#[inline]
+fn advise_huge(p: *mut u8, size: usize) {
+    #[cfg(target_os = "linux")]
+    if size >= HUGE_MIN {
+        let start = (p as usize).next_multiple_of(HUGE_PAGE);
+        let end = (p as usize).saturating_add(size) & !(HUGE_PAGE - 1);
+        if end > start {
+            // The advice is a hint: a kernel without THP refuses it and nothing changes.
+            // SAFETY: the range lies inside the allocation just made, which the caller owns;
+            // MADV_HUGEPAGE changes how the kernel backs the pages, never their contents.
+            unsafe { libc::madvise(start as *mut libc::c_void, end - start, libc::MADV_HUGEPAGE) };
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = (p, size);
+}
+
 // SAFETY: every method forwards to `System` with the caller's arguments unchanged;
 // the counters are plain atomics and never touch the memory.
 unsafe impl GlobalAlloc for CountingAlloc {
@@ -63,6 +93,7 @@ unsafe impl GlobalAlloc for CountingAlloc {
         let p = unsafe { System.alloc(layout) };
         if !p.is_null() {
             Self::grew(layout.size());
+            advise_huge(p, layout.size());
         }
         p
     }
@@ -72,6 +103,7 @@ unsafe impl GlobalAlloc for CountingAlloc {
         let p = unsafe { System.alloc_zeroed(layout) };
         if !p.is_null() {
             Self::grew(layout.size());
+            advise_huge(p, layout.size());
         }
         p
     }
@@ -88,6 +120,7 @@ unsafe impl GlobalAlloc for CountingAlloc {
         if !p.is_null() {
             Self::shrank(layout.size());
             Self::grew(new_size);
+            advise_huge(p, new_size);
         }
         p
     }

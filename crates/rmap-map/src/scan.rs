@@ -8,6 +8,8 @@
 //! instead of a hash lookup. Set union is order-free, so the result does not depend on
 //! the number of threads; it is handed out in Morton order.
 
+use std::sync::{Mutex, PoisonError};
+
 use rayon::prelude::*;
 use rmap_geom::{BlockSink, CellKey, Grid, GridError, Point3, RayArith, RayWalk};
 
@@ -209,7 +211,8 @@ impl ScanUpdate {
     /// throughout, and the sort key makes the result independent of how work was split.
     fn from_sets(free: &[BlockSet], occupied: &[BlockSet]) -> Self {
         // (code, which set: bit 31 = occupied, block index in that set)
-        let mut entries: Vec<(u64, u32, u32)> = Vec::new();
+        let total = free.iter().chain(occupied).map(|s| s.codes.len()).sum();
+        let mut entries: Vec<(u64, u32, u32)> = Vec::with_capacity(total);
         for (kind, sets) in [(0u32, free), (1 << 31, occupied)] {
             for (si, set) in sets.iter().enumerate() {
                 let tag = kind | si as u32;
@@ -276,6 +279,8 @@ struct AlignedMask(BlockMask);
 
 const CACHE_BITS: u32 = 10;
 const CACHE_SLOTS: usize = 1 << CACHE_BITS;
+/// The blocks a set's index has room for before it first grows.
+const INDEX_START: usize = 1 << 12;
 /// No block packs to this (packed coordinates use 54 bits).
 const NO_BLOCK: u64 = u64::MAX;
 
@@ -286,12 +291,15 @@ impl Default for BlockSet {
 }
 
 impl BlockSet {
-    /// An empty set with room for `blocks` blocks (reserved, not touched: pages a set does
-    /// not use cost nothing, while growing by doubling copied it and faulted its pages in
-    /// twice).
+    /// An empty set with room for `blocks` blocks in its lists (reserved, not touched: pages
+    /// a set does not use cost nothing, while growing by doubling copied it and faulted its
+    /// pages in twice). The index grows as blocks come: a hash table spreads its entries
+    /// over all its pages, so one reserved for `blocks` faults every page in even when the
+    /// set ends up holding a tenth of them (a KITTI frame's sets hold 0.3-24 k blocks at
+    /// 0.1 m: reserved for the worst, their indexes were a quarter of the scan's page faults).
     fn with_capacity(blocks: usize) -> Self {
         let mut index = U64Map::default();
-        index.reserve(blocks);
+        index.reserve(blocks.min(INDEX_START));
         BlockSet {
             index,
             codes: Vec::with_capacity(blocks),
@@ -395,6 +403,13 @@ fn ray_end(origin: &Point3, p: &Point3, opts: &InsertOptions) -> (Point3, bool) 
     }
 }
 
+/// Rays a worker walks before it looks for other work. Small, for balance: a scan's rays
+/// differ widely in length (a KITTI frame's first rays, its upper lasers', are the longest:
+/// the first quarter of its points made three quarters of its blocks), and a worker that
+/// took a long chunk last keeps the others waiting. The sets are per piece of work, not per
+/// chunk, so small chunks cost no merging.
+const RAY_CHUNK: usize = 1024;
+
 /// A worker pool of `threads` threads (`None` = one per core) for
 /// [`compute_scan_update`]: run it inside `pool.install(|| ...)`.
 pub fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
@@ -468,54 +483,69 @@ fn update_to(
         grid.key(&o).map_err(|source| Error::OriginOutOfExtent { source })?;
     }
     let threads = rayon::current_num_threads().max(1);
-    // A few chunks per thread for balance; big enough that merging stays cheap.
-    let chunk = points.len().div_ceil(threads * 4).max(4096);
-    let acc = points
-        .par_chunks(chunk)
-        .enumerate()
-        .fold(
-            // A ray of a scan crosses a few blocks of its own beyond the ones it shares.
-            || Accum {
-                free: BlockSet::with_capacity(chunk * 4),
-                occupied: BlockSet::with_capacity(chunk),
-                error: None,
-            },
-            |mut acc, (ci, pts)| {
-                if acc.error.is_some() {
-                    return acc;
-                }
-                let Accum { free, occupied, error } = &mut acc;
-                // The walks are made as the walker asks for them; the first failing point ends
-                // the chunk's walks (and is reported).
-                let walks = pts.iter().enumerate().map_while(|(j, p)| {
-                    let (end, hit) = ray_end(origin, p, opts);
-                    let mut step = || -> std::result::Result<Option<RayWalk>, GridError> {
-                        let walk = match opts.rays {
-                            true => RayWalk::new(grid, &o, &end, opts.arith)?,
-                            false => None,
-                        };
-                        if hit {
-                            let q = match opts.arith {
-                                RayArith::OctoMapF32 => round_f32(p),
-                                _ => *p,
-                            };
-                            occupied.insert(grid.key(&q)?);
-                        }
-                        Ok(walk)
+    let chunk = RAY_CHUNK;
+    let per_thread = points.len().div_ceil(threads);
+    // The rays of chunk `ci` into `acc`.
+    let walk_chunk = |acc: &mut Accum, ci: usize| {
+        let from = ci * chunk;
+        // A chunk after this set's first failing point cannot fail lower.
+        if acc.error.as_ref().is_some_and(|e| e.0 < from) {
+            return;
+        }
+        let pts = &points[from..points.len().min(from + chunk)];
+        let Accum { free, occupied, error } = acc;
+        // The walks are made as the walker asks for them; the first failing point ends
+        // the chunk's walks (and is reported).
+        let walks = pts.iter().enumerate().map_while(|(j, p)| {
+            let (end, hit) = ray_end(origin, p, opts);
+            let mut step = || -> std::result::Result<Option<RayWalk>, GridError> {
+                let walk = match opts.rays {
+                    true => RayWalk::new(grid, &o, &end, opts.arith)?,
+                    false => None,
+                };
+                if hit {
+                    let q = match opts.arith {
+                        RayArith::OctoMapF32 => round_f32(p),
+                        _ => *p,
                     };
-                    match step() {
-                        Ok(walk) => Some(walk),
-                        Err(e) => {
-                            *error = Some((ci * chunk + j, e));
-                            None
-                        }
+                    occupied.insert(grid.key(&q)?);
+                }
+                Ok(walk)
+            };
+            match step() {
+                Ok(walk) => Some(walk),
+                Err(e) => {
+                    if error.as_ref().is_none_or(|e| from + j < e.0) {
+                        *error = Some((from + j, e));
                     }
-                });
-                rmap_geom::walk_into_blocks(walks.flatten(), free);
-                acc
-            },
-        )
-        .collect::<Vec<Accum>>();
+                    None
+                }
+            }
+        });
+        rmap_geom::walk_into_blocks(walks.flatten(), free);
+    };
+    // A ray of a scan crosses a block or two of its own beyond the ones it shares.
+    let new_accum = || Accum {
+        free: BlockSet::with_capacity(per_thread * 2),
+        occupied: BlockSet::with_capacity(per_thread),
+        error: None,
+    };
+    // One pair of sets per thread, whatever the stealing. Rayon splits the chunks into
+    // contiguous runs, so a thread's rays stay neighbours and its set small; a set per
+    // piece of work split off (a `fold`) made 23 sets of one frame under load, and
+    // handing out chunks in turn made each thread's set span the whole frame (1.4x the
+    // blocks to merge).
+    let slots: Vec<Mutex<Option<Accum>>> = (0..threads).map(|_| Mutex::new(None)).collect();
+    (0..points.len().div_ceil(chunk)).into_par_iter().for_each(|ci| {
+        let t = rayon::current_thread_index().unwrap_or(0) % threads;
+        // Only thread `t` takes slot `t`: the lock is never contended.
+        let mut slot = slots[t].lock().unwrap_or_else(PoisonError::into_inner);
+        walk_chunk(slot.get_or_insert_with(new_accum), ci);
+    });
+    let acc: Vec<Accum> = slots
+        .into_iter()
+        .filter_map(|m| m.into_inner().unwrap_or_else(PoisonError::into_inner))
+        .collect();
     if let Some((index, source)) = acc.iter().filter_map(|a| a.error.clone()).min_by_key(|e| e.0) {
         return Err(Error::PointOutOfExtent { index, source });
     }
