@@ -21,13 +21,9 @@ where
     J: Sync,
     R: Send,
 {
-    // Each task writes its jobs' results into its own part of one list: appending the
-    // halves' lists level by level copied every result a dozen times over (and faulted in
-    // a fresh list at each level).
-    let mut out: Vec<Option<R>> = Vec::with_capacity(jobs.len());
-    out.resize_with(jobs.len(), || None);
+    let mut out = Vec::with_capacity(jobs.len());
     run(items, 0, jobs, work, &mut out);
-    out.into_iter().flatten().collect()
+    out
 }
 
 fn run<T: Send, J: Sync, R: Send>(
@@ -35,12 +31,12 @@ fn run<T: Send, J: Sync, R: Send>(
     base: usize,
     jobs: &[(usize, J)],
     work: &(impl Fn(&mut T, &J) -> R + Sync),
-    out: &mut [Option<R>],
+    out: &mut Vec<R>,
 ) {
     if jobs.len() <= SEQUENTIAL_JOBS || rayon::current_num_threads() == 1 {
-        for ((i, job), slot) in jobs.iter().zip(out) {
+        for (i, job) in jobs {
             if let Some(item) = i.checked_sub(base).and_then(|k| items.get_mut(k)) {
-                *slot = Some(work(item, job));
+                out.push(work(item, job));
             }
         }
         return;
@@ -49,11 +45,12 @@ fn run<T: Send, J: Sync, R: Send>(
     let split = jobs[mid].0.saturating_sub(base).min(items.len());
     let (left_items, right_items) = items.split_at_mut(split);
     let (left_jobs, right_jobs) = jobs.split_at(mid);
-    let (left_out, right_out) = out.split_at_mut(mid);
+    let mut right_out = Vec::with_capacity(right_jobs.len());
     rayon::join(
-        || run(left_items, base, left_jobs, work, left_out),
-        || run(right_items, base + split, right_jobs, work, right_out),
+        || run(left_items, base, left_jobs, work, out),
+        || run(right_items, base + split, right_jobs, work, &mut right_out),
     );
+    out.append(&mut right_out);
 }
 
 #[cfg(test)]
