@@ -125,3 +125,30 @@ unsafe impl GlobalAlloc for CountingAlloc {
         p
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn big_buffers_keep_their_bytes_through_the_huge_page_hint() {
+        let a = CountingAlloc;
+        let layout = Layout::from_size_align(HUGE_MIN * 3, 64).unwrap();
+        // SAFETY: a non-zero layout; every access stays inside the allocation's current size,
+        // and it is freed once with the layout of that size.
+        unsafe {
+            let p = a.alloc(layout);
+            assert!(!p.is_null());
+            let bytes = std::slice::from_raw_parts_mut(p, layout.size());
+            bytes.iter_mut().enumerate().for_each(|(i, b)| *b = (i % 251) as u8);
+            let q = a.realloc(p, layout, layout.size() * 2);
+            assert!(!q.is_null());
+            let grown = std::slice::from_raw_parts(q, layout.size());
+            assert!(grown.iter().enumerate().all(|(i, &b)| b == (i % 251) as u8));
+            a.dealloc(q, Layout::from_size_align(layout.size() * 2, 64).unwrap());
+            let z = a.alloc_zeroed(layout);
+            assert!(std::slice::from_raw_parts(z, layout.size()).iter().all(|&b| b == 0));
+            a.dealloc(z, layout);
+        }
+    }
+}

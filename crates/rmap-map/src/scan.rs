@@ -676,6 +676,25 @@ mod tests {
     }
 
     #[test]
+    fn the_lowest_failing_point_is_named_whatever_the_threads() {
+        let g = Grid::cubic(0.1).unwrap();
+        let mut pts = cloud(12_000, 11);
+        // In chunks taken late (11), early (0) and in between, two in one chunk (3).
+        for i in [11_500, 3_100, 3_090, 700, 9_000] {
+            pts[i] = Point3::new(0.0, 3e5, 0.0);
+        }
+        for n in [1, 2, 3] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
+            let e = pool
+                .install(|| {
+                    compute_scan_update(&g, &Point3::origin(), &pts, &InsertOptions::default())
+                })
+                .unwrap_err();
+            assert!(matches!(e, Error::PointOutOfExtent { index: 700, .. }), "{n} threads: {e}");
+        }
+    }
+
+    #[test]
     fn out_of_extent_point_names_its_index() {
         let g = Grid::cubic(0.1).unwrap();
         let mut pts = cloud(10_000, 5);
