@@ -405,9 +405,9 @@ fn ray_end(origin: &Point3, p: &Point3, opts: &InsertOptions) -> (Point3, bool) 
 
 /// Rays a worker walks before it looks for other work. Small, for balance: a scan's rays
 /// differ widely in length (a KITTI frame's first rays, its upper lasers', are the longest:
-/// the first quarter of its points made three quarters of its blocks), and a worker that
-/// took a long chunk last keeps the others waiting. The sets are per piece of work, not per
-/// chunk, so small chunks cost no merging.
+/// the first eighth of its points crosses 24 k of its 27.6 k blocks), and a worker that took
+/// a long chunk last keeps the others waiting. The sets are per thread, not per chunk, so
+/// small chunks cost no merging.
 const RAY_CHUNK: usize = 1024;
 
 /// A worker pool of `threads` threads (`None` = one per core) for
