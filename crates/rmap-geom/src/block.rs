@@ -84,7 +84,7 @@ impl BlockMask {
     }
 
     /// The number of cells in the set.
-    #[inline]
+    #[inline(always)]
     pub fn count(&self) -> usize {
         self.0.iter().map(|w| w.count_ones() as usize).sum()
     }

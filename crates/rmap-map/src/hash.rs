@@ -86,6 +86,7 @@ impl Block {
     /// keeping values; returns the change in `values`' capacity. The values move up in
     /// place, from the last word down (a cell's new position is never below its old one),
     /// and a word whose cells are all known already moves as one slice.
+    #[inline(always)]
     fn grow(&mut self, add: &BlockMask) -> isize {
         let new_known = self.known | *add;
         if new_known == self.known {
@@ -226,6 +227,10 @@ impl Block {
     /// of the update (`count_ones` is a dozen instructions without the `popcnt` extension),
     /// so where every known cell of a word is touched (every word of a new block) the
     /// positions are taken in order, and where most are, the known cells are walked.
+    ///
+    /// Always inlined, with [`Block::grow`], so that [`kernel`]'s `popcnt` clone compiles
+    /// the whole update (every `count_ones`) with the feature.
+    #[inline(always)]
     fn apply(
         &mut self,
         ub: &UpdateBlock,
@@ -301,6 +306,30 @@ impl BlockHash {
         }
     }
 
+    /// [`OccupancyStore::apply_scan`] with the blocks updated by `kernel`'s compilation.
+    fn apply_scan_with(
+        &mut self,
+        kernel: kernel::Kernel,
+        scan: &ScanUpdate,
+        hit: &Update,
+        miss: &Update,
+    ) {
+        // Room for every block of the scan being new: growing the slab and the index
+        // block by block copied them over and over (8 % of a 0.05 m frame).
+        self.index.reserve(scan.blocks().len());
+        self.blocks.reserve(scan.blocks().len());
+        let mut jobs: Vec<(usize, &UpdateBlock)> =
+            scan.blocks().iter().map(|ub| (self.block_index(ub.code), ub)).collect();
+        jobs.sort_unstable_by_key(|j| j.0);
+        let threshold = self.threshold();
+        let deltas = for_each_disjoint(&mut self.blocks, &jobs, &|(_, b), ub| {
+            kernel.apply(b, ub, hit, miss, threshold)
+        });
+        for d in deltas {
+            self.account(d);
+        }
+    }
+
     /// `count_split` by a walk of every value.
     fn count_walked(&self, threshold: f32) -> usize {
         self.blocks.iter().map(|(_, b)| b.values.iter().filter(|&&v| v >= threshold).count()).sum()
@@ -344,20 +373,7 @@ impl OccupancyStore for BlockHash {
     }
 
     fn apply_scan(&mut self, scan: &ScanUpdate, hit: &Update, miss: &Update) {
-        // Room for every block of the scan being new: growing the slab and the index
-        // block by block copied them over and over (8 % of a 0.05 m frame).
-        self.index.reserve(scan.blocks().len());
-        self.blocks.reserve(scan.blocks().len());
-        let mut jobs: Vec<(usize, &UpdateBlock)> =
-            scan.blocks().iter().map(|ub| (self.block_index(ub.code), ub)).collect();
-        jobs.sort_unstable_by_key(|j| j.0);
-        let threshold = self.threshold();
-        let deltas = for_each_disjoint(&mut self.blocks, &jobs, &|(_, b), ub| {
-            b.apply(ub, hit, miss, threshold)
-        });
-        for d in deltas {
-            self.account(d);
-        }
+        self.apply_scan_with(kernel::Kernel::detect(), scan, hit, miss);
     }
 
     fn set_blocks(&mut self, blocks: Vec<CellBlock>) {
@@ -439,6 +455,76 @@ impl OccupancyStore for BlockHash {
     }
 }
 
+/// [`Block::apply`] compiled twice: as is, for any x86-64 (whose baseline has no `popcnt`, so
+/// `count_ones` is a dozen instructions), and with `popcnt` enabled, chosen at run time.
+mod kernel {
+    #![allow(unsafe_code)] // calling a `#[target_feature]` function once the feature is detected
+
+    use super::{Block, BlockDelta, Update, UpdateBlock};
+
+    /// Which compilation of [`Block::apply`] runs. Only [`Kernel::detect`] makes one that
+    /// asks for `popcnt`, so holding it proves the CPU has the instruction.
+    #[derive(Debug, Clone, Copy)]
+    pub(super) struct Kernel {
+        popcnt: bool,
+    }
+
+    impl Kernel {
+        /// The portable compilation, whatever the CPU (the fallback, and the tests' reference).
+        #[cfg_attr(not(test), allow(dead_code))]
+        pub(super) const PORTABLE: Kernel = Kernel { popcnt: false };
+
+        /// The fastest compilation this CPU runs (std caches the CPUID query, so this is one
+        /// atomic load).
+        #[inline]
+        pub(super) fn detect() -> Kernel {
+            #[cfg(target_arch = "x86_64")]
+            let popcnt = std::arch::is_x86_feature_detected!("popcnt");
+            #[cfg(not(target_arch = "x86_64"))]
+            let popcnt = false;
+            Kernel { popcnt }
+        }
+
+        /// Whether this is the `popcnt` compilation.
+        #[cfg_attr(not(test), allow(dead_code))]
+        pub(super) fn has_popcnt(self) -> bool {
+            self.popcnt
+        }
+
+        /// `block.apply(...)` in this compilation.
+        #[inline(always)]
+        pub(super) fn apply(
+            self,
+            block: &mut Block,
+            ub: &UpdateBlock,
+            hit: &Update,
+            miss: &Update,
+            threshold: f32,
+        ) -> BlockDelta {
+            #[cfg(target_arch = "x86_64")]
+            if self.popcnt {
+                // SAFETY: `popcnt` is true only in a `Kernel` from `detect`, which found the
+                // CPU has the instruction.
+                return unsafe { apply_popcnt(block, ub, hit, miss, threshold) };
+            }
+            block.apply(ub, hit, miss, threshold)
+        }
+    }
+
+    /// [`Block::apply`] (inlined whole) with `popcnt`: `count_ones` is one instruction.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "popcnt")]
+    fn apply_popcnt(
+        block: &mut Block,
+        ub: &UpdateBlock,
+        hit: &Update,
+        miss: &Update,
+        threshold: f32,
+    ) -> BlockDelta {
+        block.apply(ub, hit, miss, threshold)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -458,45 +544,79 @@ mod tests {
         crate::testkit::conformance_tracking(BlockHash::new);
     }
 
-    #[test]
-    fn scans_of_every_density_match_the_plain_table() {
-        // Words all, most and few of whose known cells a scan touches, in blocks partly known
-        // already: every path of `Block::apply`.
-        let m = crate::model::SensorModel::default();
+    /// Scans whose words have all, most and few of their known cells touched, in blocks
+    /// partly known already: every path of `Block::apply`.
+    fn scans_of_every_density() -> Vec<ScanUpdate> {
         let mut rng = crate::testkit::Rng::new(11);
-        let (mut blocks, mut plain) = (BlockHash::new(), PlainHash::new());
-        blocks.track_threshold(m.threshold_log());
-        let sorted = |s: &dyn OccupancyStore| {
-            let mut c = Vec::new();
-            s.for_each_cell(&mut |k, v| c.push((k.morton(), v)));
-            c.sort_by_key(|c| c.0);
-            c
-        };
-        for round in 0..15 {
-            let one_in = [1, 2, 3, 16, 64][round % 5];
-            let (mut free, mut occupied) = (Vec::new(), Vec::new());
-            for x in 0..16 {
-                for y in 0..16 {
-                    for z in 0..8 {
-                        if rng.next_u64().is_multiple_of(one_in) {
-                            let k = CellKey::new(x, y, z);
-                            if rng.next_u64().is_multiple_of(5) {
-                                occupied.push(k)
-                            } else {
-                                free.push(k)
+        (0..15)
+            .map(|round| {
+                let one_in = [1, 2, 3, 16, 64][round % 5];
+                let (mut free, mut occupied) = (Vec::new(), Vec::new());
+                for x in 0..16 {
+                    for y in 0..16 {
+                        for z in 0..8 {
+                            if rng.next_u64().is_multiple_of(one_in) {
+                                let k = CellKey::new(x, y, z);
+                                if rng.next_u64().is_multiple_of(5) {
+                                    occupied.push(k)
+                                } else {
+                                    free.push(k)
+                                }
                             }
                         }
                     }
                 }
-            }
-            let scan = ScanUpdate::from_keys(&free, &occupied);
-            blocks.apply_scan(&scan, &m.hit(), &m.miss());
-            plain.apply_scan(&scan, &m.hit(), &m.miss());
-            assert_eq!(sorted(&blocks), sorted(&plain), "round {round}");
+                ScanUpdate::from_keys(&free, &occupied)
+            })
+            .collect()
+    }
+
+    fn sorted_cells(s: &dyn OccupancyStore) -> Vec<(u64, f32)> {
+        let mut c = Vec::new();
+        s.for_each_cell(&mut |k, v| c.push((k.morton(), v)));
+        c.sort_by_key(|c| c.0);
+        c
+    }
+
+    #[test]
+    fn scans_of_every_density_match_the_plain_table() {
+        let m = crate::model::SensorModel::default();
+        let (mut blocks, mut plain) = (BlockHash::new(), PlainHash::new());
+        blocks.track_threshold(m.threshold_log());
+        for (round, scan) in scans_of_every_density().iter().enumerate() {
+            blocks.apply_scan(scan, &m.hit(), &m.miss());
+            plain.apply_scan(scan, &m.hit(), &m.miss());
+            assert_eq!(sorted_cells(&blocks), sorted_cells(&plain), "round {round}");
             let walked = blocks.count_walked(m.threshold_log());
             assert_eq!(blocks.count_split(m.threshold_log()).0, walked, "round {round}");
         }
         assert!(blocks.count_split(m.threshold_log()).0 > 0);
+    }
+
+    #[test]
+    fn the_popcnt_update_matches_the_portable_one() {
+        // On a CPU without `popcnt` both tables take the portable path and this checks nothing
+        // more than the test above; every x86-64 CPU of the last fifteen years has it.
+        let m = crate::model::SensorModel::default();
+        let (mut portable, mut detected) = (BlockHash::new(), BlockHash::new());
+        portable.track_threshold(m.threshold_log());
+        detected.track_threshold(m.threshold_log());
+        let (fast, slow) = (kernel::Kernel::detect(), kernel::Kernel::PORTABLE);
+        assert!(!slow.has_popcnt());
+        for (round, scan) in scans_of_every_density().iter().enumerate() {
+            portable.apply_scan_with(slow, scan, &m.hit(), &m.miss());
+            detected.apply_scan_with(fast, scan, &m.hit(), &m.miss());
+            let cells = sorted_cells(&portable);
+            // Bit for bit, NaN-free: a value that differed in its last bit would show.
+            let bits =
+                |c: &[(u64, f32)]| c.iter().map(|&(k, v)| (k, v.to_bits())).collect::<Vec<_>>();
+            assert_eq!(bits(&sorted_cells(&detected)), bits(&cells), "round {round}");
+            assert_eq!(portable.len(), detected.len(), "round {round}");
+            let threshold = m.threshold_log();
+            assert_eq!(portable.count_split(threshold), detected.count_split(threshold));
+            assert_eq!(portable.memory_bytes(), detected.memory_bytes(), "round {round}");
+        }
+        assert!(portable.len() > 1000);
     }
 
     #[test]
