@@ -507,6 +507,8 @@ mod kernel {
                 // CPU has the instruction.
                 return unsafe { apply_popcnt(block, ub, hit, miss, threshold) };
             }
+            #[cfg(not(target_arch = "x86_64"))]
+            let _ = self.popcnt;
             block.apply(ub, hit, miss, threshold)
         }
     }
