@@ -43,12 +43,13 @@ use std::fs::File;
 use std::io::{BufRead, BufReader, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
+use rayon::prelude::*;
 use rmap_geom::{CellKey, Grid, Vector3};
 
 use crate::map::OccupancyMap;
 use crate::model::SensorModel;
 use crate::scan::{BLOCK_CELLS, BlockMask};
-use crate::store::{CellBlock, block_cells};
+use crate::store::{BlockRuns, CellBlock, block_cells};
 use crate::structure::{FreeSpace, MapParams, RTreeAnchor, Structure};
 use crate::tile::Tile;
 use crate::{Error, Result};
@@ -106,6 +107,23 @@ impl<W: Write> CrcWriter<W> {
         Ok(())
     }
 
+    /// One block's bytes (see [`encode_block`]).
+    #[inline]
+    fn put_block(&mut self, code: u64, known: &BlockMask, values: &[f32]) -> std::io::Result<()> {
+        if self.buf.len() + BLOCK_MAX > Self::CHUNK {
+            self.drain()?;
+        }
+        encode_block(&mut self.buf, code, known, values);
+        Ok(())
+    }
+
+    /// Bytes whose checksum `crc` is already computed (in parallel, by [`encode_run`]).
+    fn put_checked(&mut self, bytes: &[u8], crc: &crc32fast::Hasher) -> std::io::Result<()> {
+        self.drain()?;
+        self.crc.combine(crc);
+        self.out.write_all(bytes)
+    }
+
     fn drain(&mut self) -> std::io::Result<()> {
         self.crc.update(&self.buf);
         self.out.write_all(&self.buf)?;
@@ -120,6 +138,78 @@ impl<W: Write> CrcWriter<W> {
         self.out.write_all(&crc.to_le_bytes())?;
         self.out.flush()
     }
+}
+
+/// The most bytes a block takes.
+const BLOCK_MAX: usize = BLOCK_HEAD + 4 * BLOCK_CELLS;
+
+/// Append one block's bytes to `out`: code, mask, then the values (at most
+/// [`BLOCK_CELLS`]).
+#[inline]
+fn encode_block(out: &mut Vec<u8>, code: u64, known: &BlockMask, values: &[f32]) {
+    out.extend_from_slice(&code.to_le_bytes());
+    for word in known.words() {
+        out.extend_from_slice(&word.to_le_bytes());
+    }
+    let values = &values[..values.len().min(BLOCK_CELLS)];
+    let at = out.len();
+    out.resize(at + 4 * values.len(), 0);
+    for (c, v) in out[at..].chunks_exact_mut(4).zip(values) {
+        c.copy_from_slice(&v.to_le_bytes());
+    }
+}
+
+/// One run of blocks encoded: its bytes, their checksum, its block and cell counts.
+struct EncodedRun {
+    bytes: Vec<u8>,
+    crc: crc32fast::Hasher,
+    blocks: u64,
+    cells: u64,
+}
+
+fn encode_run(runs: &dyn BlockRuns, run: usize) -> EncodedRun {
+    let mut bytes = Vec::new();
+    let (mut blocks, mut cells) = (0u64, 0u64);
+    runs.visit(run, &mut |code, known, values| {
+        encode_block(&mut bytes, code, known, values);
+        blocks += 1;
+        cells += values.len().min(BLOCK_CELLS) as u64;
+    });
+    let mut crc = crc32fast::Hasher::new();
+    crc.update(&bytes);
+    EncodedRun { bytes, crc, blocks, cells }
+}
+
+/// Write `runs` to `w`, encoding the next window of runs in parallel while this thread
+/// writes the last: the blocks and cells written.
+fn write_runs<W: Write>(w: &mut CrcWriter<W>, runs: &dyn BlockRuns) -> std::io::Result<(u64, u64)> {
+    // Two runs per thread at once: memory stays a few megabytes.
+    let window = 2 * rayon::current_num_threads();
+    let encode = |from: usize| -> Vec<EncodedRun> {
+        let to = (from + window).min(runs.len());
+        (from..to).into_par_iter().map(|r| encode_run(runs, r)).collect()
+    };
+    let (mut blocks, mut cells) = (0u64, 0u64);
+    let mut ready = encode(0);
+    let mut from = ready.len();
+    while !ready.is_empty() {
+        let mut next = Vec::new();
+        // The writer stays on this thread (it need not be `Send`); the encoding is spawned.
+        let written = rayon::in_place_scope(|s| {
+            if from < runs.len() {
+                s.spawn(|_| next = encode(from));
+            }
+            ready.iter().try_for_each(|e| {
+                blocks += e.blocks;
+                cells += e.cells;
+                w.put_checked(&e.bytes, &e.crc)
+            })
+        });
+        written?;
+        from += next.len();
+        ready = next;
+    }
+    Ok((blocks, cells))
 }
 
 impl OccupancyMap {
@@ -155,35 +245,33 @@ impl OccupancyMap {
         b
     }
 
-    /// Write the map file's bytes to `out`, streaming the store's blocks.
+    /// Write the map file's bytes to `out`, streaming the store's blocks (a store that
+    /// gives its blocks in runs has them encoded in parallel, a window of runs at a time,
+    /// while the previous window is written).
     pub fn write_to(&self, out: impl Write) -> std::io::Result<()> {
         let mut w = CrcWriter::new(out);
         w.put(&self.header())?;
-        let (mut blocks, mut cells) = (0u64, 0u64);
-        let mut failed: Option<std::io::Error> = None;
-        let mut bytes = [0u8; 4 * BLOCK_CELLS];
-        self.store().for_each_block(&mut |code, known, values| {
-            if failed.is_some() {
-                return;
+        let (blocks, cells) = match self.store().block_runs() {
+            Some(runs) => write_runs(&mut w, runs.as_ref())?,
+            None => {
+                let (mut blocks, mut cells) = (0u64, 0u64);
+                let mut failed: Option<std::io::Error> = None;
+                self.store().for_each_block(&mut |code, known, values| {
+                    if failed.is_some() {
+                        return;
+                    }
+                    if let Err(e) = w.put_block(code, known, values) {
+                        failed = Some(e);
+                    }
+                    blocks += 1;
+                    cells += values.len().min(BLOCK_CELLS) as u64;
+                });
+                if let Some(e) = failed {
+                    return Err(e);
+                }
+                (blocks, cells)
             }
-            let mut head = [0u8; BLOCK_HEAD];
-            head[..8].copy_from_slice(&code.to_le_bytes());
-            for (i, word) in known.words().iter().enumerate() {
-                head[8 + 8 * i..16 + 8 * i].copy_from_slice(&word.to_le_bytes());
-            }
-            for (c, v) in bytes.chunks_exact_mut(4).zip(values) {
-                c.copy_from_slice(&v.to_le_bytes());
-            }
-            let n = values.len().min(BLOCK_CELLS);
-            if let Err(e) = w.put(&head).and_then(|()| w.put(&bytes[..4 * n])) {
-                failed = Some(e);
-            }
-            blocks += 1;
-            cells += n as u64;
-        });
-        if let Some(e) = failed {
-            return Err(e);
-        }
+        };
         w.put(&blocks.to_le_bytes())?;
         w.put(&cells.to_le_bytes())?;
         w.finish()
@@ -409,21 +497,69 @@ enum FileCells {
 }
 
 /// Version 3's blocks (the bytes from [`HEADER`] to the trailer), checked.
+///
+/// The heads are checked in one pass (each gives the next block's offset), then the values
+/// are decoded in parallel. The error is the one a block-by-block check meets first: a bad
+/// value in a block before the first bad head, else that head's.
 fn parse_blocks(b: &[u8], bad: &dyn Fn(usize, String) -> Error) -> Result<Vec<CellBlock>> {
     let end = b.len() - TRAILER;
     let mut list = BlockList::new(b.len(), u64_at(b, end), u64_at(b, end + 8), bad)?;
-    let mut blocks = Vec::with_capacity(list.blocks as usize);
+    // Per block: code, mask, and the offset of its values (whose count the mask gives).
+    let mut heads: Vec<(u64, BlockMask, usize)> = Vec::with_capacity(list.blocks as usize);
+    let mut head_error = None;
     while list.more() {
-        list.room_for_head(bad)?;
-        let head = b[list.at..list.at + BLOCK_HEAD].try_into().expect("a block head");
-        let (code, known, k) = list.head(head, bad)?;
-        let mut values = Vec::with_capacity(k);
-        let from = list.at + BLOCK_HEAD;
-        list.values(&b[from..from + 4 * k], &mut values, bad)?;
-        blocks.push(CellBlock { code, known, values });
+        let checked = list.room_for_head(bad).and_then(|()| {
+            let head = b[list.at..list.at + BLOCK_HEAD].try_into().expect("a block head");
+            list.head(head, bad)
+        });
+        match checked {
+            Ok((code, known, k)) => {
+                heads.push((code, known, list.at + BLOCK_HEAD));
+                list.skip_values(k);
+            }
+            Err(e) => {
+                head_error = Some(e);
+                break;
+            }
+        }
+    }
+    let decoded: Vec<std::result::Result<CellBlock, (usize, f32)>> = heads
+        .into_par_iter()
+        .map(|(code, known, from)| {
+            let mut values = Vec::with_capacity(known.count());
+            decode_values(&b[from..from + 4 * known.count()], &mut values)
+                .map_err(|j| (from + 4 * j, values[j]))?;
+            Ok(CellBlock { code, known, values })
+        })
+        .collect();
+    let mut blocks = Vec::with_capacity(decoded.len());
+    for (i, d) in decoded.into_iter().enumerate() {
+        match d {
+            Ok(block) => blocks.push(block),
+            Err((at, v)) => return Err(bad(at, not_finite(i as u64, v))),
+        }
+    }
+    if let Some(e) = head_error {
+        return Err(e);
     }
     list.finish(bad)?;
     Ok(blocks)
+}
+
+/// Decode little-endian log-odds into `values` (cleared first); `Err(j)` if value `j` is
+/// not finite (the first such).
+fn decode_values(bytes: &[u8], values: &mut Vec<f32>) -> std::result::Result<(), usize> {
+    values.clear();
+    values.extend(bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])));
+    // One branch-free pass (vectorized) for the common case of all finite.
+    if values.iter().fold(true, |all, v| all & v.is_finite()) {
+        return Ok(());
+    }
+    Err(values.iter().position(|v| !v.is_finite()).expect("a value not finite"))
+}
+
+fn not_finite(block: u64, v: f32) -> String {
+    format!("block {block}: log-odds {v} is not finite")
 }
 
 /// Version 3's block list checked one block at a time, by the whole-file parse and the
@@ -506,18 +642,18 @@ impl BlockList {
         bad: &dyn Fn(usize, String) -> Error,
     ) -> Result<()> {
         let (i, from) = (self.next, self.at + BLOCK_HEAD);
-        values.clear();
-        for (j, c) in bytes.chunks_exact(4).enumerate() {
-            let v = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
-            if !v.is_finite() {
-                return Err(bad(from + 4 * j, format!("block {i}: log-odds {v} is not finite")));
-            }
-            values.push(v);
+        if let Err(j) = decode_values(bytes, values) {
+            return Err(bad(from + 4 * j, not_finite(i, values[j])));
         }
-        self.seen += values.len() as u64;
-        self.at = from + bytes.len();
-        self.next += 1;
+        self.skip_values(values.len());
         Ok(())
+    }
+
+    /// Move past the `k` values after the head (checked by the caller).
+    fn skip_values(&mut self, k: usize) {
+        self.seen += k as u64;
+        self.at += BLOCK_HEAD + 4 * k;
+        self.next += 1;
     }
 
     /// After the last block: nothing left before the trailer, the cell count right.
@@ -695,7 +831,6 @@ pub(crate) struct MapFileWriter<W: Write> {
     out: CrcWriter<W>,
     blocks: u64,
     cells: u64,
-    bytes: Vec<u8>,
 }
 
 impl<W: Write> MapFileWriter<W> {
@@ -703,7 +838,7 @@ impl<W: Write> MapFileWriter<W> {
     pub(crate) fn new(map: &OccupancyMap, out: W) -> std::io::Result<Self> {
         let mut out = CrcWriter::new(out);
         out.put(&map.header())?;
-        Ok(MapFileWriter { out, blocks: 0, cells: 0, bytes: Vec::with_capacity(4 * BLOCK_CELLS) })
+        Ok(MapFileWriter { out, blocks: 0, cells: 0 })
     }
 
     /// The next block: codes strictly increasing, `values` the known cells' in bit order.
@@ -713,19 +848,9 @@ impl<W: Write> MapFileWriter<W> {
         known: &BlockMask,
         values: &[f32],
     ) -> std::io::Result<()> {
-        let mut head = [0u8; BLOCK_HEAD];
-        head[..8].copy_from_slice(&code.to_le_bytes());
-        for (i, word) in known.words().iter().enumerate() {
-            head[8 + 8 * i..16 + 8 * i].copy_from_slice(&word.to_le_bytes());
-        }
-        self.bytes.clear();
-        for v in values {
-            self.bytes.extend_from_slice(&v.to_le_bytes());
-        }
-        self.out.put(&head)?;
-        self.out.put(&self.bytes)?;
+        self.out.put_block(code, known, values)?;
         self.blocks += 1;
-        self.cells += values.len() as u64;
+        self.cells += values.len().min(BLOCK_CELLS) as u64;
         Ok(())
     }
 

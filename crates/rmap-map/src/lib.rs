@@ -128,7 +128,7 @@ pub use scan::{
     BLOCK_CELLS, BLOCK_LEVEL, BlockMask, InsertOptions, ScanUpdate, UpdateBlock,
     compute_scan_update, discretize_points, thread_pool, thread_pool_with_caller,
 };
-pub use store::{CellBlock, CoarseKey, OccupancyStore};
+pub use store::{BlockRuns, CellBlock, CoarseKey, OccupancyStore};
 pub use structure::{FreeSpace, MapParams, Structure};
 pub use tile::{MAX_TILE_DEPTH, Tile, TileSplit};
 

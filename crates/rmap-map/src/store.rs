@@ -41,6 +41,21 @@ pub struct CellBlock {
     pub values: Vec<f32>,
 }
 
+/// A store's blocks in runs (see [`OccupancyStore::block_runs`]): run after run, each
+/// visited in order, they are the blocks of [`OccupancyStore::for_each_block`].
+pub trait BlockRuns: Sync {
+    /// How many runs.
+    fn len(&self) -> usize;
+
+    /// Whether there are none.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Visit run `run`'s blocks as [`OccupancyStore::for_each_block`] does.
+    fn visit(&self, run: usize, visit: &mut dyn FnMut(u64, &BlockMask, &[f32]));
+}
+
 /// Storage of log-odds per finest-level cell: what each structure (octree, hash table,
 /// k-d tree, R-tree) implements. Scan integration, the sensor model, files and queries
 /// are shared code on top of it.
@@ -79,6 +94,13 @@ pub trait OccupancyStore: Send + Sync + std::fmt::Debug {
         self.for_each_cell(&mut |k, v| cells.push((k.morton(), v)));
         cells.par_sort_unstable_by_key(|c| c.0);
         for_each_block_sorted(cells.into_iter(), visit);
+    }
+
+    /// The blocks of [`OccupancyStore::for_each_block`] cut into runs of consecutive blocks
+    /// that can be visited apart, in parallel (a map file's save); `None` (the default) for a
+    /// structure that visits them in one pass only.
+    fn block_runs(&self) -> Option<Box<dyn BlockRuns + '_>> {
+        None
     }
 
     /// Update one cell: its new value is `update.apply(old)`; returns it.

@@ -16,6 +16,18 @@ use super::prune::{Summary, summarize};
 use super::{Arena, BRICK_DEPTH, Brick, NONE, Node, Octree};
 use crate::store::CellBlock;
 
+/// Set bits of each byte: the default x86-64 target has no `popcnt`, and `count_ones`
+/// of a mask byte is in the build's inner loop.
+const BYTE_ONES: [u8; 256] = {
+    let mut t = [0u8; 256];
+    let mut i = 0;
+    while i < 256 {
+        t[i] = (i as u32).count_ones() as u8;
+        i += 1;
+    }
+    t
+};
+
 /// Stands in for a child index until the children are placed: any value but `NONE`, so that
 /// [`summarize`] sees an inner node.
 const PENDING: u32 = u32::MAX;
@@ -24,6 +36,11 @@ const PENDING: u32 = u32::MAX;
 /// known leaf of `values[rank + its rank in byte]`.
 #[inline]
 fn leaves(byte: u64, values: &[f32], rank: usize) -> [Node; 8] {
+    if byte == 0xff {
+        if let Some(v) = values.get(rank..rank + 8) {
+            return std::array::from_fn(|k| Node { value: v[k], children: NONE });
+        }
+    }
     let mut out = [Node::EMPTY; 8];
     let mut b = byte;
     let mut r = rank;
@@ -56,19 +73,76 @@ struct BuiltBlock {
     at_least: usize,
 }
 
+/// A block's depth-19 and depth-20 nodes, summarized, before its brick is laid out.
+struct Levels {
+    /// Word `w` of the mask is depth-19 node `w`, its byte `j` that node's child `j`.
+    n19: [Node; BLOCK_WORDS],
+    n20: [[Node; 8]; BLOCK_WORDS],
+    /// Per word, the depth-20 nodes that keep their leaves; the rank of each depth-20 node's
+    /// first cell among the block's values.
+    inner20: [u8; BLOCK_WORDS],
+    ranks: [[u16; 8]; BLOCK_WORDS],
+}
+
+impl Levels {
+    const EMPTY: Levels = Levels {
+        n19: [Node::EMPTY; BLOCK_WORDS],
+        n20: [[Node::EMPTY; 8]; BLOCK_WORDS],
+        inner20: [0; BLOCK_WORDS],
+        ranks: [[0; 8]; BLOCK_WORDS],
+    };
+}
+
 /// Build one block's brick (`threshold` is the tracked one, NaN for none).
 fn build_brick(block: &CellBlock, threshold: f32) -> BuiltBlock {
+    let values = &block.values;
+    // A map file's blocks have one finite value per known cell (the parse checks it); the
+    // leaves are then summarized from the mask and the values alone.
+    if values.len() == block.known.count() && values.iter().all(|v| v.is_finite()) {
+        build_brick_finite(block, threshold)
+    } else {
+        build_brick_nodes(block, threshold)
+    }
+}
+
+/// The depth-20 node over the known leaves `vals` (finite, in child order) of mask byte
+/// `byte`: [`summarize`] of its 8 leaves, without making them. The maximum is the first
+/// greatest value, as `summarize` takes it.
+#[inline]
+fn node20(byte: u64, vals: &[f32]) -> Node {
+    if let Ok(all) = <&[f32; 8]>::try_from(vals) {
+        // 8 known leaves: a loop of fixed length, unrolled.
+        let first = all[0];
+        let max = all.iter().fold(first, |m, &v| if v > m { v } else { m });
+        let equal = all.iter().fold(true, |e, &v| e & (v == first));
+        return if equal {
+            Node { value: first, children: NONE }
+        } else {
+            Node { value: max, children: PENDING }
+        };
+    }
+    let first = vals[0];
+    let (mut max, mut equal) = (first, true);
+    for &v in &vals[1..] {
+        if v > max {
+            max = v;
+        }
+        equal &= v == first;
+    }
+    if byte == 0xff && equal {
+        Node { value: first, children: NONE }
+    } else {
+        Node { value: max, children: PENDING }
+    }
+}
+
+/// [`build_brick`] of a block whose values are finite, one per known cell.
+fn build_brick_finite(block: &CellBlock, threshold: f32) -> BuiltBlock {
     let known_mask = block.known.words();
     let values = &block.values;
-    // Word `w` of the mask is depth-19 node `w`, its byte `j` that node's child `j`.
-    let mut n19 = [Node::EMPTY; BLOCK_WORDS];
-    let mut n20 = [[Node::EMPTY; 8]; BLOCK_WORDS];
-    // Per word, the depth-20 nodes that keep their leaves; the rank of the word's first cell.
-    let mut inner20 = [0u8; BLOCK_WORDS];
-    let mut ranks = [0usize; BLOCK_WORDS];
-    let (mut known, mut at_least, mut rank) = (0, 0, 0);
+    let mut l = Levels::EMPTY;
+    let mut rank = 0;
     for w in 0..BLOCK_WORDS {
-        ranks[w] = rank;
         let t = known_mask[w];
         if t == 0 {
             continue;
@@ -78,6 +152,37 @@ fn build_brick(block: &CellBlock, threshold: f32) -> BuiltBlock {
             if byte == 0 {
                 continue;
             }
+            l.ranks[w][j] = rank as u16;
+            let c = BYTE_ONES[byte as usize] as usize;
+            let node = node20(byte, &values[rank..rank + c]);
+            rank += c;
+            l.inner20[w] |= ((node.children != NONE) as u8) << j;
+            l.n20[w][j] = node;
+        }
+        l.n19[w] = parent(summarize(&l.n20[w]));
+    }
+    let known = values.len();
+    let at_least = values.iter().filter(|&&v| v >= threshold).count();
+    finish_brick(block, &l, known, at_least)
+}
+
+/// [`build_brick`] of any block, leaves made as nodes: a missing value is an unknown leaf.
+fn build_brick_nodes(block: &CellBlock, threshold: f32) -> BuiltBlock {
+    let known_mask = block.known.words();
+    let values = &block.values;
+    let mut l = Levels::EMPTY;
+    let (mut known, mut at_least, mut rank) = (0, 0, 0);
+    for w in 0..BLOCK_WORDS {
+        let t = known_mask[w];
+        if t == 0 {
+            continue;
+        }
+        for j in 0..8 {
+            let byte = (t >> (8 * j)) & 0xff;
+            if byte == 0 {
+                continue;
+            }
+            l.ranks[w][j] = rank as u16;
             let kids = leaves(byte, values, rank);
             for k in &kids {
                 if let Some(v) = k.known() {
@@ -85,15 +190,23 @@ fn build_brick(block: &CellBlock, threshold: f32) -> BuiltBlock {
                     at_least += (v >= threshold) as usize;
                 }
             }
-            rank += byte.count_ones() as usize;
-            n20[w][j] = parent(summarize(&kids));
-            if n20[w][j].children != NONE {
-                inner20[w] |= 1 << j;
+            rank += BYTE_ONES[byte as usize] as usize;
+            l.n20[w][j] = parent(summarize(&kids));
+            if l.n20[w][j].children != NONE {
+                l.inner20[w] |= 1 << j;
             }
         }
-        n19[w] = parent(summarize(&n20[w]));
+        l.n19[w] = parent(summarize(&l.n20[w]));
     }
-    let summary = summarize(&n19);
+    finish_brick(block, &l, known, at_least)
+}
+
+/// The block's brick from its summarized levels, unless its depth-18 node prunes.
+fn finish_brick(block: &CellBlock, l: &Levels, known: usize, at_least: usize) -> BuiltBlock {
+    let known_mask = block.known.words();
+    let values = &block.values;
+    let Levels { n19, n20, inner20, ranks } = l;
+    let summary = summarize(n19);
     if let Summary::Pruned(_) = summary {
         // Eight equal leaves at depth 19: the depth-18 node is a leaf, no brick.
         return BuiltBlock { summary, brick: None, known, at_least };
@@ -104,7 +217,7 @@ fn build_brick(block: &CellBlock, threshold: f32) -> BuiltBlock {
             .map(|w| 1 + inner20[w].count_ones() as usize)
             .sum::<usize>();
     let mut nodes = Vec::with_capacity(8 * blocks);
-    nodes.extend_from_slice(&n19);
+    nodes.extend_from_slice(n19);
     // The layout the change path makes: a depth-19 node's children, then theirs.
     for w in 0..BLOCK_WORDS {
         if n19[w].children == NONE {
@@ -119,8 +232,7 @@ fn build_brick(block: &CellBlock, threshold: f32) -> BuiltBlock {
                 continue;
             }
             nodes[c19 + j].children = nodes.len() as u32;
-            let below = t & ((1u64 << (8 * j)) - 1);
-            let rank = ranks[w] + below.count_ones() as usize;
+            let rank = ranks[w][j] as usize;
             nodes.extend_from_slice(&leaves((t >> (8 * j)) & 0xff, values, rank));
         }
     }
@@ -145,9 +257,9 @@ impl Octree {
     pub(super) fn build_from_blocks(&mut self, blocks: Vec<CellBlock>) {
         debug_assert!(self.is_bare());
         let threshold = self.threshold();
-        let built: Vec<BuiltBlock> = blocks.par_iter().map(|b| build_brick(b, threshold)).collect();
-        let codes: Vec<u64> = blocks.iter().map(|b| b.code).collect();
-        drop(blocks);
+        // Each block is dropped by the task that built it, not all by this thread after.
+        let (codes, built): (Vec<u64>, Vec<BuiltBlock>) =
+            blocks.into_par_iter().map(|b| (b.code, build_brick(&b, threshold))).unzip();
         let with_brick = built.iter().filter(|b| b.brick.is_some()).count();
         self.bricks.reserve_exact(with_brick);
         // The open group of 8 children at each depth 1..=18 (index 0 unused).

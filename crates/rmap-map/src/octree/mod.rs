@@ -28,6 +28,7 @@ mod arena;
 mod build;
 mod change;
 mod prune;
+mod runs;
 mod update;
 mod walk;
 
@@ -40,7 +41,7 @@ use crate::par::for_each_disjoint;
 use crate::scan::{
     BLOCK_CELLS, BLOCK_LEVEL, BlockMask, ScanUpdate, UpdateBlock, local, local_bit, packed_block,
 };
-use crate::store::{CellBlock, CoarseKey, OccupancyStore};
+use crate::store::{BlockRuns, CellBlock, CoarseKey, OccupancyStore};
 
 use arena::{Arena, Brick};
 use change::{ScanChange, SetChange};
@@ -287,8 +288,14 @@ impl OccupancyStore for Octree {
     }
 
     fn for_each_block(&self, visit: &mut dyn FnMut(u64, &BlockMask, &[f32])) {
-        let mut values = Vec::with_capacity(BLOCK_CELLS);
-        self.blocks_rec(0, 0, 0, &mut values, visit);
+        let runs = self.runs();
+        for r in 0..runs.len() {
+            runs.visit(r, visit);
+        }
+    }
+
+    fn block_runs(&self) -> Option<Box<dyn BlockRuns + '_>> {
+        Some(Box::new(self.runs()))
     }
 
     fn for_each_cell(&self, visit: &mut dyn FnMut(CellKey, f32)) {
