@@ -931,6 +931,60 @@ mod tests {
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), all.len());
     }
 
+    /// Runs given as lists of blocks.
+    struct ListedRuns(Vec<Vec<CellBlock>>);
+
+    impl BlockRuns for ListedRuns {
+        fn len(&self) -> usize {
+            self.0.len()
+        }
+
+        fn visit(&self, run: usize, visit: &mut dyn FnMut(u64, &BlockMask, &[f32])) {
+            for b in &self.0[run] {
+                visit(b.code, &b.known, &b.values);
+            }
+        }
+    }
+
+    #[test]
+    fn runs_written_in_parallel_are_the_blocks_written_in_turn() {
+        // More runs than one window of any thread count here, some empty, blocks of every
+        // size: the bytes and the combined checksum are those of one pass.
+        let mut code = 0;
+        let runs: Vec<Vec<CellBlock>> = (0..61u64)
+            .map(|r| {
+                (0..r % 4)
+                    .map(|i| {
+                        code += 1 + r;
+                        let n = ((r * 37 + i * 101) % BLOCK_CELLS as u64) as usize + 1;
+                        let mut known = BlockMask::EMPTY;
+                        (0..n).for_each(|b| known.set(b));
+                        let values = (0..n).map(|v| (v as f32 - r as f32) * 0.125).collect();
+                        CellBlock { code, known, values }
+                    })
+                    .collect()
+            })
+            .collect();
+        let mut want = Vec::new();
+        let mut one_pass = CrcWriter::new(&mut want);
+        for b in runs.iter().flatten() {
+            one_pass.put_block(b.code, &b.known, &b.values).unwrap();
+        }
+        one_pass.finish().unwrap();
+        let blocks = runs.iter().flatten().count() as u64;
+        let cells = runs.iter().flatten().map(|b| b.values.len() as u64).sum::<u64>();
+        let listed = ListedRuns(runs);
+        for threads in [1, 2, 3] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let mut got = Vec::new();
+            let mut w = CrcWriter::new(&mut got);
+            let counts = pool.install(|| write_runs(&mut w, &listed)).unwrap();
+            w.finish().unwrap();
+            assert_eq!(counts, (blocks, cells), "{threads} threads");
+            assert!(got == want, "{threads} threads: the bytes differ");
+        }
+    }
+
     #[test]
     fn structures_write_identical_cells() {
         let bytes: Vec<Vec<u8>> = Structure::ALL

@@ -475,6 +475,27 @@ mod tests {
             let want = by_changes(&blocks, 0.0);
             assert_same_tree(&loaded(blocks, 0.0), &want, 0.0);
         }
+
+        /// Blocks that no map file holds (a value NaN, or values missing: unknown cells, as
+        /// the change path sets them) take the general build, and still give its tree.
+        #[test]
+        fn the_build_is_the_change_path_on_blocks_with_unknown_values(
+            picked in prop::collection::btree_map(0u64..64, block(), 1..8),
+            holes in prop::collection::vec((0usize..BLOCK_CELLS, any::<bool>()), 8),
+        ) {
+            let mut blocks: Vec<CellBlock> =
+                picked.iter().filter_map(|(c, cells)| cell_block(*c, cells)).collect();
+            for (b, &(at, missing)) in blocks.iter_mut().zip(&holes) {
+                if missing {
+                    b.values.truncate(at.min(b.values.len() - 1));
+                } else {
+                    let i = at % b.values.len();
+                    b.values[i] = f32::NAN;
+                }
+            }
+            let want = by_changes(&blocks, 0.5);
+            assert_same_tree(&loaded(blocks, 0.5), &want, 0.5);
+        }
     }
 
     #[test]

@@ -37,6 +37,11 @@ pub(super) struct OctreeRuns<'a> {
 impl Octree {
     /// The tree's blocks in runs (see [`OccupancyStore::block_runs`]).
     pub(super) fn runs(&self) -> OctreeRuns<'_> {
+        self.runs_of(RUN_BLOCKS)
+    }
+
+    /// The tree's blocks in runs of at most `run_blocks` blocks.
+    fn runs_of(&self, run_blocks: u64) -> OctreeRuns<'_> {
         let mut pieces = Vec::with_capacity(self.bricks.len() + 1);
         // Depth first, children pushed last first so that they pop in code order.
         let mut stack: Vec<(u32, usize, u64)> = vec![(0, 0, 0)];
@@ -49,7 +54,7 @@ impl Octree {
                     let (first, blocks) = (p << k, 1u64 << k);
                     let mut at = 0;
                     while at < blocks {
-                        let take = (blocks - at).min(RUN_BLOCKS);
+                        let take = (blocks - at).min(run_blocks);
                         pieces.push(Piece {
                             code: first + at,
                             blocks: take,
@@ -71,7 +76,7 @@ impl Octree {
         let mut starts = vec![0];
         let mut in_run = 0;
         for (i, piece) in pieces.iter().enumerate() {
-            if in_run + piece.blocks > RUN_BLOCKS {
+            if in_run + piece.blocks > run_blocks {
                 starts.push(i);
                 in_run = 0;
             }
@@ -155,4 +160,67 @@ pub(super) fn brick_block(brick: &[Node], values: &mut [f32; BLOCK_CELLS]) -> (B
         }
     }
     (BlockMask::from_words(words), n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::SensorModel;
+    use crate::store::for_each_block_sorted;
+
+    type Blocks = Vec<(u64, BlockMask, Vec<f32>)>;
+
+    fn blocks_of_runs(runs: &OctreeRuns) -> Vec<Blocks> {
+        (0..runs.len())
+            .map(|r| {
+                let mut out = Vec::new();
+                runs.visit(r, &mut |c, k, v| out.push((c, *k, v.to_vec())));
+                out
+            })
+            .collect()
+    }
+
+    #[test]
+    fn runs_are_the_blocks_of_the_cells_cut_anywhere() {
+        let m = SensorModel::default();
+        let mut t = Octree::new();
+        // Two 8-block groups saturated (pruned at depth 17), a lone cell, a block full of
+        // one value, and a random scan's mixed blocks.
+        let group = |x0: i32| -> Vec<CellKey> {
+            (0..4096).map(|i| CellKey::new(x0 + (i & 15), i >> 4 & 15, 16 + (i >> 8))).collect()
+        };
+        let full: Vec<CellKey> = group(0).into_iter().chain(group(32)).collect();
+        for _ in 0..12 {
+            t.apply_scan(&ScanUpdate::from_keys(&full, &[]), &m.hit(), &m.miss());
+        }
+        t.set(CellKey::new(-50, 3, 1), 0.25);
+        let mut rng = crate::testkit::Rng::new(3);
+        let scan = crate::testkit::random_scan(&mut rng, CellKey::new(5, -5, 0), 25);
+        t.apply_scan(&scan, &m.hit(), &m.miss());
+        assert!(
+            shape_has_pruned_above_bricks(&t),
+            "a node above depth 18 is pruned, so a piece holds many blocks"
+        );
+        // What the store's default visit gives: the cells sorted and grouped.
+        let mut cells: Vec<(u64, f32)> = Vec::new();
+        t.for_each_cell(&mut |k, v| cells.push((k.morton(), v)));
+        cells.sort_unstable_by_key(|c| c.0);
+        let mut want = Vec::new();
+        for_each_block_sorted(cells.into_iter(), &mut |c, k, v| want.push((c, *k, v.to_vec())));
+        for run_blocks in [1, 3, 5, 8, 13, RUN_BLOCKS] {
+            let runs = t.runs_of(run_blocks);
+            let got = blocks_of_runs(&runs);
+            assert!(got.iter().all(|r| !r.is_empty() && r.len() as u64 <= run_blocks));
+            assert_eq!(got.concat(), want, "runs of {run_blocks}");
+        }
+        assert!(Octree::new().runs().is_empty());
+    }
+
+    fn shape_has_pruned_above_bricks(t: &Octree) -> bool {
+        let mut found = false;
+        t.visit_nodes(super::super::ROOT, 0, &mut |n, d| {
+            found |= d < BRICK_DEPTH && n.children == NONE && n.known().is_some()
+        });
+        found
+    }
 }
