@@ -147,10 +147,12 @@ const BLOCK_MAX: usize = BLOCK_HEAD + 4 * BLOCK_CELLS;
 /// [`BLOCK_CELLS`]).
 #[inline]
 fn encode_block(out: &mut Vec<u8>, code: u64, known: &BlockMask, values: &[f32]) {
-    out.extend_from_slice(&code.to_le_bytes());
-    for word in known.words() {
-        out.extend_from_slice(&word.to_le_bytes());
+    let mut head = [0u8; BLOCK_HEAD];
+    head[..8].copy_from_slice(&code.to_le_bytes());
+    for (i, word) in known.words().iter().enumerate() {
+        head[8 + 8 * i..16 + 8 * i].copy_from_slice(&word.to_le_bytes());
     }
+    out.extend_from_slice(&head);
     let values = &values[..values.len().min(BLOCK_CELLS)];
     let at = out.len();
     out.resize(at + 4 * values.len(), 0);

@@ -36,10 +36,10 @@ const PENDING: u32 = u32::MAX;
 /// known leaf of `values[rank + its rank in byte]`.
 #[inline]
 fn leaves(byte: u64, values: &[f32], rank: usize) -> [Node; 8] {
-    if byte == 0xff {
-        if let Some(v) = values.get(rank..rank + 8) {
-            return std::array::from_fn(|k| Node { value: v[k], children: NONE });
-        }
+    if byte == 0xff
+        && let Some(v) = values.get(rank..rank + 8)
+    {
+        return std::array::from_fn(|k| Node { value: v[k], children: NONE });
     }
     let mut out = [Node::EMPTY; 8];
     let mut b = byte;
