@@ -246,5 +246,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         table.write(&mut out, args.format)?;
     }
     out.commit()?;
+    // As in insert: the loaded map's memory goes back with the process, not block by block.
+    std::mem::forget(map);
     Ok(ExitCode::SUCCESS)
 }
