@@ -183,15 +183,14 @@ fn encode_run(runs: &dyn BlockRuns, run: usize) -> EncodedRun {
 }
 
 /// Write `runs` to `w`, encoding the next window of runs in parallel while this thread
-/// writes the last: the blocks and cells written.
-fn write_runs<W: Write>(w: &mut CrcWriter<W>, runs: &dyn BlockRuns) -> std::io::Result<(u64, u64)> {
+/// writes the last.
+fn write_runs<W: Write>(w: &mut MapFileWriter<W>, runs: &dyn BlockRuns) -> std::io::Result<()> {
     // Two runs per thread at once: memory stays a few megabytes.
     let window = 2 * rayon::current_num_threads();
     let encode = |from: usize| -> Vec<EncodedRun> {
         let to = (from + window).min(runs.len());
         (from..to).into_par_iter().map(|r| encode_run(runs, r)).collect()
     };
-    let (mut blocks, mut cells) = (0u64, 0u64);
     let mut ready = encode(0);
     let mut from = ready.len();
     while !ready.is_empty() {
@@ -201,17 +200,13 @@ fn write_runs<W: Write>(w: &mut CrcWriter<W>, runs: &dyn BlockRuns) -> std::io::
             if from < runs.len() {
                 s.spawn(|_| next = encode(from));
             }
-            ready.iter().try_for_each(|e| {
-                blocks += e.blocks;
-                cells += e.cells;
-                w.put_checked(&e.bytes, &e.crc)
-            })
+            ready.iter().try_for_each(|e| w.put_run(e))
         });
         written?;
         from += next.len();
         ready = next;
     }
-    Ok((blocks, cells))
+    Ok(())
 }
 
 impl OccupancyMap {
@@ -251,31 +246,21 @@ impl OccupancyMap {
     /// gives its blocks in runs has them encoded in parallel, a window of runs at a time,
     /// while the previous window is written).
     pub fn write_to(&self, out: impl Write) -> std::io::Result<()> {
-        let mut w = CrcWriter::new(out);
-        w.put(&self.header())?;
-        let (blocks, cells) = match self.store().block_runs() {
+        let mut w = MapFileWriter::new(self, out)?;
+        match self.store().block_runs() {
             Some(runs) => write_runs(&mut w, runs.as_ref())?,
             None => {
-                let (mut blocks, mut cells) = (0u64, 0u64);
                 let mut failed: Option<std::io::Error> = None;
                 self.store().for_each_block(&mut |code, known, values| {
-                    if failed.is_some() {
-                        return;
+                    if failed.is_none() {
+                        failed = w.put_block(code, known, values).err();
                     }
-                    if let Err(e) = w.put_block(code, known, values) {
-                        failed = Some(e);
-                    }
-                    blocks += 1;
-                    cells += values.len().min(BLOCK_CELLS) as u64;
                 });
                 if let Some(e) = failed {
                     return Err(e);
                 }
-                (blocks, cells)
             }
-        };
-        w.put(&blocks.to_le_bytes())?;
-        w.put(&cells.to_le_bytes())?;
+        }
         w.finish()
     }
 
@@ -561,7 +546,7 @@ fn decode_values(bytes: &[u8], values: &mut Vec<f32>) -> std::result::Result<(),
     if values.iter().fold(true, |all, v| all & v.is_finite()) {
         return Ok(());
     }
-    Err(values.iter().position(|v| !v.is_finite()).expect("a value not finite"))
+    values.iter().position(|v| !v.is_finite()).map_or(Ok(()), Err)
 }
 
 fn not_finite(block: u64, v: f32) -> String {
@@ -831,8 +816,9 @@ fn checksum_first(path: &Path, e: Error) -> Error {
     }
 }
 
-/// A version-3 map file written block by block ([`OccupancyMap::write_to`]'s bytes for a
-/// map of the same header and cells): `rmap merge` streams its output through it.
+/// A version-3 map file written block by block: header, blocks, counts and checksum.
+/// [`OccupancyMap::write_to`] writes through it, and `rmap merge` streams its output
+/// through it.
 pub(crate) struct MapFileWriter<W: Write> {
     out: CrcWriter<W>,
     blocks: u64,
@@ -857,6 +843,14 @@ impl<W: Write> MapFileWriter<W> {
         self.out.put_block(code, known, values)?;
         self.blocks += 1;
         self.cells += values.len().min(BLOCK_CELLS) as u64;
+        Ok(())
+    }
+
+    /// Blocks encoded apart ([`encode_run`]), with their checksum.
+    fn put_run(&mut self, run: &EncodedRun) -> std::io::Result<()> {
+        self.out.put_checked(&run.bytes, &run.crc)?;
+        self.blocks += run.blocks;
+        self.cells += run.cells;
         Ok(())
     }
 
@@ -971,8 +965,9 @@ mod tests {
                     .collect()
             })
             .collect();
+        let header = sample(Structure::Hash);
         let mut want = Vec::new();
-        let mut one_pass = CrcWriter::new(&mut want);
+        let mut one_pass = MapFileWriter::new(&header, &mut want).unwrap();
         for b in runs.iter().flatten() {
             one_pass.put_block(b.code, &b.known, &b.values).unwrap();
         }
@@ -983,9 +978,11 @@ mod tests {
         for threads in [1, 2, 3] {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
             let mut got = Vec::new();
-            let mut w = CrcWriter::new(&mut got);
-            let counts = pool.install(|| write_runs(&mut w, &listed)).unwrap();
+            let mut w = MapFileWriter::new(&header, &mut got).unwrap();
+            pool.install(|| write_runs(&mut w, &listed)).unwrap();
             w.finish().unwrap();
+            let end = got.len() - TRAILER;
+            let counts = (u64_at(&got, end), u64_at(&got, end + 8));
             assert_eq!(counts, (blocks, cells), "{threads} threads");
             assert!(got == want, "{threads} threads: the bytes differ");
         }
