@@ -48,6 +48,7 @@ mod format;
 mod graph;
 mod kitti;
 mod las;
+mod number;
 mod octomap_file;
 mod pcd;
 mod ply;

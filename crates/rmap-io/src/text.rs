@@ -35,7 +35,7 @@ pub(crate) enum Line {
 }
 
 #[inline]
-fn is_sep(b: u8) -> bool {
+pub(crate) fn is_sep(b: u8) -> bool {
     b == b' ' || b == b'\t' || b == b',' || b == b';' || b == b'\r'
 }
 
@@ -45,12 +45,7 @@ pub(crate) fn fields(line: &[u8]) -> impl Iterator<Item = &[u8]> {
     line[..end].split(|&b| is_sep(b)).filter(|f| !f.is_empty())
 }
 
-#[inline]
-fn parse_f64(field: &[u8]) -> Option<f64> {
-    // fast-float2 parses ~1.8x faster than `f64::from_str` (measured on 3DTK scans) and
-    // gives the same correctly rounded value.
-    fast_float2::parse(field).ok()
-}
+use crate::number::parse as parse_f64;
 
 /// A column name of a header line: a letter or `_`, then letters, digits or `_ - . ( ) [ ] / :`;
 /// never a number (`nan`, `inf` and `infinity` are values).
@@ -134,23 +129,49 @@ pub(crate) const MAX_LINE_BYTES: usize = 1 << 20;
 /// The byte-order mark some editors put at the start of UTF-8 text.
 const BOM: &[u8] = b"\xEF\xBB\xBF";
 
-/// Reads lines into a reused buffer, counting them, rejecting binary data and lines
-/// longer than [`MAX_LINE_BYTES`] (it never buffers more than that), dropping a UTF-8
-/// byte-order mark before the first line.
+/// Reads lines, counting them, rejecting binary data and lines longer than
+/// [`MAX_LINE_BYTES`] (it never buffers more than that), dropping a UTF-8 byte-order mark
+/// before the first line.
+///
+/// A line that lies whole in the reader's buffer is handed out in place (and consumed at the
+/// next call); only the first line and one that straddles two fills are copied. Copying every
+/// line through `read_until`, and its byte-at-a-time newline search, was a third of the
+/// instructions of reading the 3DTK scans.
 pub(crate) struct Lines {
     read: Box<dyn BufRead + Send>,
     buf: Vec<u8>,
-    /// 1-based number of the line in `buf`.
+    /// Bytes of the reader's buffer handed out as the last line, consumed at the next call.
+    pending: usize,
+    /// 1-based number of the line last handed out.
     pub(crate) line: u64,
 }
 
 impl Lines {
     pub(crate) fn new(read: Box<dyn BufRead + Send>) -> Lines {
-        Lines { read, buf: Vec::with_capacity(256), line: 0 }
+        Lines { read, buf: Vec::with_capacity(256), pending: 0, line: 0 }
     }
 
     /// The next line (without its newline), or `None` at the end.
     pub(crate) fn next_line(&mut self, ctx: &Ctx) -> Result<Option<&[u8]>> {
+        self.read.consume(std::mem::take(&mut self.pending));
+        let whole = match self.read.fill_buf() {
+            // The first newline or NUL: a line with a NUL is binary data either way.
+            Ok(filled) if self.line > 0 => memchr::memchr2(b'\n', 0, filled),
+            _ => None,
+        };
+        if let Some(n) = whole.filter(|&n| n <= MAX_LINE_BYTES) {
+            // The buffer is not empty, so this returns it again without reading.
+            let filled = self.read.fill_buf().map_err(|e| ctx.io(e))?;
+            let line = filled.get(..n).ok_or_else(|| {
+                ctx.invalid(Location::Line(self.line + 1), "the reader's buffer changed")
+            })?;
+            self.line += 1;
+            if filled.get(n) == Some(&0) {
+                return Err(binary_data(ctx, self.line));
+            }
+            self.pending = n + 1;
+            return Ok(Some(line));
+        }
         self.buf.clear();
         // One byte past the cap tells a line of exactly the cap (then its newline) from
         // a longer one, without reading further.
@@ -161,11 +182,8 @@ impl Lines {
             return Ok(None);
         }
         self.line += 1;
-        if self.buf.contains(&0) {
-            return Err(ctx.invalid(
-                Location::Line(self.line),
-                "binary data in a text file (wrong format? see --input-format)",
-            ));
+        if memchr::memchr(0, &self.buf).is_some() {
+            return Err(binary_data(ctx, self.line));
         }
         if self.buf.last() == Some(&b'\n') {
             self.buf.pop();
@@ -182,6 +200,13 @@ impl Lines {
         }
         Ok(Some(&self.buf))
     }
+}
+
+fn binary_data(ctx: &Ctx, line: u64) -> crate::Error {
+    ctx.invalid(
+        Location::Line(line),
+        "binary data in a text file (wrong format? see --input-format)",
+    )
 }
 
 /// The XYZ/CSV/TXT/DAT backend: one scan, sensor at the origin.
@@ -301,6 +326,35 @@ mod tests {
         assert!(matches!(p.parse(b"1 x 3"), Line::Bad(_)));
         // NaN parses: the reader drops and counts it.
         assert!(matches!(p.parse(b"nan 1 2"), Line::Point(_)));
+    }
+
+    /// Every line as `split('\n')` gives it (a final newline ends the last line), whatever
+    /// the reader's buffer size: lines inside one fill are handed out in place, the first line
+    /// and those that straddle two fills are copied.
+    #[test]
+    fn lines_are_the_same_across_buffer_sizes() {
+        let text = "\u{feff}first 1 2\n\n  second\r\nthird, 3\n# c\nlast without newline";
+        let want: Vec<&str> = text.trim_start_matches('\u{feff}').split('\n').collect();
+        let ctx = Ctx { name: "t".into(), strict: false, warnings: Default::default() };
+        for cap in [1, 2, 3, 5, 8, 13, 64, 8192] {
+            let read = std::io::BufReader::with_capacity(cap, std::io::Cursor::new(text));
+            let mut lines = Lines::new(Box::new(read));
+            let mut got = Vec::new();
+            while let Some(l) = lines.next_line(&ctx).unwrap() {
+                got.push(String::from_utf8(l.to_vec()).unwrap());
+            }
+            assert_eq!(got, want, "buffer of {cap} bytes");
+            assert_eq!(lines.line, want.len() as u64);
+        }
+        // A NUL is binary data at its own line, in place or copied.
+        for cap in [1, 4, 8192] {
+            let read =
+                std::io::BufReader::with_capacity(cap, std::io::Cursor::new(b"1 2 3\n4 \x005 6\n"));
+            let mut lines = Lines::new(Box::new(read));
+            assert!(lines.next_line(&ctx).unwrap().is_some());
+            let e = lines.next_line(&ctx).unwrap_err().to_string();
+            assert!(e.contains("line 2") && e.contains("binary data"), "{e}");
+        }
     }
 
     #[test]

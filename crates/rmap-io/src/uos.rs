@@ -17,20 +17,10 @@ use rmap_geom::{Matrix3, Matrix4, Point3, Pose, Vector3, pose_from_matrix};
 
 use crate::folder::{ScanFile, list_scans};
 use crate::reader::{Backend, Chunk, Ctx, Details, Input, ScanInfo};
-use crate::text::{Line, Lines, fields};
+use crate::text::{Line, Lines, fields, is_sep};
 use crate::{Error, Location, ReadOptions, Result};
 
-/// A number field, parsed with fast-float2 (correctly rounded like std's parser, which
-/// measured about 1.8× slower on the 3DTK scans).
-#[inline]
-pub(crate) fn parse_number(field: &[u8]) -> Option<f64> {
-    fast_float2::parse(field).ok()
-}
-
-#[inline]
-fn is_sep(b: u8) -> bool {
-    matches!(b, b' ' | b'\t' | b',' | b';' | b'\r')
-}
+pub(crate) use crate::number::parse as parse_number;
 
 /// The first `N` numbers of a text line in one pass (`#` starts a comment; whitespace,
 /// comma or semicolon separate): the values, how many were found (fewer at the line's
@@ -50,8 +40,8 @@ pub(crate) fn leading_numbers<const N: usize>(
         if i == line.len() || line[i] == b'#' {
             return Ok((v, k, i));
         }
-        let (x, n) = fast_float2::parse_partial::<f64, _>(&line[i..])
-            .map_err(|_| "a coordinate is not a number")?;
+        let (x, n) =
+            crate::number::parse_partial(&line[i..]).ok_or("a coordinate is not a number")?;
         i += n;
         if i < line.len() && !is_sep(line[i]) && line[i] != b'#' {
             return Err("a coordinate is not a number");
