@@ -400,260 +400,464 @@ mod avx2 {
 // Lanes index several arrays in step; an index reads better than zipped iterators.
 #[allow(clippy::needless_range_loop)]
 mod avx512 {
-    //! The AVX2 walker's algorithm on eight lanes, with AVX-512's masks: the queue of blocks
-    //! left is written by a compressing store and the fresh slots handed out by an expand,
-    //! so only setting each lane's bit is left per lane.
+    //! The AVX2 walker's step on eight lanes, with the lanes' block masks in registers.
+    //!
+    //! The masks of the eight lanes' current blocks are eight `zmm` registers, transposed:
+    //! register `k` holds word `k` of every lane's mask, so a step sets each lane's new cell
+    //! with eight vector operations and no memory access. A step that a lane leaves its block
+    //! in (or ends its walk in) first copies the eight registers and the lanes' blocks to a
+    //! ring of snapshots in memory, unconditionally (a branch on it would be mispredicted:
+    //! some lane leaves its block in two steps of three); the sink gets the snapshots'
+    //! leaving lanes when the ring is full, through a table that merges a block's visits by
+    //! neighbouring rays ([`Coalesced`]). Walks wait in lane form in a buffer, and a lane
+    //! whose walk ended takes the next one with expanding loads, without leaving the loop.
     use std::arch::x86_64::*;
 
     use super::{BlockSink, walk_one_by_one};
     use crate::RayWalk;
-    use crate::block::{BlockMask, PACKED_AXIS_BITS, PACKED_BLOCK_MASK};
+    use crate::block::{BlockMask, PACKED_AXIS_BITS, PACKED_BLOCK_MASK, packed_cell};
 
     const LANES: usize = 8;
-    /// Ring of in-flight blocks, as in the AVX2 walker: a lane leaves its block within 22
-    /// steps, so at most 8 · 22 slots are handed out meanwhile; with the queue emptied at
-    /// `FLUSH_AT`, a slot is free again before the ring comes round to it.
-    const RING: usize = 512;
-    const FLUSH_AT: usize = 256;
-    /// Queue length: a power of two above `FLUSH_AT + 2 · LANES`.
-    const QUEUE: usize = 512;
-    /// The parked lanes' slot, outside the ring.
-    const JUNK: u64 = RING as u64;
-    /// Words of the masks array: `2 · RING` slots of 8 words (a power of two, for masking).
-    const WORDS: usize = 2 * RING * 8;
-    const SLOTS: usize = 2 * RING;
+    /// Walks in lane form, waiting for a lane: the buffer's length. It is refilled when
+    /// fewer than `LANES` wait, to `PENDING - 2 · LANES` walks, so that `at + LANES` stays
+    /// within it even when the walks have run out (see `Pending::refill`).
+    const PENDING: usize = 80;
+    /// Snapshots in the ring; they are handed on when it is full.
+    const SNAPSHOTS: usize = 32;
 
     /// Local Morton bits of a 3-bit coordinate (bits 0, 1, 2 to 0, 3, 6), a lookup table
     /// for `_mm512_permutexvar_epi64`.
     const SPREAD8: [i64; 8] = [0, 1, 8, 9, 64, 65, 72, 73];
 
-    type State = super::LaneState<LANES>;
-
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn ld_u(a: &[u64; LANES]) -> __m512i {
-        // SAFETY: `a` is 64 readable bytes; the load is unaligned.
-        unsafe { _mm512_loadu_si512(a.as_ptr().cast()) }
-    }
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn ld_d(a: &[f64; LANES]) -> __m512d {
-        // SAFETY: as above.
-        unsafe { _mm512_loadu_pd(a.as_ptr()) }
-    }
     #[inline]
     #[target_feature(enable = "avx512f")]
     fn st_u(a: &mut [u64; LANES], v: __m512i) {
         // SAFETY: `a` is 64 writable bytes; the store is unaligned.
         unsafe { _mm512_storeu_si512(a.as_mut_ptr().cast(), v) }
     }
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn st_d(a: &mut [f64; LANES], v: __m512d) {
-        // SAFETY: as above.
-        unsafe { _mm512_storeu_pd(a.as_mut_ptr(), v) }
+
+    /// The lanes' masks and blocks at a step some lane left its block in.
+    #[repr(C, align(64))]
+    struct Snapshot {
+        /// Word `k` of each lane's mask.
+        words: [[u64; LANES]; 8],
+        /// Each lane's block (`packed_block`).
+        blocks: [u64; LANES],
+        /// The lanes that left their block.
+        leaving: u64,
     }
 
-    struct Ring {
-        /// The lanes address slot `s`'s words as `8s..8s + 8`.
-        masks: Box<[BlockMask; SLOTS]>,
-        keys: Box<[u64; QUEUE]>,
-        slots: Box<[u64; QUEUE]>,
-        queued: usize,
-        next: u64,
+    /// Walks waiting for a lane, in lane form (keys are `packed_cell`s; a step adds the
+    /// axis's packed ±1): `at..len` are waiting. Past the last walk come parked ones.
+    struct Pending {
+        current: [u64; PENDING],
+        end: [u64; PENDING],
+        step: [[u64; PENDING]; 3],
+        t_max: [[f64; PENDING]; 3],
+        t_delta: [[f64; PENDING]; 3],
+        length: [f64; PENDING],
+        /// All ones for a walk, zero for a parked lane.
+        live: [u64; PENDING],
+        at: usize,
+        len: usize,
+        /// Whether the walks have run out (the entries past `len` are parked ones).
+        exhausted: bool,
     }
 
-    impl Ring {
-        #[inline(always)]
-        fn flush(&mut self, sink: &mut impl BlockSink) {
-            let n = self.queued.min(QUEUE);
-            for (&block, &slot) in self.keys[..n].iter().zip(&self.slots[..n]) {
-                let m = &mut self.masks[slot as usize % SLOTS];
-                sink.merge(block, m);
-                *m = BlockMask::EMPTY;
+    impl Pending {
+        fn push(&mut self, w: &RayWalk) {
+            let key = |k: [i32; 3]| packed_cell(crate::CellKey::new(k[0], k[1], k[2]));
+            let i = self.len % PENDING;
+            self.current[i] = key(w.current);
+            self.end[i] = key(w.end);
+            for a in 0..3 {
+                self.step[a][i] = ((w.step[a] as i64) << (a as u32 * PACKED_AXIS_BITS)) as u64;
+                self.t_max[a][i] = w.t_max[a];
+                self.t_delta[a][i] = w.t_delta[a];
             }
-            self.queued = 0;
+            self.length[i] = w.length;
+            self.live[i] = u64::MAX;
+            self.len += 1;
         }
 
-        #[inline(always)]
-        fn take(&mut self) -> u64 {
-            let s = self.next;
-            self.next = (s + 1) % RING as u64;
-            s
+        /// A parked lane: no step moves it and none ends it (all `t` equal, zero steps, an
+        /// end it never reaches, an infinite length).
+        fn park(&mut self, i: usize) {
+            let i = i % PENDING;
+            self.current[i] = 0;
+            self.end[i] = 1;
+            for a in 0..3 {
+                self.step[a][i] = 0;
+                self.t_max[a][i] = 0.0;
+                self.t_delta[a][i] = 0.0;
+            }
+            self.length[i] = f64::INFINITY;
+            self.live[i] = 0;
         }
 
-        #[inline(always)]
-        fn queue(&mut self, block: u64, slot: u64) {
-            self.keys[self.queued % QUEUE] = block;
-            self.slots[self.queued % QUEUE] = slot;
-            self.queued += 1;
-        }
-
-        #[inline(always)]
-        fn set(&mut self, slot: u64, cell: u64) {
-            let bit = crate::block::LINEAR_TO_BIT[crate::block::packed_linear(cell) as usize % 512]
-                as usize;
-            self.masks[slot as usize % SLOTS].set(bit);
+        /// Make sure `LANES` entries wait at `at` (walks, or parked lanes once the walks
+        /// have run out).
+        #[inline(never)]
+        fn refill(
+            &mut self,
+            walks: &mut impl Iterator<Item = RayWalk>,
+            edge: &mut Option<super::EdgeBlocks>,
+        ) {
+            let (at, len) = (self.at, self.len);
+            for a in [&mut self.current, &mut self.end, &mut self.live] {
+                a.copy_within(at..len, 0);
+            }
+            for a in 0..3 {
+                self.step[a].copy_within(at..len, 0);
+                self.t_max[a].copy_within(at..len, 0);
+                self.t_delta[a].copy_within(at..len, 0);
+            }
+            self.length.copy_within(at..len, 0);
+            self.len = len - at;
+            self.at = 0;
+            while self.len < PENDING - 2 * LANES {
+                let Some(w) = walks.next() else {
+                    // At most one more walk ends per lane, and each takes a parked lane:
+                    // `at` ends at most `LANES` past `len`.
+                    for i in self.len..PENDING {
+                        self.park(i);
+                    }
+                    self.exhausted = true;
+                    return;
+                };
+                if super::away_from_the_edge(&w) {
+                    self.push(&w);
+                } else {
+                    walk_one_by_one(
+                        std::iter::once(w),
+                        edge.get_or_insert_with(super::EdgeBlocks::default),
+                    );
+                }
+            }
         }
     }
 
-    /// The eight-lane walker (see the AVX2 walker for the step).
-    #[target_feature(enable = "avx512f")]
-    pub(super) fn walk(walks: impl Iterator<Item = RayWalk>, sink: &mut impl BlockSink) {
-        let mut edge = None;
-        let mut walks = walks.filter_map(|w| {
-            if super::away_from_the_edge(&w) {
-                Some(w)
+    /// Blocks on their way to the sink, in a direct-mapped table by a hash of the block:
+    /// the eight lanes walk neighbouring rays, which pass through the same blocks at about
+    /// the same time (a KITTI frame's rays visit a block 3.04 M times at 0.1 m; 256 visits in
+    /// a row name 43 blocks on average), so masks are ORed here first and a block goes on
+    /// to the sink when another block takes its slot, or at the end.
+    struct Coalesced {
+        blocks: [u64; COALESCED],
+        masks: [AlignedMask; COALESCED],
+    }
+
+    /// Slots of [`Coalesced`] (a power of two).
+    const COALESCED: usize = 1024;
+    /// No block packs to this (packed coordinates use 63 bits).
+    const NO_BLOCK: u64 = u64::MAX;
+
+    #[derive(Clone, Copy)]
+    #[repr(C, align(64))]
+    struct AlignedMask(BlockMask);
+
+    impl Coalesced {
+        #[inline]
+        #[target_feature(enable = "avx512f")]
+        fn add(&mut self, block: u64, words: __m512i, sink: &mut impl BlockSink) {
+            let h = (block.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - COALESCED.trailing_zeros()))
+                as usize
+                % COALESCED;
+            let mask = self.masks[h].0.words_mut().as_mut_ptr().cast();
+            if self.blocks[h] == block {
+                // SAFETY: `mask` is the slot's 64 bytes, 64-aligned.
+                unsafe {
+                    _mm512_store_si512(mask, _mm512_or_si512(_mm512_load_si512(mask), words))
+                };
             } else {
-                walk_one_by_one(
-                    std::iter::once(w),
-                    edge.get_or_insert_with(super::EdgeBlocks::default),
-                );
-                None
+                if self.blocks[h] != NO_BLOCK {
+                    sink.merge(self.blocks[h], &self.masks[h].0);
+                }
+                self.blocks[h] = block;
+                // SAFETY: as above.
+                unsafe { _mm512_store_si512(mask, words) };
             }
-        });
-        let mut s = State::parked();
-        let mut slots = [JUNK; LANES];
-        let mut ring = Ring {
-            masks: Box::new([BlockMask::EMPTY; SLOTS]),
-            keys: Box::new([0; QUEUE]),
-            slots: Box::new([0; QUEUE]),
-            queued: 0,
-            next: 0,
-        };
-        let mut live = 0u32;
-        for lane in 0..LANES {
-            let Some(w) = walks.next() else { break };
-            s.load(lane, &w);
-            slots[lane] = ring.take();
-            ring.set(slots[lane], s.current[lane]);
-            live |= 1 << lane;
         }
+
+        fn drain(&mut self, sink: &mut impl BlockSink) {
+            for (block, mask) in self.blocks.iter_mut().zip(&self.masks) {
+                if *block != NO_BLOCK {
+                    sink.merge(*block, &mask.0);
+                    *block = NO_BLOCK;
+                }
+            }
+        }
+    }
+
+    /// Hand the ring's leaving lanes' masks on (to `coalesced`).
+    #[inline(never)]
+    #[target_feature(enable = "avx512f")]
+    fn flush(ring: &[Snapshot], coalesced: &mut Coalesced, sink: &mut impl BlockSink) {
+        // The (snapshot, lane) pairs first, compressed without a branch per snapshot (how
+        // many lanes left in a step is close to random).
+        let mut pairs = [0u16; SNAPSHOTS * LANES + LANES];
+        let mut n = 0;
+        let iota = _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0);
+        for (i, s) in ring.iter().enumerate().take(SNAPSHOTS) {
+            let ids = _mm512_or_si512(iota, _mm512_set1_epi64((i * LANES) as i64));
+            let at = n % (SNAPSHOTS * LANES);
+            let leaving = s.leaving as __mmask8;
+            // SAFETY: `LANES` entries from `at < SNAPSHOTS * LANES`, inside `pairs`.
+            unsafe {
+                _mm512_mask_cvtepi64_storeu_epi16(
+                    pairs.as_mut_ptr().add(at).cast(),
+                    0xff,
+                    _mm512_maskz_compress_epi64(leaving, ids),
+                )
+            };
+            n += leaving.count_ones() as usize;
+        }
+        for &pair in &pairs[..n.min(SNAPSHOTS * LANES)] {
+            let (s, lane) = (&ring[pair as usize / LANES % SNAPSHOTS], pair as usize % LANES);
+            let w = |k: usize| s.words[k][lane] as i64;
+            let words = _mm512_set_epi64(w(7), w(6), w(5), w(4), w(3), w(2), w(1), w(0));
+            coalesced.add(s.blocks[lane], words, sink);
+        }
+    }
+
+    /// The lanes' walks and masks. Keys are `packed_cell`s; a step adds the axis's packed ±1.
+    struct Lanes {
+        /// The cell each lane steps into next (its walk's first cell after taking a walk).
+        fresh: __m512i,
+        end: __m512i,
+        step: [__m512i; 3],
+        t_max: [__m512d; 3],
+        t_delta: [__m512d; 3],
+        length: __m512d,
+        /// Word `k` of each lane's mask of its block.
+        words: [__m512i; 8],
+        /// The lanes that walk (not parked).
+        live: __mmask8,
+        /// The lanes whose `fresh` cell starts a new mask.
+        leaving: __mmask8,
+    }
+
+    impl Lanes {
+        /// Lanes `done` take the next walks (parked lanes once the walks have run out).
+        #[inline]
+        #[target_feature(enable = "avx512f")]
+        fn take(&mut self, p: &mut Pending, done: __mmask8) {
+            // `p.at <= PENDING - LANES` already (see `Pending::refill`); the `min` makes
+            // the loads below safe whatever.
+            let at = p.at.min(PENDING - LANES);
+            // SAFETY: `at + LANES <= PENDING`: each load reads at most `LANES` entries
+            // inside its array.
+            unsafe {
+                let u = |a: &[u64; PENDING], v| {
+                    _mm512_mask_expandloadu_epi64(v, done, a.as_ptr().add(at).cast())
+                };
+                let d =
+                    |a: &[f64; PENDING], v| _mm512_mask_expandloadu_pd(v, done, a.as_ptr().add(at));
+                self.fresh = u(&p.current, self.fresh);
+                self.end = u(&p.end, self.end);
+                for a in 0..3 {
+                    self.step[a] = u(&p.step[a], self.step[a]);
+                    self.t_max[a] = d(&p.t_max[a], self.t_max[a]);
+                    self.t_delta[a] = d(&p.t_delta[a], self.t_delta[a]);
+                }
+                self.length = d(&p.length, self.length);
+                let lives = u(&p.live, _mm512_setzero_si512());
+                self.live = (self.live & !done) | _mm512_test_epi64_mask(lives, lives);
+            }
+            p.at += done.count_ones() as usize;
+        }
+    }
+
+    /// Step the lanes until the ring is full, all walks are over, or walks ended and too
+    /// few wait in `p` (then returns those lanes, which have not taken a walk yet). No call
+    /// in here, and the lanes in local variables: they stay in registers.
+    #[inline(never)]
+    #[target_feature(enable = "avx512f")]
+    fn run(
+        lanes: &mut Lanes,
+        p: &mut Pending,
+        ring: &mut [Snapshot; SNAPSHOTS],
+        snapped: &mut usize,
+    ) -> __mmask8 {
         let block_mask = _mm512_set1_epi64(PACKED_BLOCK_MASK as i64);
         let seven = _mm512_set1_epi64(7);
         let [s0, s1, s2, s3, s4, s5, s6, s7] = SPREAD8;
         let spread = _mm512_set_epi64(s7, s6, s5, s4, s3, s2, s1, s0);
-        let iota = _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0);
-        let ring_mask = _mm512_set1_epi64(RING as i64 - 1);
         let one = _mm512_set1_epi64(1);
-        while live != 0 {
-            let mut cur = ld_u(&s.current);
-            let end = ld_u(&s.end);
-            let (sx, sy, sz) = (ld_u(&s.step[0]), ld_u(&s.step[1]), ld_u(&s.step[2]));
-            let (mut tx, mut ty, mut tz) =
-                (ld_d(&s.t_max[0]), ld_d(&s.t_max[1]), ld_d(&s.t_max[2]));
-            let (dx, dy, dz) = (ld_d(&s.t_delta[0]), ld_d(&s.t_delta[1]), ld_d(&s.t_delta[2]));
-            let length = ld_d(&s.length);
-            let mut slot = ld_u(&slots);
-            let (done, old) = loop {
-                let xy_is_x = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(tx, ty);
-                let t_xy = _mm512_mask_blend_pd(xy_is_x, ty, tx);
-                let on_z = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(t_xy, tz);
-                let on_x = !on_z & xy_is_x;
-                let on_y = !(on_z | xy_is_x);
-                tx = _mm512_mask_add_pd(tx, on_x, tx, dx);
-                ty = _mm512_mask_add_pd(ty, on_y, ty, dy);
-                tz = _mm512_mask_add_pd(tz, on_z, tz, dz);
-                let old = cur;
-                let step = _mm512_mask_mov_epi64(_mm512_mask_mov_epi64(sz, on_x, sx), on_y, sy);
-                cur = _mm512_add_epi64(cur, step);
-                let at_end = _mm512_cmpeq_epi64_mask(cur, end);
-                let dist = _mm512_min_pd(_mm512_min_pd(tx, ty), tz);
-                let past = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(dist, length);
-                let done = (at_end | past) as u32;
-                if done != 0 {
-                    let mut o = [0u64; LANES];
-                    st_u(&mut o, old);
-                    st_u(&mut s.current, cur);
-                    st_u(&mut slots, slot);
-                    for (a, v) in [tx, ty, tz].into_iter().enumerate() {
-                        st_d(&mut s.t_max[a], v);
-                    }
-                    break (done, o);
-                }
-                // Lanes that left their block queue it (compressed, in lane order) and take
-                // the next slots (expanded into those lanes).
-                let moved = _mm512_and_si512(_mm512_xor_si512(cur, old), block_mask);
-                let left = _mm512_test_epi64_mask(moved, moved);
-                let at = ring.queued % (QUEUE - LANES);
-                // SAFETY: `at + LANES <= QUEUE`: the stores stay inside `keys` and `slots`.
-                unsafe {
-                    _mm512_mask_compressstoreu_epi64(
-                        ring.keys.as_mut_ptr().add(at).cast(),
-                        left,
-                        _mm512_and_si512(old, block_mask),
-                    );
-                    _mm512_mask_compressstoreu_epi64(
-                        ring.slots.as_mut_ptr().add(at).cast(),
-                        left,
-                        slot,
-                    );
-                }
-                let fresh = _mm512_and_si512(
-                    _mm512_add_epi64(_mm512_set1_epi64(ring.next as i64), iota),
-                    ring_mask,
-                );
-                slot = _mm512_mask_expand_epi64(slot, left, fresh);
-                let n = left.count_ones();
-                ring.queued += n as usize;
-                ring.next = (ring.next + n as u64) % RING as u64;
-                // Each lane's new cell: its local Morton bit, as a word and a bit in the ring.
-                let bit = _mm512_or_si512(
-                    _mm512_or_si512(
-                        _mm512_permutexvar_epi64(_mm512_and_si512(cur, seven), spread),
-                        _mm512_slli_epi64::<1>(_mm512_permutexvar_epi64(
-                            _mm512_srli_epi64::<{ PACKED_AXIS_BITS }>(cur),
-                            spread,
-                        )),
-                    ),
-                    _mm512_slli_epi64::<2>(_mm512_permutexvar_epi64(
-                        _mm512_srli_epi64::<{ 2 * PACKED_AXIS_BITS }>(cur),
+        let Lanes {
+            mut fresh,
+            mut end,
+            step: [mut sx, mut sy, mut sz],
+            t_max: [mut tx, mut ty, mut tz],
+            t_delta: [mut dx, mut dy, mut dz],
+            mut length,
+            mut words,
+            mut live,
+            mut leaving,
+        } = *lanes;
+        let mut waiting = 0;
+        while live != 0 && *snapped < SNAPSHOTS {
+            // Each lane's new cell: its local Morton bit, set in word `bit / 64` of its
+            // mask; the lanes that left their block start a new mask.
+            let bit = _mm512_or_si512(
+                _mm512_or_si512(
+                    _mm512_permutexvar_epi64(_mm512_and_si512(fresh, seven), spread),
+                    _mm512_slli_epi64::<1>(_mm512_permutexvar_epi64(
+                        _mm512_srli_epi64::<{ PACKED_AXIS_BITS }>(fresh),
                         spread,
                     )),
+                ),
+                _mm512_slli_epi64::<2>(_mm512_permutexvar_epi64(
+                    _mm512_srli_epi64::<{ 2 * PACKED_AXIS_BITS }>(fresh),
+                    spread,
+                )),
+            );
+            let keep = _mm512_maskz_mov_epi64(!leaving, _mm512_set1_epi64(-1));
+            for (k, w) in words.iter_mut().enumerate() {
+                // The shift is the bit's place in word `k`, or 64 or more (giving 0) when
+                // the bit is in another word.
+                let one_hot = _mm512_sllv_epi64(
+                    one,
+                    _mm512_xor_si512(bit, _mm512_set1_epi64((k as i64) << 6)),
                 );
-                let word =
-                    _mm512_add_epi64(_mm512_slli_epi64::<3>(slot), _mm512_srli_epi64::<6>(bit));
-                let value = _mm512_sllv_epi64(one, _mm512_and_si512(bit, _mm512_set1_epi64(63)));
-                let (mut w, mut v) = ([0u64; LANES], [0u64; LANES]);
-                st_u(&mut w, word);
-                st_u(&mut v, value);
-                for lane in 0..LANES {
-                    let at = w[lane] as usize % WORDS;
-                    ring.masks[at / 8].words_mut()[at % 8] |= v[lane];
-                }
-                if ring.queued >= FLUSH_AT {
-                    ring.flush(sink);
-                }
-            };
-            for lane in 0..LANES {
-                let bit = 1 << lane;
-                if done & bit != 0 {
-                    ring.queue(old[lane] & PACKED_BLOCK_MASK, slots[lane]);
-                    match walks.next() {
-                        Some(w) => {
-                            s.load(lane, &w);
-                            slots[lane] = ring.take();
-                        }
-                        None => {
-                            s.park(lane);
-                            slots[lane] = JUNK;
-                            live &= !bit;
-                            continue;
-                        }
-                    }
-                } else if live & bit == 0 {
-                    continue;
-                } else if (s.current[lane] ^ old[lane]) & PACKED_BLOCK_MASK != 0 {
-                    ring.queue(old[lane] & PACKED_BLOCK_MASK, slots[lane]);
-                    slots[lane] = ring.take();
-                }
-                ring.set(slots[lane], s.current[lane]);
+                // w & keep | one_hot
+                *w = _mm512_ternarylogic_epi64::<0xEA>(*w, keep, one_hot);
             }
-            if ring.queued >= FLUSH_AT || live == 0 {
-                ring.flush(sink);
+            let cur = fresh;
+
+            // RayWalk::advance on eight lanes.
+            let xy_is_x = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(tx, ty);
+            let t_xy = _mm512_mask_blend_pd(xy_is_x, ty, tx);
+            let on_z = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(t_xy, tz);
+            let on_x = !on_z & xy_is_x;
+            let on_y = !(on_z | xy_is_x);
+            tx = _mm512_mask_add_pd(tx, on_x, tx, dx);
+            ty = _mm512_mask_add_pd(ty, on_y, ty, dy);
+            tz = _mm512_mask_add_pd(tz, on_z, tz, dz);
+            let step = _mm512_mask_mov_epi64(_mm512_mask_mov_epi64(sz, on_x, sx), on_y, sy);
+            fresh = _mm512_add_epi64(cur, step);
+            let at_end = _mm512_cmpeq_epi64_mask(fresh, end);
+            let dist = _mm512_min_pd(_mm512_min_pd(tx, ty), tz);
+            let past = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(dist, length);
+            let done = at_end | past;
+            // A lane left its block when its key changed outside the in-block bits.
+            let moved = _mm512_and_si512(_mm512_xor_si512(fresh, cur), block_mask);
+            leaving = _mm512_test_epi64_mask(moved, moved) | done;
+
+            // The masks as they were, and the blocks, for the lanes leaving (kept only when
+            // some lane leaves: the next step writes the same snapshot otherwise).
+            let s = &mut ring[*snapped % SNAPSHOTS];
+            for (k, w) in words.iter().enumerate() {
+                st_u(&mut s.words[k], *w);
+            }
+            st_u(&mut s.blocks, _mm512_and_si512(cur, block_mask));
+            s.leaving = leaving as u64;
+            *snapped += (leaving != 0) as usize;
+
+            if done != 0 {
+                if !p.exhausted && p.at + LANES > p.len {
+                    waiting = done;
+                    break;
+                }
+                // The lanes whose walk ended take the next ones.
+                let at = p.at.min(PENDING - LANES);
+                // SAFETY: as in `Lanes::take`.
+                unsafe {
+                    let u = |a: &[u64; PENDING], v| {
+                        _mm512_mask_expandloadu_epi64(v, done, a.as_ptr().add(at).cast())
+                    };
+                    let d = |a: &[f64; PENDING], v| {
+                        _mm512_mask_expandloadu_pd(v, done, a.as_ptr().add(at))
+                    };
+                    fresh = u(&p.current, fresh);
+                    end = u(&p.end, end);
+                    sx = u(&p.step[0], sx);
+                    sy = u(&p.step[1], sy);
+                    sz = u(&p.step[2], sz);
+                    tx = d(&p.t_max[0], tx);
+                    ty = d(&p.t_max[1], ty);
+                    tz = d(&p.t_max[2], tz);
+                    dx = d(&p.t_delta[0], dx);
+                    dy = d(&p.t_delta[1], dy);
+                    dz = d(&p.t_delta[2], dz);
+                    length = d(&p.length, length);
+                    let lives = u(&p.live, _mm512_setzero_si512());
+                    live = (live & !done) | _mm512_test_epi64_mask(lives, lives);
+                }
+                p.at += done.count_ones() as usize;
             }
         }
-        drop(walks);
+        *lanes = Lanes {
+            fresh,
+            end,
+            step: [sx, sy, sz],
+            t_max: [tx, ty, tz],
+            t_delta: [dx, dy, dz],
+            length,
+            words,
+            live,
+            leaving,
+        };
+        waiting
+    }
+
+    /// The eight-lane walker (see the AVX2 walker for the step).
+    #[target_feature(enable = "avx512f")]
+    pub(super) fn walk(mut walks: impl Iterator<Item = RayWalk>, sink: &mut impl BlockSink) {
+        let mut edge = None;
+        let mut p = Box::new(Pending {
+            current: [0; PENDING],
+            end: [0; PENDING],
+            step: [[0; PENDING]; 3],
+            t_max: [[0.0; PENDING]; 3],
+            t_delta: [[0.0; PENDING]; 3],
+            length: [0.0; PENDING],
+            live: [0; PENDING],
+            at: 0,
+            len: 0,
+            exhausted: false,
+        });
+        let mut ring: Box<[Snapshot; SNAPSHOTS]> = Box::new(std::array::from_fn(|_| Snapshot {
+            words: [[0; LANES]; 8],
+            blocks: [0; LANES],
+            leaving: 0,
+        }));
+        let mut snapped = 0usize;
+        let mut coalesced = Box::new(Coalesced {
+            blocks: [NO_BLOCK; COALESCED],
+            masks: [AlignedMask(BlockMask::EMPTY); COALESCED],
+        });
+        let (zero, zd) = (_mm512_setzero_si512(), _mm512_setzero_pd());
+        // Every lane parked, then each takes a walk.
+        let mut lanes = Lanes {
+            fresh: zero,
+            end: zero,
+            step: [zero; 3],
+            t_max: [zd; 3],
+            t_delta: [zd; 3],
+            length: zd,
+            words: [zero; 8],
+            live: 0,
+            leaving: 0xff,
+        };
+        let mut waiting: __mmask8 = 0xff;
+        loop {
+            if waiting != 0 {
+                if !p.exhausted && p.at + LANES > p.len {
+                    p.refill(&mut walks, &mut edge);
+                }
+                lanes.take(&mut p, waiting);
+            }
+            if snapped == SNAPSHOTS || lanes.live == 0 {
+                flush(&ring[..snapped], &mut coalesced, sink);
+                snapped = 0;
+                if lanes.live == 0 {
+                    break;
+                }
+            }
+            waiting = run(&mut lanes, &mut p, &mut ring, &mut snapped);
+        }
+        coalesced.drain(sink);
         if let Some(blocks) = edge {
             for (block, bits) in blocks.0 {
                 sink.merge(block, &bits);
