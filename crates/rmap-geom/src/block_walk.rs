@@ -8,8 +8,10 @@
 //! the same order), so the cells are identical; the tests compare the two walkers.
 //!
 //! Cells are handed on per 8³ block: a lane gathers the bits of the block it is in and
-//! passes them to the [`BlockSink`] when it leaves the block or its walk ends.
-#![allow(unsafe_code)] // AVX2 intrinsics behind runtime detection, and their loads/stores.
+//! passes them on when it leaves the block or its walk ends (the AVX-512 walker first ORs the
+//! visits of neighbouring rays to a block in a small table, so the [`BlockSink`] sees a block
+//! once for many visits).
+#![allow(unsafe_code)] // SIMD intrinsics behind runtime detection, and their loads/stores.
 
 use crate::RayWalk;
 use crate::block::{BlockMask, LINEAR_TO_BIT, local, local_bit, packed_block};
