@@ -13,7 +13,7 @@ use rayon::prelude::*;
 use rmap_geom::block::BLOCK_WORDS;
 
 use super::prune::{Summary, summarize};
-use super::{Arena, BRICK_DEPTH, Brick, NONE, Node, Octree};
+use super::{Arena, BRICK_DEPTH, BlockMask, Brick, NONE, Node, Octree, UNKNOWN};
 use crate::store::CellBlock;
 
 /// Set bits of each byte: the default x86-64 target has no `popcnt`, and `count_ones`
@@ -23,6 +23,21 @@ const BYTE_ONES: [u8; 256] = {
     let mut i = 0;
     while i < 256 {
         t[i] = (i as u32).count_ones() as u8;
+        i += 1;
+    }
+    t
+};
+
+/// Each byte as 8 lanes, all ones where its bit is set.
+static LANES: [[u32; 8]; 256] = {
+    let mut t = [[0u32; 8]; 256];
+    let mut i = 0;
+    while i < 256 {
+        let mut k = 0;
+        while k < 8 {
+            t[i][k] = 0u32.wrapping_sub((i as u32 >> k) & 1);
+            k += 1;
+        }
         i += 1;
     }
     t
@@ -66,11 +81,11 @@ fn parent(summary: Summary) -> Node {
 
 /// One block built: its depth-18 node's summary, its brick unless that pruned, and the
 /// counts for the running totals.
-struct BuiltBlock {
-    summary: Summary,
-    brick: Option<Brick>,
-    known: usize,
-    at_least: usize,
+pub(super) struct BuiltBlock {
+    pub(super) summary: Summary,
+    pub(super) brick: Option<Brick>,
+    pub(super) known: usize,
+    pub(super) at_least: usize,
 }
 
 /// A block's depth-19 and depth-20 nodes, summarized, before its brick is laid out.
@@ -95,13 +110,18 @@ impl Levels {
 
 /// Build one block's brick (`threshold` is the tracked one, NaN for none).
 fn build_brick(block: &CellBlock, threshold: f32) -> BuiltBlock {
-    let values = &block.values;
+    build_cells(&block.known, &block.values, threshold)
+}
+
+/// Build the brick of the cells `known` with `values` (in local Morton order; a missing or
+/// NaN value is an unknown cell): also a scan's update of a block no brick held yet.
+pub(super) fn build_cells(known: &BlockMask, values: &[f32], threshold: f32) -> BuiltBlock {
     // A map file's blocks have one finite value per known cell (the parse checks it); the
     // leaves are then summarized from the mask and the values alone.
-    if values.len() == block.known.count() && values.iter().all(|v| v.is_finite()) {
-        build_brick_finite(block, threshold)
+    if values.len() == known.count() && values.iter().all(|v| v.is_finite()) {
+        build_brick_finite(known, values, threshold)
     } else {
-        build_brick_nodes(block, threshold)
+        build_brick_nodes(known, values, threshold)
     }
 }
 
@@ -137,9 +157,8 @@ fn node20(byte: u64, vals: &[f32]) -> Node {
 }
 
 /// [`build_brick`] of a block whose values are finite, one per known cell.
-fn build_brick_finite(block: &CellBlock, threshold: f32) -> BuiltBlock {
-    let known_mask = block.known.words();
-    let values = &block.values;
+fn build_brick_finite(known: &BlockMask, values: &[f32], threshold: f32) -> BuiltBlock {
+    let known_mask = known.words();
     let mut l = Levels::EMPTY;
     let mut rank = 0;
     for w in 0..BLOCK_WORDS {
@@ -161,15 +180,15 @@ fn build_brick_finite(block: &CellBlock, threshold: f32) -> BuiltBlock {
         }
         l.n19[w] = parent(summarize(&l.n20[w]));
     }
-    let known = values.len();
     let at_least = values.iter().filter(|&&v| v >= threshold).count();
-    finish_brick(block, &l, known, at_least)
+    finish_brick(&l, values.len(), at_least, |w, j| {
+        leaves((known_mask[w] >> (8 * j)) & 0xff, values, l.ranks[w][j] as usize)
+    })
 }
 
 /// [`build_brick`] of any block, leaves made as nodes: a missing value is an unknown leaf.
-fn build_brick_nodes(block: &CellBlock, threshold: f32) -> BuiltBlock {
-    let known_mask = block.known.words();
-    let values = &block.values;
+fn build_brick_nodes(mask: &BlockMask, values: &[f32], threshold: f32) -> BuiltBlock {
+    let known_mask = mask.words();
     let mut l = Levels::EMPTY;
     let (mut known, mut at_least, mut rank) = (0, 0, 0);
     for w in 0..BLOCK_WORDS {
@@ -198,14 +217,87 @@ fn build_brick_nodes(block: &CellBlock, threshold: f32) -> BuiltBlock {
         }
         l.n19[w] = parent(summarize(&l.n20[w]));
     }
-    finish_brick(block, &l, known, at_least)
+    finish_brick(&l, known, at_least, |w, j| {
+        leaves((known_mask[w] >> (8 * j)) & 0xff, values, l.ranks[w][j] as usize)
+    })
+}
+
+/// The brick of a scan's update of a block whose cells were all unknown: occupied cells
+/// become `hit`, free ones `miss`. Built from the two masks alone, without a value per cell;
+/// `None` when `hit` and `miss` are not two distinct finite values (then [`build_cells`]).
+pub(super) fn build_fresh_scan(
+    free: &BlockMask,
+    occupied: &BlockMask,
+    hit: f32,
+    miss: f32,
+    threshold: f32,
+) -> Option<BuiltBlock> {
+    if !(hit.is_finite() && miss.is_finite() && hit != miss) {
+        return None;
+    }
+    let (free, occupied) = (free.words(), occupied.words());
+    // With two distinct values the maximum of a mix is the greater, whichever comes first.
+    let mixed = if hit > miss { hit } else { miss };
+    let mut l = Levels::EMPTY;
+    let (mut n_free, mut n_occupied) = (0, 0);
+    for w in 0..BLOCK_WORDS {
+        let (f, o) = (free[w], occupied[w]);
+        if f | o == 0 {
+            continue;
+        }
+        n_free += f.count_ones() as usize;
+        n_occupied += o.count_ones() as usize;
+        for j in 0..8 {
+            let (fb, ob) = ((f >> (8 * j)) & 0xff, (o >> (8 * j)) & 0xff);
+            if fb | ob == 0 {
+                continue;
+            }
+            // Selects, not branches: the patterns of a scan's cells are not predictable.
+            let value = if ob == 0 {
+                miss
+            } else if fb == 0 {
+                hit
+            } else {
+                mixed
+            };
+            let pruned = (fb | ob == 0xff) & ((fb == 0) | (ob == 0));
+            let node = Node { value, children: if pruned { NONE } else { PENDING } };
+            l.inner20[w] |= ((node.children != NONE) as u8) << j;
+            l.n20[w][j] = node;
+        }
+        // `summarize` of the 8 nodes above, from the masks: 64 free or 64 occupied cells
+        // prune, else the greater value present is the maximum.
+        let pruned = (f == u64::MAX) | (o == u64::MAX);
+        let value = if hit > miss {
+            if o != 0 { hit } else { miss }
+        } else if f != 0 {
+            miss
+        } else {
+            hit
+        };
+        l.n19[w] = Node { value, children: if pruned { NONE } else { PENDING } };
+    }
+    let at_least = n_free * (miss >= threshold) as usize + n_occupied * (hit >= threshold) as usize;
+    Some(finish_brick(&l, n_free + n_occupied, at_least, |w, j| {
+        let (fb, ob) = ((free[w] >> (8 * j)) as u32 & 0xff, (occupied[w] >> (8 * j)) as u32 & 0xff);
+        // Lane masks from a table, not branches (as above): 8 lanes the compiler vectorizes.
+        let (o, f) = (&LANES[ob as usize], &LANES[fb as usize]);
+        let (h, m, u) = (hit.to_bits(), miss.to_bits(), UNKNOWN.to_bits());
+        let bits: [u32; 8] = std::array::from_fn(|k| u ^ (o[k] & (h ^ u)) ^ (f[k] & (m ^ u)));
+        bits.map(|b| Node { value: f32::from_bits(b), children: NONE })
+    }))
 }
 
 /// The block's brick from its summarized levels, unless its depth-18 node prunes.
-fn finish_brick(block: &CellBlock, l: &Levels, known: usize, at_least: usize) -> BuiltBlock {
-    let known_mask = block.known.words();
-    let values = &block.values;
-    let Levels { n19, n20, inner20, ranks } = l;
+/// `leaves_of(w, j)` makes the 8 leaves below depth-20 node `j` of depth-19 node `w`.
+#[inline]
+fn finish_brick(
+    l: &Levels,
+    known: usize,
+    at_least: usize,
+    leaves_of: impl Fn(usize, usize) -> [Node; 8],
+) -> BuiltBlock {
+    let Levels { n19, n20, inner20, .. } = l;
     let summary = summarize(n19);
     if let Summary::Pruned(_) = summary {
         // Eight equal leaves at depth 19: the depth-18 node is a leaf, no brick.
@@ -226,14 +318,12 @@ fn finish_brick(block: &CellBlock, l: &Levels, known: usize, at_least: usize) ->
         let c19 = nodes.len();
         nodes[w].children = c19 as u32;
         nodes.extend_from_slice(&n20[w]);
-        let t = known_mask[w];
         for j in 0..8 {
             if inner20[w] >> j & 1 == 0 {
                 continue;
             }
             nodes[c19 + j].children = nodes.len() as u32;
-            let rank = ranks[w][j] as usize;
-            nodes.extend_from_slice(&leaves((t >> (8 * j)) & 0xff, values, rank));
+            nodes.extend_from_slice(&leaves_of(w, j));
         }
     }
     debug_assert_eq!(nodes.len(), 8 * blocks);

@@ -1,5 +1,6 @@
 //! The three kinds of change a batch applies to a block: a scan's, a map file's, one cell's.
 
+use super::build::{BuiltBlock, build_cells, build_fresh_scan};
 use super::*;
 
 /// What one batch does to the cells of one 8³ block.
@@ -14,6 +15,16 @@ pub(super) trait BlockChange: Sync {
     /// pruned node's value).
     fn changes(&self, cells: &BlockMask, v: f32) -> bool {
         cells.iter().any(|b| self.value(b, Some(v)) != v)
+    }
+    /// The brick of this change applied to a block whose cells are all unknown.
+    fn build_fresh(&self, threshold: f32) -> BuiltBlock {
+        let mut values = [0.0; BLOCK_CELLS];
+        let mut n = 0;
+        for b in self.touched().iter() {
+            values[n] = self.value(b, None);
+            n += 1;
+        }
+        build_cells(&self.touched(), &values[..n], threshold)
     }
 }
 
@@ -42,6 +53,21 @@ impl BlockChange for ScanChange<'_> {
         let (free, occupied) =
             (cells.intersects(&self.block.free), cells.intersects(&self.block.occupied));
         (free && self.miss.apply(Some(v)) != v) || (occupied && self.hit.apply(Some(v)) != v)
+    }
+
+    fn build_fresh(&self, threshold: f32) -> BuiltBlock {
+        // From unknown every occupied cell becomes one value and every free one another.
+        let (hit, miss) = (self.hit.apply(None), self.miss.apply(None));
+        let (free, occupied) = (&self.block.free, &self.block.occupied);
+        build_fresh_scan(free, occupied, hit, miss, threshold).unwrap_or_else(|| {
+            let mut values = [0.0; BLOCK_CELLS];
+            let mut n = 0;
+            for b in self.touched().iter() {
+                values[n] = self.value(b, None);
+                n += 1;
+            }
+            build_cells(&self.touched(), &values[..n], threshold)
+        })
     }
 }
 

@@ -15,18 +15,17 @@ pub(super) enum Summary {
 #[inline]
 pub(super) fn summarize(kids: &[Node]) -> Summary {
     let first = kids[0];
-    if first.known().is_some() && kids.iter().all(|k| k.children == NONE && k.value == first.value)
-    {
-        return Summary::Pruned(first.value);
-    }
+    // One pass of selects, not branches: which child breaks a prune or holds the maximum
+    // follows the cells, which no predictor learns.
+    let mut pruned = first.known().is_some();
     let mut max = UNKNOWN;
     for k in kids {
+        pruned &= (k.children == NONE) & (k.value == first.value);
         // NaN (unknown) never wins a comparison and is replaced by any known value.
-        if k.value > max || max.is_nan() {
-            max = if k.value.is_nan() { max } else { k.value };
-        }
+        let take = ((k.value > max) | max.is_nan()) & !k.value.is_nan();
+        max = if take { k.value } else { max };
     }
-    Summary::Max(max)
+    if pruned { Summary::Pruned(first.value) } else { Summary::Max(max) }
 }
 
 impl Arena {

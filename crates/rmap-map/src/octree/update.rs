@@ -53,6 +53,31 @@ pub(super) fn apply_brick(
     fill: Option<Node>,
     threshold: f32,
 ) -> (Summary, BrickDelta) {
+    if fill.is_some_and(|f| f.known().is_none()) {
+        // A new brick below an unknown node: every touched cell was unknown, so the brick is
+        // built bottom-up as a map file's load builds it: the tree `update_cells` makes, node
+        // for node, without allocating the leaves of the nodes that prune.
+        let bytes_before = brick.capacity_bytes();
+        let built = change.build_fresh(threshold);
+        *brick = built.brick.unwrap_or_default();
+        let delta = BrickDelta {
+            known: built.known as isize,
+            at_least: built.at_least as isize,
+            bytes: brick.capacity_bytes() as isize - bytes_before as isize,
+        };
+        return (built.summary, delta);
+    }
+    update_cells(brick, change, fill, threshold)
+}
+
+/// [`apply_brick`] cell by cell: each touched node's path expanded, each leaf updated, each
+/// node on the way recomputed.
+fn update_cells(
+    brick: &mut Brick,
+    change: &impl BlockChange,
+    fill: Option<Node>,
+    threshold: f32,
+) -> (Summary, BrickDelta) {
     let bytes_before = brick.capacity_bytes();
     let mut delta = BrickDelta::default();
     let touched = change.touched();
@@ -268,5 +293,100 @@ impl Octree {
         let change = CellChange { code: m >> (3 * BLOCK_LEVEL), bit: (m as usize) & 511, f };
         self.apply_changes(std::slice::from_ref(&change));
         self.search(key, DEPTH as u32).unwrap_or(UNKNOWN)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use proptest::prelude::*;
+
+    use super::*;
+    use crate::model::SensorModel;
+
+    /// A brick's nodes depth first from its 8 top nodes: depth, value bits (`None` when
+    /// unknown), whether it has children. Equal shapes are equal bricks but for indices.
+    fn shape(brick: &Brick) -> Vec<(usize, Option<u32>, bool)> {
+        fn rec(b: &Brick, first: usize, depth: usize, out: &mut Vec<(usize, Option<u32>, bool)>) {
+            for n in &b.nodes[first..first + 8] {
+                out.push((depth, n.known().map(f32::to_bits), n.children != NONE));
+                if n.children != NONE {
+                    rec(b, n.children as usize, depth + 1, out);
+                }
+            }
+        }
+        let mut out = Vec::new();
+        if !brick.nodes.is_empty() {
+            rec(brick, 0, 0, &mut out);
+        }
+        out
+    }
+
+    fn summary_bits(s: Summary) -> (bool, u32) {
+        match s {
+            Summary::Pruned(v) => (true, v.to_bits()),
+            Summary::Max(v) => (false, if v.is_nan() { u32::MAX } else { v.to_bits() }),
+        }
+    }
+
+    /// A byte of cells: none, all, or any.
+    fn byte() -> impl Strategy<Value = u64> {
+        prop_oneof![Just(0u64), Just(0xff), 0u64..256]
+    }
+
+    /// A block's touched cells, in bytes that are often empty or full (so that nodes prune
+    /// at depths 20, 19 and 18), and which of them are occupied (none, all or any).
+    fn masks() -> impl Strategy<Value = (BlockMask, BlockMask)> {
+        let words = prop::collection::vec(
+            prop_oneof![
+                Just([0u64; 8]),
+                Just([0xff; 8]),
+                prop::collection::vec(byte(), 8).prop_map(|b| std::array::from_fn(|j| b[j])),
+            ],
+            8,
+        );
+        let block = prop_oneof![Just(vec![[0xffu64; 8]; 8]), words];
+        (block, prop::collection::vec(prop_oneof![Just(0u64), Just(u64::MAX), any::<u64>()], 8))
+            .prop_map(|(w, occ)| {
+                let touched: [u64; 8] = std::array::from_fn(|i| {
+                    (0..8).fold(0, |acc, j| acc | (w[i][j] & 0xff) << (8 * j))
+                });
+                let occupied: [u64; 8] = std::array::from_fn(|i| touched[i] & occ[i]);
+                let free: [u64; 8] = std::array::from_fn(|i| touched[i] & !occupied[i]);
+                (BlockMask::from_words(free), BlockMask::from_words(occupied))
+            })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// A new brick built bottom-up is the brick the cell-by-cell update makes from the
+        /// same unknown cells: same nodes, summary and counts, for OctoMap's model, one
+        /// whose miss clamps to the hit's value (the general build), and a model where a
+        /// miss outweighs a hit.
+        #[test]
+        fn a_fresh_brick_is_the_cell_by_cell_brick(
+            (free, occupied) in masks(),
+            model in 0..3usize,
+        ) {
+            let m = SensorModel::default();
+            let (hit, miss) = match model {
+                0 => (m.hit(), m.miss()),
+                1 => (m.hit(), Update { delta: 2.0, min: -1.0, max: m.hit().apply(None) }),
+                _ => (Update { delta: -0.2, ..m.hit() }, Update { delta: 0.3, ..m.miss() }),
+            };
+            let block = UpdateBlock { code: 5, free, occupied };
+            let change = ScanChange { block: &block, hit: &hit, miss: &miss };
+            let threshold = 0.1;
+            let (mut built, mut by_cells) = (Brick::default(), Brick::default());
+            let (s1, d1) = apply_brick(&mut built, &change, Some(Node::EMPTY), threshold);
+            let (s2, d2) = update_cells(&mut by_cells, &change, Some(Node::EMPTY), threshold);
+            prop_assert_eq!(summary_bits(s1), summary_bits(s2));
+            prop_assert_eq!((d1.known, d1.at_least), (d2.known, d2.at_least));
+            prop_assert_eq!(d1.known as usize, (free | occupied).count());
+            if !matches!(s2, Summary::Pruned(_)) {
+                prop_assert_eq!(shape(&built), shape(&by_cells));
+                prop_assert_eq!(d1.bytes as usize, built.capacity_bytes());
+            }
+        }
     }
 }
