@@ -14,7 +14,9 @@
 //! 1. in Morton order, the path to every touched depth-18 node is created (or a pruned
 //!    node expanded) and its brick found or given a slot;
 //! 2. the bricks are filled and updated in parallel, each by one task ([`crate::par`]),
-//!    each returning its new depth-18 value;
+//!    each returning its new depth-18 value (a new brick below an unknown node, all of
+//!    whose cells were unknown, is built bottom-up from the change, as `build.rs` builds
+//!    a map file's);
 //! 3. in Morton order again, those values are written and every ancestor is recomputed
 //!    (and pruned) once, when the walk leaves it.
 //!
