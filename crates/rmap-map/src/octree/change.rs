@@ -18,14 +18,20 @@ pub(super) trait BlockChange: Sync {
     }
     /// The brick of this change applied to a block whose cells are all unknown.
     fn build_fresh(&self, threshold: f32) -> BuiltBlock {
-        let mut values = [0.0; BLOCK_CELLS];
-        let mut n = 0;
-        for b in self.touched().iter() {
-            values[n] = self.value(b, None);
-            n += 1;
-        }
-        build_cells(&self.touched(), &values[..n], threshold)
+        build_from_unknown(self, threshold)
     }
+}
+
+/// [`BlockChange::build_fresh`] from each touched cell's new value.
+fn build_from_unknown(change: &(impl BlockChange + ?Sized), threshold: f32) -> BuiltBlock {
+    let touched = change.touched();
+    let mut values = [0.0; BLOCK_CELLS];
+    let mut n = 0;
+    for b in touched.iter() {
+        values[n] = change.value(b, None);
+        n += 1;
+    }
+    build_cells(&touched, &values[..n], threshold)
 }
 
 /// A scan's update of one block: `hit` for occupied cells, `miss` for free ones.
@@ -59,15 +65,8 @@ impl BlockChange for ScanChange<'_> {
         // From unknown every occupied cell becomes one value and every free one another.
         let (hit, miss) = (self.hit.apply(None), self.miss.apply(None));
         let (free, occupied) = (&self.block.free, &self.block.occupied);
-        build_fresh_scan(free, occupied, hit, miss, threshold).unwrap_or_else(|| {
-            let mut values = [0.0; BLOCK_CELLS];
-            let mut n = 0;
-            for b in self.touched().iter() {
-                values[n] = self.value(b, None);
-                n += 1;
-            }
-            build_cells(&self.touched(), &values[..n], threshold)
-        })
+        build_fresh_scan(free, occupied, hit, miss, threshold)
+            .unwrap_or_else(|| build_from_unknown(self, threshold))
     }
 }
 
