@@ -63,23 +63,31 @@ impl CountingAlloc {
 /// Allocations at least this big get transparent huge pages where the kernel leaves that to
 /// the program (THP in `madvise` mode).
 const HUGE_MIN: usize = 2 << 20;
-/// The huge page size of x86-64 (and of arm64 with 4 KiB pages).
-const HUGE_PAGE: usize = 2 << 20;
 
-/// Ask for huge pages over the whole 2 MiB pages inside `[p, p + size)`: one fault instead of
-/// 512 as a big buffer is first written.
+/// The base page size the advice is aligned to (`madvise` wants a page-aligned start).
+const PAGE: usize = 4 << 10;
+
+/// Ask for huge pages over `[p, p + size)`: one fault instead of 512 as a big buffer is first
+/// written.
+///
+/// The advice covers the allocation's pages, not just the whole 2 MiB pages inside it. A big
+/// allocation is a mapping of its own (glibc's `mmap` chunks), and advice over part of a
+/// mapping splits it in three: `mremap` refuses a range over several mappings (`EFAULT`), so
+/// glibc's `realloc` of every advised buffer fell back to allocate, copy and free, holding
+/// both copies (a 100-scan drive's hash values: 614 MB peak against 338 MB). Over the whole
+/// mapping (its first page holds glibc's header, its last the allocation's end) the mapping
+/// stays one, and `realloc` moves it without copying.
 #[inline]
 fn advise_huge(p: *mut u8, size: usize) {
     #[cfg(target_os = "linux")]
     if size >= HUGE_MIN {
-        let start = (p as usize).next_multiple_of(HUGE_PAGE);
-        let end = (p as usize).saturating_add(size) & !(HUGE_PAGE - 1);
-        if end > start {
-            // The advice is a hint: a kernel without THP refuses it and nothing changes.
-            // SAFETY: the range lies inside the allocation just made, which the caller owns;
-            // MADV_HUGEPAGE changes how the kernel backs the pages, never their contents.
-            unsafe { libc::madvise(start as *mut libc::c_void, end - start, libc::MADV_HUGEPAGE) };
-        }
+        let start = (p as usize) & !(PAGE - 1);
+        let end = (p as usize).saturating_add(size).next_multiple_of(PAGE);
+        // The advice is a hint: a kernel without THP refuses it and nothing changes.
+        // SAFETY: the range is the pages the allocation just made lies in, all mapped (the
+        // allocation's own, or its neighbours' in the same heap); MADV_HUGEPAGE changes how
+        // the kernel backs pages, never their contents.
+        unsafe { libc::madvise(start as *mut libc::c_void, end - start, libc::MADV_HUGEPAGE) };
     }
     #[cfg(not(target_os = "linux"))]
     let _ = (p, size);
@@ -149,6 +157,37 @@ mod tests {
             let z = a.alloc_zeroed(layout);
             assert!(std::slice::from_raw_parts(z, layout.size()).iter().all(|&b| b == 0));
             a.dealloc(z, layout);
+        }
+    }
+
+    /// The mapping of `/proc/self/maps` holding address `a`: `(start, end)`.
+    #[cfg(target_os = "linux")]
+    fn mapping_of(a: usize) -> Option<(usize, usize)> {
+        let maps = std::fs::read_to_string("/proc/self/maps").ok()?;
+        maps.lines().find_map(|l| {
+            let (lo, hi) = l.split_whitespace().next()?.split_once('-')?;
+            let (lo, hi) =
+                (usize::from_str_radix(lo, 16).ok()?, usize::from_str_radix(hi, 16).ok()?);
+            (lo <= a && a < hi).then_some((lo, hi))
+        })
+    }
+
+    #[test]
+    #[cfg(target_os = "linux")]
+    fn an_advised_buffer_stays_one_mapping() {
+        // Advice over part of a mapping splits it, and `realloc` can then no longer move it
+        // without copying (`mremap` fails over several mappings).
+        let a = CountingAlloc;
+        for size in [HUGE_MIN * 3 + 100, HUGE_MIN * 5 + 4096 * 3 + 8] {
+            let layout = Layout::from_size_align(size, 16).unwrap();
+            // SAFETY: a non-zero layout, freed once with the same layout.
+            unsafe {
+                let p = a.alloc(layout);
+                assert!(!p.is_null());
+                let (lo, hi) = mapping_of(p as usize).unwrap();
+                assert!(lo <= p as usize && p as usize + size <= hi, "{size}: {lo:x}-{hi:x}");
+                a.dealloc(p, layout);
+            }
         }
     }
 }

@@ -10,7 +10,7 @@ use rmap_geom::CellKey;
 
 use crate::hashing::U64Map;
 use crate::model::Update;
-use crate::par::for_each_disjoint;
+use crate::par::for_each_disjoint_slice;
 
 use crate::scan::{BLOCK_CELLS, BLOCK_LEVEL, BlockMask, ScanUpdate, UpdateBlock};
 use crate::store::{CellBlock, OccupancyStore};
@@ -74,75 +74,158 @@ impl OccupancyStore for PlainHash {
     }
 }
 
-/// A block of 8³ cells: which are known, and their values in local-index order.
-#[derive(Debug, Clone, Default)]
+/// A block of 8³ cells: which are known, and where their values lie in the table's
+/// [`Arena`] (in local-index order).
+#[derive(Debug, Clone, Copy, Default)]
 struct Block {
     known: BlockMask,
-    values: Vec<f32>,
+    /// The block's first value in [`Arena::cells`].
+    start: usize,
+    /// Its values: `known.count()`.
+    len: u32,
+    /// The cells reserved for it at `start` (at least `len`).
+    cap: u32,
 }
 
 impl Block {
-    /// Make every cell of `add` known (new ones NaN, recognised as unknown by the caller),
-    /// keeping values; returns the change in `values`' capacity. The values move up in
-    /// place, from the last word down (a cell's new position is never below its old one),
-    /// and a word whose cells are all known already moves as one slice.
-    #[inline(always)]
-    fn grow(&mut self, add: &BlockMask) -> isize {
-        let new_known = self.known | *add;
-        if new_known == self.known {
-            return 0;
-        }
-        let capacity = self.values.capacity();
-        let total = new_known.count();
-        if self.values.is_empty() {
-            // A new block (most blocks of a scan that maps new ground): all cells new.
-            self.known = new_known;
-            self.values = vec![f32::NAN; total];
-            return self.values.capacity() as isize - capacity as isize;
-        }
-        let (mut src, mut dst) = (self.values.len(), total);
-        // Exactly the cells known: the table stays as compact as it was.
-        self.values.reserve_exact(total - src);
-        self.values.resize(total, f32::NAN);
-        for (&old, &new) in self.known.words().iter().zip(new_known.words()).rev() {
-            let n_old = old.count_ones() as usize;
-            src -= n_old;
-            dst -= new.count_ones() as usize;
-            if old == new {
-                if src != dst {
-                    self.values.copy_within(src..src + n_old, dst);
-                }
-                continue;
-            }
-            let (mut s, mut d) = (src + n_old, dst + new.count_ones() as usize);
-            let mut bits = new;
-            while bits != 0 {
-                let i = 63 - bits.leading_zeros();
-                bits &= !(1u64 << i);
-                d -= 1;
-                let v = if old >> i & 1 == 1 {
-                    s -= 1;
-                    self.values[s]
-                } else {
-                    f32::NAN
-                };
-                self.values[d] = v;
-            }
-        }
-        self.known = new_known;
-        self.values.capacity() as isize - capacity as isize
+    fn range(&self) -> std::ops::Range<usize> {
+        self.start..self.start + self.len as usize
     }
 }
 
-/// What an update did to a block, for the table's running totals.
-#[derive(Debug, Clone, Copy, Default)]
-struct BlockDelta {
-    /// Cells made known.
-    added: usize,
-    /// Change in the cells at or above the tracked threshold.
-    at_least: isize,
-    /// Change in the capacity of the block's values.
-    capacity: isize,
+/// Every block's values in one buffer, each block a slot of it.
+///
+/// One buffer rather than a `Vec` per block: a fresh 0.05 m frame's 70 MB of values were
+/// 120 k small `malloc`s, each first touched a 4 KiB page at a time (glibc's heap is never
+/// huge-paged), and a revisited block that gained cells was `realloc`ed, moving all its
+/// values. Here a new block gets a slot of exactly its cells (a single frame costs no byte
+/// more than its values), a block that outgrows its slot moves once to one with room to
+/// grow ([`slot_with_room`]), and the slot it leaves is kept for later blocks: the smallest
+/// free slot that fits is taken, its rest kept free in turn (a slot kept for its own size
+/// only was left unused by a drive's blocks, whose sizes change as they fill: 20 % of the
+/// buffer after 100 scans).
+#[derive(Debug, Clone, Default)]
+struct Arena {
+    cells: Vec<f32>,
+    /// `free[c]`: the starts of unused slots of `c` cells.
+    free: Vec<Vec<usize>>,
+    /// Bit `c`: `free[c]` is not empty.
+    sizes: [u64; FREE_WORDS],
+    /// Cells in free slots.
+    free_cells: usize,
+}
+
+/// Words of [`Arena::sizes`]: a bit for each slot size 0..=512.
+const FREE_WORDS: usize = BLOCK_CELLS / 64 + 1;
+
+/// The slot a block of `n` cells moves to when it outgrows its own: an eighth more, so that
+/// a block that keeps gaining cells (a drive's revisited ground) moves a few times at most.
+fn slot_with_room(n: u32) -> u32 {
+    (n + n / 8).next_multiple_of(8).min(BLOCK_CELLS as u32)
+}
+
+impl Arena {
+    /// A slot of `cap` cells: the smallest free one that fits (its rest kept free), else the
+    /// end of the buffer (`end`, advanced; the caller extends `cells` to it). Returns the
+    /// start and whether the slot is reused (its cells hold stale values, not NaN).
+    fn take(&mut self, cap: u32, end: &mut usize) -> (usize, bool) {
+        if let Some(size) = self.smallest_free(cap as usize) {
+            if let Some(start) = self.free.get_mut(size).and_then(Vec::pop) {
+                if self.free[size].is_empty() {
+                    self.sizes[size / 64] &= !(1 << (size % 64));
+                }
+                self.free_cells -= size;
+                self.give_back(start + cap as usize, (size - cap as usize) as u32);
+                return (start, true);
+            }
+        }
+        let start = *end;
+        *end += cap as usize;
+        (start, false)
+    }
+
+    /// The smallest size at least `cap` with a free slot.
+    fn smallest_free(&self, cap: usize) -> Option<usize> {
+        let mut w = cap / 64;
+        let mut bits = self.sizes.get(w)? & (!0u64 << (cap % 64));
+        loop {
+            if bits != 0 {
+                return Some(w * 64 + bits.trailing_zeros() as usize);
+            }
+            w += 1;
+            bits = *self.sizes.get(w)?;
+        }
+    }
+
+    /// Keep the slot at `start` of `cap` cells for reuse.
+    fn give_back(&mut self, start: usize, cap: u32) {
+        let c = cap as usize;
+        if c == 0 || c > BLOCK_CELLS {
+            return;
+        }
+        if self.free.is_empty() {
+            self.free = vec![Vec::new(); BLOCK_CELLS + 1];
+        }
+        self.free[c].push(start);
+        self.sizes[c / 64] |= 1 << (c % 64);
+        self.free_cells += c;
+    }
+
+    /// Extend `cells` to `end` with NaN (unknown). The first growth is exact (a single
+    /// frame's table holds nothing but its values); later ones add an eighth, so that a
+    /// drive's buffer grows a few dozen times in all, not once a scan (a buffer this big is
+    /// its own mapping, which `realloc` moves without copying).
+    fn extend_to(&mut self, end: usize) {
+        let (len, capacity) = (self.cells.len(), self.cells.capacity());
+        if end > capacity && len > 0 {
+            let want = end.max(capacity + capacity / 8);
+            self.cells.reserve_exact(want - len);
+        }
+        if end > len {
+            self.cells.resize(end, f32::NAN);
+        }
+    }
+
+    fn bytes(&self) -> usize {
+        self.cells.capacity() * std::mem::size_of::<f32>()
+            + self.free.capacity() * std::mem::size_of::<Vec<usize>>()
+            + self.free.iter().map(|l| l.capacity() * std::mem::size_of::<usize>()).sum::<usize>()
+    }
+}
+
+/// Make the cells of `new` known in `values` (a block's slot, `new.count()` long), whose
+/// first `old.count()` cells hold the values of `old` (a subset of `new`); the cells new to
+/// it become NaN. The values move up in place, from the last word down (a cell's new
+/// position is never below its old one), and a word whose cells are all known already moves
+/// as one slice.
+#[inline(always)]
+fn spread(values: &mut [f32], old: &BlockMask, new: &BlockMask) {
+    let (mut src, mut dst) = (old.count(), values.len());
+    for (&old, &new) in old.words().iter().zip(new.words()).rev() {
+        let n_old = old.count_ones() as usize;
+        src -= n_old;
+        dst -= new.count_ones() as usize;
+        if old == new {
+            if src != dst {
+                values.copy_within(src..src + n_old, dst);
+            }
+            continue;
+        }
+        let (mut s, mut d) = (src + n_old, dst + new.count_ones() as usize);
+        let mut bits = new;
+        while bits != 0 {
+            let i = 63 - bits.leading_zeros();
+            bits &= !(1u64 << i);
+            d -= 1;
+            let v = if old >> i & 1 == 1 {
+                s -= 1;
+                values[s]
+            } else {
+                f32::NAN
+            };
+            values[d] = v;
+        }
+    }
 }
 
 /// `count_split` at one threshold, kept up to date cell by cell (see
@@ -159,37 +242,32 @@ fn at_least(v: Option<f32>, threshold: f32) -> isize {
     v.is_some_and(|v| v >= threshold) as isize
 }
 
-/// Spatially blocked hash table: block Morton code → a block in a slab.
+/// Spatially blocked hash table: block Morton code → a block in a slab, its values in an
+/// [`Arena`].
 ///
-/// The slab (rather than blocks stored in the map) lets a scan's update run on all cores:
-/// each update block's store block is found or added first, then distinct blocks are
-/// updated in parallel.
+/// The slab and the arena (rather than blocks stored in the map) let a scan's update run on
+/// all cores: each update block's store block is found or added, and given room for its new
+/// cells, first; then distinct slots of the arena are updated in parallel.
 ///
 /// Its counts and bytes are running totals, so the per-scan metrics row costs no walk of
 /// the table.
-#[derive(Debug, Default)]
+#[derive(Debug, Default, Clone)]
 pub struct BlockHash {
     index: U64Map<u32>,
     blocks: Vec<(u64, Block)>,
+    values: Arena,
     len: usize,
-    /// The capacity of every block's `values`, summed.
-    values_capacity: usize,
     tracked: Option<Tracked>,
 }
 
-impl Clone for BlockHash {
-    fn clone(&self) -> Self {
-        let blocks = self.blocks.clone();
-        // A cloned `Vec` has its own capacity.
-        let values_capacity = blocks.iter().map(|b| b.1.values.capacity()).sum();
-        BlockHash {
-            index: self.index.clone(),
-            blocks,
-            len: self.len,
-            values_capacity,
-            tracked: self.tracked,
-        }
-    }
+/// One block of a scan's update, once its slot has room: the slab index, and its values'
+/// slot `start..start + n` after the update.
+#[derive(Debug, Clone, Copy)]
+struct Job<'a> {
+    start: usize,
+    n: u32,
+    slab: u32,
+    ub: &'a UpdateBlock,
 }
 
 impl BlockHash {
@@ -209,6 +287,11 @@ impl BlockHash {
         self.blocks.get(i as usize).map(|b| &b.1)
     }
 
+    /// The values of `b`.
+    fn values_of(&self, b: &Block) -> &[f32] {
+        self.values.cells.get(b.range()).unwrap_or(&[])
+    }
+
     /// The slab index of block `code`, added empty if new.
     fn block_index(&mut self, code: u64) -> usize {
         let next = self.blocks.len() as u32;
@@ -218,68 +301,113 @@ impl BlockHash {
         }
         i as usize
     }
+
+    /// Give every block of `grow` (slab index, its cells after the change) a slot with room
+    /// for them, its values at the slot's start as before, and its `len` the new count; its
+    /// `known` is left for the caller. A new block's slot is NaN throughout.
+    fn make_room(&mut self, grow: impl Iterator<Item = (usize, u32)>) {
+        let mut end = self.values.cells.len();
+        // (from, len, to) of the values of blocks that move, and slots to fill with NaN.
+        let (mut moves, mut stale, mut freed) = (Vec::new(), Vec::new(), Vec::new());
+        for (i, n) in grow {
+            let Some((_, b)) = self.blocks.get_mut(i) else { continue };
+            if n > b.cap {
+                let cap = if b.len == 0 { n } else { slot_with_room(n) };
+                let (start, reused) = self.values.take(cap, &mut end);
+                if b.len > 0 {
+                    moves.push((b.start, b.len as usize, start));
+                } else if reused {
+                    stale.push(start..start + n as usize);
+                }
+                // Given back only after the moves: a slot left now may be taken again below.
+                freed.push((b.start, b.cap));
+                (b.start, b.cap) = (start, cap);
+            }
+            self.len += (n - b.len) as usize;
+            b.len = n;
+        }
+        self.values.extend_to(end);
+        let cells = &mut self.values.cells;
+        for (from, len, to) in moves {
+            cells.copy_within(from..from + len, to);
+        }
+        for r in stale {
+            if let Some(s) = cells.get_mut(r) {
+                s.fill(f32::NAN);
+            }
+        }
+        for (start, cap) in freed {
+            self.values.give_back(start, cap);
+        }
+    }
 }
 
-impl Block {
-    /// Apply one scan's update to this block; `threshold` is the tracked one (NaN: none).
-    /// Only the touched cells are visited, a word of the masks at a time. A cell's position
-    /// among the values is its rank among the known cells; counting it per cell was a third
-    /// of the update (`count_ones` is a dozen instructions without the `popcnt` extension),
-    /// so where every known cell of a word is touched (every word of a new block) the
-    /// positions are taken in order, and where most are, the known cells are walked.
-    ///
-    /// Always inlined, with [`Block::grow`], so that [`kernel`]'s `popcnt` clone compiles
-    /// the whole update (every `count_ones`) with the feature.
-    #[inline(always)]
-    fn apply(
-        &mut self,
-        ub: &UpdateBlock,
-        hit: &Update,
-        miss: &Update,
-        threshold: f32,
-    ) -> BlockDelta {
-        let before = self.values.len();
-        let touched = ub.free | ub.occupied;
-        let capacity = self.grow(&touched);
-        let mut change = 0isize;
-        let mut below = 0usize;
-        let words = touched.words().iter().zip(self.known.words()).zip(ub.occupied.words());
-        for ((&touched, &known), &occupied) in words {
-            let n = known.count_ones() as usize;
-            // `grow` made every touched cell known: the word's values are `below..below + n`.
-            let Some(values) = self.values.get_mut(below..below + n) else { break };
-            below += n;
-            if touched == 0 {
-                continue;
-            }
-            if touched == known && occupied == 0 {
-                values.iter_mut().for_each(|v| update_cell(v, miss, threshold, &mut change));
-            } else if touched == known || n <= 2 * touched.count_ones() as usize {
-                // The known cells in order, updating the touched ones.
-                let mut bits = known;
-                for v in values.iter_mut() {
-                    let i = bits.trailing_zeros();
-                    bits &= bits - 1;
-                    if touched >> i & 1 == 1 {
-                        let u = if occupied >> i & 1 == 1 { hit } else { miss };
-                        update_cell(v, u, threshold, &mut change);
-                    }
-                }
-            } else {
-                let mut bits = touched;
-                while bits != 0 {
-                    let i = bits.trailing_zeros();
-                    bits &= bits - 1;
+/// Apply one scan's update to a block: `values` is its slot (its known cells after the
+/// update, `(known | touched).count()` long), the first `known.count()` holding the values
+/// of `known` (its cells before); `threshold` is the tracked one (NaN: none). Returns the
+/// change in the cells at or above it.
+///
+/// Only the touched cells are visited, a word of the masks at a time. A cell's position
+/// among the values is its rank among the known cells; counting it per cell was a third
+/// of the update (`count_ones` is a dozen instructions without the `popcnt` extension),
+/// so where every known cell of a word is touched (every word of a new block) the
+/// positions are taken in order, and where most are, the known cells are walked.
+///
+/// Always inlined, with [`spread`], so that [`kernel`]'s `popcnt` clone compiles the whole
+/// update (every `count_ones`) with the feature.
+#[inline(always)]
+fn apply_block(
+    values: &mut [f32],
+    known: &BlockMask,
+    ub: &UpdateBlock,
+    hit: &Update,
+    miss: &Update,
+    threshold: f32,
+) -> isize {
+    let touched = ub.free | ub.occupied;
+    let new_known = *known | touched;
+    // A new block's slot is NaN already.
+    if new_known != *known && !known.is_empty() {
+        spread(values, known, &new_known);
+    }
+    let mut change = 0isize;
+    let mut below = 0usize;
+    let words = touched.words().iter().zip(new_known.words()).zip(ub.occupied.words());
+    for ((&touched, &known), &occupied) in words {
+        let n = known.count_ones() as usize;
+        // Every touched cell is known now: the word's values are `below..below + n`.
+        let Some(values) = values.get_mut(below..below + n) else { break };
+        below += n;
+        if touched == 0 {
+            continue;
+        }
+        if touched == known && occupied == 0 {
+            values.iter_mut().for_each(|v| update_cell(v, miss, threshold, &mut change));
+        } else if touched == known || n <= 2 * touched.count_ones() as usize {
+            // The known cells in order, updating the touched ones.
+            let mut bits = known;
+            for v in values.iter_mut() {
+                let i = bits.trailing_zeros();
+                bits &= bits - 1;
+                if touched >> i & 1 == 1 {
                     let u = if occupied >> i & 1 == 1 { hit } else { miss };
-                    let r = (known & ((1u64 << i) - 1)).count_ones() as usize;
-                    if let Some(v) = values.get_mut(r) {
-                        update_cell(v, u, threshold, &mut change);
-                    }
+                    update_cell(v, u, threshold, &mut change);
+                }
+            }
+        } else {
+            let mut bits = touched;
+            while bits != 0 {
+                let i = bits.trailing_zeros();
+                bits &= bits - 1;
+                let u = if occupied >> i & 1 == 1 { hit } else { miss };
+                let r = (known & ((1u64 << i) - 1)).count_ones() as usize;
+                if let Some(v) = values.get_mut(r) {
+                    update_cell(v, u, threshold, &mut change);
                 }
             }
         }
-        BlockDelta { added: self.values.len() - before, at_least: change, capacity }
     }
+    change
 }
 
 /// Update one cell's value (NaN: unknown) and the change in the cells at or above
@@ -297,13 +425,30 @@ impl BlockHash {
         self.tracked.map_or(f32::NAN, |t| t.threshold)
     }
 
-    /// Fold a block's delta into the running totals.
-    fn account(&mut self, d: BlockDelta) {
-        self.len += d.added;
-        self.values_capacity = self.values_capacity.saturating_add_signed(d.capacity);
+    /// Fold a change in the cells at or above the tracked threshold into its count.
+    fn account(&mut self, at_least: isize) {
         if let Some(t) = &mut self.tracked {
-            t.at_least = t.at_least.saturating_add_signed(d.at_least);
+            t.at_least = t.at_least.saturating_add_signed(at_least);
         }
+    }
+
+    /// Make cell `bit` of block `i` known (NaN if new); its value's position.
+    fn make_known(&mut self, i: usize, bit: usize) -> Option<usize> {
+        let b = self.blocks.get(i)?.1;
+        if !b.known.contains(bit) {
+            let mut known = b.known;
+            known.set(bit);
+            self.make_room(std::iter::once((i, b.len + 1)));
+            let b = &mut self.blocks.get_mut(i)?.1;
+            if let Some(values) = self.values.cells.get_mut(b.start..b.start + b.len as usize) {
+                if !b.known.is_empty() {
+                    spread(values, &b.known, &known);
+                }
+            }
+            b.known = known;
+        }
+        let b = &self.blocks.get(i)?.1;
+        Some(b.start + b.known.rank(bit))
     }
 
     /// [`OccupancyStore::apply_scan`] with the blocks updated by `kernel`'s compilation.
@@ -318,21 +463,45 @@ impl BlockHash {
         // block by block copied them over and over (8 % of a 0.05 m frame).
         self.index.reserve(scan.blocks().len());
         self.blocks.reserve(scan.blocks().len());
-        let mut jobs: Vec<(usize, &UpdateBlock)> =
-            scan.blocks().iter().map(|ub| (self.block_index(ub.code), ub)).collect();
-        jobs.sort_unstable_by_key(|j| j.0);
-        let threshold = self.threshold();
-        let deltas = for_each_disjoint(&mut self.blocks, &jobs, &|(_, b), ub| {
-            kernel.apply(b, ub, hit, miss, threshold)
-        });
-        for d in deltas {
-            self.account(d);
+        let mut jobs: Vec<Job> = Vec::with_capacity(scan.blocks().len());
+        for ub in scan.blocks() {
+            let i = self.block_index(ub.code);
+            let Some((_, b)) = self.blocks.get(i) else { continue };
+            let known = b.known | ub.free | ub.occupied;
+            let n = if known == b.known { b.len } else { known.count() as u32 };
+            jobs.push(Job { start: 0, n, slab: i as u32, ub });
         }
+        self.make_room(jobs.iter().map(|j| (j.slab as usize, j.n)));
+        for j in &mut jobs {
+            j.start = self.blocks.get(j.slab as usize).map_or(0, |b| b.1.start);
+        }
+        // Slots in buffer order, so that the parallel update can split the buffer.
+        jobs.sort_unstable_by_key(|j| j.start);
+        let threshold = self.threshold();
+        let blocks = &self.blocks;
+        let changes = for_each_disjoint_slice(
+            &mut self.values.cells,
+            &jobs,
+            &|j: &Job| j.start..j.start + j.n as usize,
+            &|values, j| {
+                let known = blocks.get(j.slab as usize).map_or(BlockMask::EMPTY, |b| b.1.known);
+                kernel.apply(values, &known, j.ub, hit, miss, threshold)
+            },
+        );
+        for j in &jobs {
+            if let Some((_, b)) = self.blocks.get_mut(j.slab as usize) {
+                b.known |= j.ub.free | j.ub.occupied;
+            }
+        }
+        self.account(changes.iter().sum());
     }
 
     /// `count_split` by a walk of every value.
     fn count_walked(&self, threshold: f32) -> usize {
-        self.blocks.iter().map(|(_, b)| b.values.iter().filter(|&&v| v >= threshold).count()).sum()
+        self.blocks
+            .iter()
+            .map(|(_, b)| self.values_of(b).iter().filter(|&&v| v >= threshold).count())
+            .sum()
     }
 }
 
@@ -344,26 +513,20 @@ impl OccupancyStore for BlockHash {
     fn get(&self, key: CellKey) -> Option<f32> {
         let (code, bit) = Self::split(key);
         let b = self.block(code)?;
-        if b.known.contains(bit) { b.values.get(b.known.rank(bit)).copied() } else { None }
+        if b.known.contains(bit) { self.values_of(b).get(b.known.rank(bit)).copied() } else { None }
     }
 
     fn set(&mut self, key: CellKey, value: f32) {
         let (code, bit) = Self::split(key);
         let i = self.block_index(code);
         let threshold = self.threshold();
-        let Some((_, b)) = self.blocks.get_mut(i) else { return };
-        let mut d = BlockDelta::default();
-        if !b.known.contains(bit) {
-            d.capacity = b.grow(&BlockMask::single(bit));
-            d.added = 1;
-        }
-        let r = b.known.rank(bit);
-        if let Some(v) = b.values.get_mut(r) {
+        let Some(at) = self.make_known(i, bit) else { return };
+        if let Some(v) = self.values.cells.get_mut(at) {
             let old = if v.is_nan() { None } else { Some(*v) };
             *v = value;
-            d.at_least = at_least(Some(value), threshold) - at_least(old, threshold);
+            let change = at_least(Some(value), threshold) - at_least(old, threshold);
+            self.account(change);
         }
-        self.account(d);
     }
 
     fn update(&mut self, key: CellKey, update: &Update) -> f32 {
@@ -379,23 +542,29 @@ impl OccupancyStore for BlockHash {
     fn set_blocks(&mut self, blocks: Vec<CellBlock>) {
         self.index.reserve(blocks.len());
         self.blocks.reserve(blocks.len());
+        // The values of a loaded map are copied in once: reserved for all of them first.
+        let total: usize = blocks.iter().map(|b| b.values.len()).sum();
+        if self.values.cells.is_empty() {
+            self.values.cells.reserve_exact(total);
+        }
+        let threshold = self.threshold();
         for cb in blocks {
             let n = cb.values.len();
             if n != cb.known.count() {
                 continue;
             }
             let i = self.block_index(cb.code);
-            let Some((_, b)) = self.blocks.get_mut(i) else { continue };
-            if b.values.is_empty() {
+            let Some((_, b)) = self.blocks.get(i) else { continue };
+            if b.len == 0 {
                 // A new block (loading a map): the file's block is the table's block.
-                let threshold = self.tracked.map_or(f32::NAN, |t| t.threshold);
-                let d = BlockDelta {
-                    added: n,
-                    at_least: cb.values.iter().filter(|&&v| v >= threshold).count() as isize,
-                    capacity: cb.values.capacity() as isize - b.values.capacity() as isize,
-                };
-                *b = Block { known: cb.known, values: cb.values };
-                self.account(d);
+                self.make_room(std::iter::once((i, n as u32)));
+                let Some((_, b)) = self.blocks.get_mut(i) else { continue };
+                b.known = cb.known;
+                let range = b.range();
+                if let Some(values) = self.values.cells.get_mut(range) {
+                    values.copy_from_slice(&cb.values);
+                }
+                self.account(cb.values.iter().filter(|&&v| v >= threshold).count() as isize);
             } else {
                 for (r, bit) in cb.known.iter().enumerate() {
                     let m = cb.code << (3 * BLOCK_LEVEL) | bit as u64;
@@ -410,15 +579,15 @@ impl OccupancyStore for BlockHash {
         order.sort_unstable_by_key(|&i| self.blocks[i as usize].0);
         for i in order {
             let (code, b) = &self.blocks[i as usize];
-            if !b.values.is_empty() {
-                visit(*code, &b.known, &b.values);
+            if b.len > 0 {
+                visit(*code, &b.known, self.values_of(b));
             }
         }
     }
 
     fn for_each_cell(&self, visit: &mut dyn FnMut(CellKey, f32)) {
         for &(code, ref b) in &self.blocks {
-            for (bit, &v) in b.known.iter().zip(&b.values) {
+            for (bit, &v) in b.known.iter().zip(self.values_of(b)) {
                 visit(CellKey::from_morton(code << (3 * BLOCK_LEVEL) | bit as u64), v);
             }
         }
@@ -451,18 +620,18 @@ impl OccupancyStore for BlockHash {
         std::mem::size_of::<Self>()
             + buckets * (std::mem::size_of::<(u64, u32)>() + 1)
             + self.blocks.capacity() * std::mem::size_of::<(u64, Block)>()
-            + self.values_capacity * std::mem::size_of::<f32>()
+            + self.values.bytes()
     }
 }
 
-/// [`Block::apply`] compiled twice: as is, for any x86-64 (whose baseline has no `popcnt`, so
+/// [`apply_block`] compiled twice: as is, for any x86-64 (whose baseline has no `popcnt`, so
 /// `count_ones` is a dozen instructions), and with `popcnt` enabled, chosen at run time.
 mod kernel {
     #![allow(unsafe_code)] // calling a `#[target_feature]` function once the feature is detected
 
-    use super::{Block, BlockDelta, Update, UpdateBlock};
+    use super::{BlockMask, Update, UpdateBlock, apply_block};
 
-    /// Which compilation of [`Block::apply`] runs. Only [`Kernel::detect`] makes one that
+    /// Which compilation of [`apply_block`] runs. Only [`Kernel::detect`] makes one that
     /// asks for `popcnt`, so holding it proves the CPU has the instruction.
     #[derive(Debug, Clone, Copy)]
     pub(super) struct Kernel {
@@ -491,39 +660,41 @@ mod kernel {
             self.popcnt
         }
 
-        /// `block.apply(...)` in this compilation.
+        /// `apply_block(...)` in this compilation.
         #[inline(always)]
         pub(super) fn apply(
             self,
-            block: &mut Block,
+            values: &mut [f32],
+            known: &BlockMask,
             ub: &UpdateBlock,
             hit: &Update,
             miss: &Update,
             threshold: f32,
-        ) -> BlockDelta {
+        ) -> isize {
             #[cfg(target_arch = "x86_64")]
             if self.popcnt {
                 // SAFETY: `popcnt` is true only in a `Kernel` from `detect`, which found the
                 // CPU has the instruction.
-                return unsafe { apply_popcnt(block, ub, hit, miss, threshold) };
+                return unsafe { apply_popcnt(values, known, ub, hit, miss, threshold) };
             }
             #[cfg(not(target_arch = "x86_64"))]
             let _ = self.popcnt;
-            block.apply(ub, hit, miss, threshold)
+            apply_block(values, known, ub, hit, miss, threshold)
         }
     }
 
-    /// [`Block::apply`] (inlined whole) with `popcnt`: `count_ones` is one instruction.
+    /// [`apply_block`] (inlined whole) with `popcnt`: `count_ones` is one instruction.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "popcnt")]
     fn apply_popcnt(
-        block: &mut Block,
+        values: &mut [f32],
+        known: &BlockMask,
         ub: &UpdateBlock,
         hit: &Update,
         miss: &Update,
         threshold: f32,
-    ) -> BlockDelta {
-        block.apply(ub, hit, miss, threshold)
+    ) -> isize {
+        apply_block(values, known, ub, hit, miss, threshold)
     }
 }
 
@@ -547,7 +718,7 @@ mod tests {
     }
 
     /// Scans whose words have all, most and few of their known cells touched, in blocks
-    /// partly known already: every path of `Block::apply`.
+    /// partly known already: every path of `apply_block`.
     fn scans_of_every_density() -> Vec<ScanUpdate> {
         let mut rng = crate::testkit::Rng::new(11);
         (0..15)
@@ -635,8 +806,17 @@ mod tests {
             t.set(CellKey::new(rng.range(-40, 40), rng.range(-40, 40), 1), rng.range(-2, 3) as f32);
             let walked = t.count_walked(m.threshold_log());
             assert_eq!(t.count_split(m.threshold_log()), (walked, t.len - walked), "round {round}");
-            let cap: usize = t.blocks.iter().map(|b| b.1.values.capacity()).sum();
-            assert_eq!(t.values_capacity, cap, "round {round}");
+            // Every block's slot lies in the buffer, no two overlap, and none is a free slot.
+            let mut slots: Vec<(usize, usize)> =
+                t.blocks.iter().map(|b| (b.1.start, b.1.cap as usize)).collect();
+            for (c, list) in t.values.free.iter().enumerate() {
+                slots.extend(list.iter().map(|&s| (s, c)));
+            }
+            slots.retain(|s| s.1 > 0);
+            slots.sort_unstable();
+            assert!(slots.windows(2).all(|w| w[0].0 + w[0].1 <= w[1].0), "round {round}");
+            assert!(slots.last().is_none_or(|s| s.0 + s.1 <= t.values.cells.len()));
+            assert!(t.blocks.iter().all(|b| b.1.len as usize == b.1.known.count()));
         }
         // The totals did move: many cells, some of them occupied.
         let (occupied, free) = t.count_split(m.threshold_log());
