@@ -129,15 +129,15 @@ impl Arena {
     /// end of the buffer (`end`, advanced; the caller extends `cells` to it). Returns the
     /// start and whether the slot is reused (its cells hold stale values, not NaN).
     fn take(&mut self, cap: u32, end: &mut usize) -> (usize, bool) {
-        if let Some(size) = self.smallest_free(cap as usize) {
-            if let Some(start) = self.free.get_mut(size).and_then(Vec::pop) {
-                if self.free[size].is_empty() {
-                    self.sizes[size / 64] &= !(1 << (size % 64));
-                }
-                self.free_cells -= size;
-                self.give_back(start + cap as usize, (size - cap as usize) as u32);
-                return (start, true);
+        if let Some(size) = self.smallest_free(cap as usize)
+            && let Some(start) = self.free.get_mut(size).and_then(Vec::pop)
+        {
+            if self.free[size].is_empty() {
+                self.sizes[size / 64] &= !(1 << (size % 64));
             }
+            self.free_cells -= size;
+            self.give_back(start + cap as usize, (size - cap as usize) as u32);
+            return (start, true);
         }
         let start = *end;
         *end += cap as usize;
@@ -440,10 +440,10 @@ impl BlockHash {
             known.set(bit);
             self.make_room(std::iter::once((i, b.len + 1)));
             let b = &mut self.blocks.get_mut(i)?.1;
-            if let Some(values) = self.values.cells.get_mut(b.start..b.start + b.len as usize) {
-                if !b.known.is_empty() {
-                    spread(values, &b.known, &known);
-                }
+            if let Some(values) = self.values.cells.get_mut(b.start..b.start + b.len as usize)
+                && !b.known.is_empty()
+            {
+                spread(values, &b.known, &known);
             }
             b.known = known;
         }
@@ -475,8 +475,11 @@ impl BlockHash {
         for j in &mut jobs {
             j.start = self.blocks.get(j.slab as usize).map_or(0, |b| b.1.start);
         }
-        // Slots in buffer order, so that the parallel update can split the buffer.
-        jobs.sort_unstable_by_key(|j| j.start);
+        // Slots in buffer order, so that the parallel update can split the buffer (one
+        // thread takes them in any order).
+        if rayon::current_num_threads() > 1 {
+            jobs.sort_unstable_by_key(|j| j.start);
+        }
         let threshold = self.threshold();
         let blocks = &self.blocks;
         let changes = for_each_disjoint_slice(
@@ -817,6 +820,8 @@ mod tests {
             assert!(slots.windows(2).all(|w| w[0].0 + w[0].1 <= w[1].0), "round {round}");
             assert!(slots.last().is_none_or(|s| s.0 + s.1 <= t.values.cells.len()));
             assert!(t.blocks.iter().all(|b| b.1.len as usize == b.1.known.count()));
+            let listed: usize = t.values.free.iter().enumerate().map(|(c, l)| c * l.len()).sum();
+            assert_eq!(listed, t.values.free_cells, "round {round}");
         }
         // The totals did move: many cells, some of them occupied.
         let (occupied, free) = t.count_split(m.threshold_log());

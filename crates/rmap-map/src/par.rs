@@ -86,10 +86,10 @@ fn run_slices<T: Send, J: Sync, R: Send>(
         for job in jobs {
             let r = range(job);
             let local = r.start.saturating_sub(base)..r.end.saturating_sub(base);
-            if r.start >= base {
-                if let Some(part) = items.get_mut(local) {
-                    out.push(work(part, job));
-                }
+            if r.start >= base
+                && let Some(part) = items.get_mut(local)
+            {
+                out.push(work(part, job));
             }
         }
         return;
