@@ -558,15 +558,13 @@ impl OccupancyStore for BlockHash {
             }
             let i = self.block_index(cb.code);
             let Some((_, b)) = self.blocks.get(i) else { continue };
-            if b.len == 0 {
-                // A new block (loading a map): the file's block is the table's block.
-                self.make_room(std::iter::once((i, n as u32)));
+            if b.len == 0 && b.cap == 0 {
+                // A new block (loading a map): its values go to the end of the buffer.
+                let start = self.values.cells.len();
+                self.values.cells.extend_from_slice(&cb.values);
                 let Some((_, b)) = self.blocks.get_mut(i) else { continue };
-                b.known = cb.known;
-                let range = b.range();
-                if let Some(values) = self.values.cells.get_mut(range) {
-                    values.copy_from_slice(&cb.values);
-                }
+                *b = Block { known: cb.known, start, len: n as u32, cap: n as u32 };
+                self.len += n;
                 self.account(cb.values.iter().filter(|&&v| v >= threshold).count() as isize);
             } else {
                 for (r, bit) in cb.known.iter().enumerate() {
