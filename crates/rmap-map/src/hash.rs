@@ -242,8 +242,8 @@ fn at_least(v: Option<f32>, threshold: f32) -> isize {
     v.is_some_and(|v| v >= threshold) as isize
 }
 
-/// Spatially blocked hash table: block Morton code → a block in a slab, its values in an
-/// [`Arena`].
+/// Spatially blocked hash table: block Morton code → a block in a slab, its values in one
+/// arena (a buffer of every block's values).
 ///
 /// The slab and the arena (rather than blocks stored in the map) let a scan's update run on
 /// all cores: each update block's store block is found or added, and given room for its new
