@@ -112,16 +112,16 @@ impl<const N: usize> LaneState<N> {
         self.length[lane] = w.length;
     }
 
+    /// Park lane `lane` (see [`LaneState::parked`]).
     fn park(&mut self, lane: usize) {
-        let p = Self::parked();
-        self.current[lane] = p.current[lane];
-        self.end[lane] = p.end[lane];
+        self.current[lane] = 0;
+        self.end[lane] = 1;
         for a in 0..3 {
-            self.step[a][lane] = p.step[a][lane];
-            self.t_max[a][lane] = p.t_max[a][lane];
-            self.t_delta[a][lane] = p.t_delta[a][lane];
+            self.step[a][lane] = 0;
+            self.t_max[a][lane] = 0.0;
+            self.t_delta[a][lane] = 0.0;
         }
-        self.length[lane] = p.length[lane];
+        self.length[lane] = f64::INFINITY;
     }
 }
 
@@ -417,7 +417,7 @@ mod avx512 {
 
     use super::{BlockSink, walk_one_by_one};
     use crate::RayWalk;
-    use crate::block::{BlockMask, PACKED_AXIS_BITS, PACKED_BLOCK_MASK, packed_cell};
+    use crate::block::{BlockMask, PACKED_AXIS_BITS, PACKED_BLOCK_MASK};
 
     const LANES: usize = 8;
     /// Walks in lane form, waiting for a lane: the buffer's length. It is refilled when
@@ -452,12 +452,7 @@ mod avx512 {
     /// Walks waiting for a lane, in lane form (keys are `packed_cell`s; a step adds the
     /// axis's packed ±1): `at..len` are waiting. Past the last walk come parked ones.
     struct Pending {
-        current: [u64; PENDING],
-        end: [u64; PENDING],
-        step: [[u64; PENDING]; 3],
-        t_max: [[f64; PENDING]; 3],
-        t_delta: [[f64; PENDING]; 3],
-        length: [f64; PENDING],
+        lanes: super::LaneState<PENDING>,
         /// All ones for a walk, zero for a parked lane.
         live: [u64; PENDING],
         at: usize,
@@ -468,32 +463,16 @@ mod avx512 {
 
     impl Pending {
         fn push(&mut self, w: &RayWalk) {
-            let key = |k: [i32; 3]| packed_cell(crate::CellKey::new(k[0], k[1], k[2]));
             let i = self.len % PENDING;
-            self.current[i] = key(w.current);
-            self.end[i] = key(w.end);
-            for a in 0..3 {
-                self.step[a][i] = ((w.step[a] as i64) << (a as u32 * PACKED_AXIS_BITS)) as u64;
-                self.t_max[a][i] = w.t_max[a];
-                self.t_delta[a][i] = w.t_delta[a];
-            }
-            self.length[i] = w.length;
+            self.lanes.load(i, w);
             self.live[i] = u64::MAX;
             self.len += 1;
         }
 
-        /// A parked lane: no step moves it and none ends it (all `t` equal, zero steps, an
-        /// end it never reaches, an infinite length).
+        /// A parked lane: no step moves it and none ends it.
         fn park(&mut self, i: usize) {
             let i = i % PENDING;
-            self.current[i] = 0;
-            self.end[i] = 1;
-            for a in 0..3 {
-                self.step[a][i] = 0;
-                self.t_max[a][i] = 0.0;
-                self.t_delta[a][i] = 0.0;
-            }
-            self.length[i] = f64::INFINITY;
+            self.lanes.park(i);
             self.live[i] = 0;
         }
 
@@ -506,15 +485,16 @@ mod avx512 {
             edge: &mut Option<super::EdgeBlocks>,
         ) {
             let (at, len) = (self.at, self.len);
-            for a in [&mut self.current, &mut self.end, &mut self.live] {
+            let l = &mut self.lanes;
+            for a in [&mut l.current, &mut l.end, &mut self.live] {
                 a.copy_within(at..len, 0);
             }
             for a in 0..3 {
-                self.step[a].copy_within(at..len, 0);
-                self.t_max[a].copy_within(at..len, 0);
-                self.t_delta[a].copy_within(at..len, 0);
+                l.step[a].copy_within(at..len, 0);
+                l.t_max[a].copy_within(at..len, 0);
+                l.t_delta[a].copy_within(at..len, 0);
             }
-            self.length.copy_within(at..len, 0);
+            l.length.copy_within(at..len, 0);
             self.len = len - at;
             self.at = 0;
             while self.len < PENDING - 2 * LANES {
@@ -655,14 +635,14 @@ mod avx512 {
                 };
                 let d =
                     |a: &[f64; PENDING], v| _mm512_mask_expandloadu_pd(v, done, a.as_ptr().add(at));
-                self.fresh = u(&p.current, self.fresh);
-                self.end = u(&p.end, self.end);
+                self.fresh = u(&p.lanes.current, self.fresh);
+                self.end = u(&p.lanes.end, self.end);
                 for a in 0..3 {
-                    self.step[a] = u(&p.step[a], self.step[a]);
-                    self.t_max[a] = d(&p.t_max[a], self.t_max[a]);
-                    self.t_delta[a] = d(&p.t_delta[a], self.t_delta[a]);
+                    self.step[a] = u(&p.lanes.step[a], self.step[a]);
+                    self.t_max[a] = d(&p.lanes.t_max[a], self.t_max[a]);
+                    self.t_delta[a] = d(&p.lanes.t_delta[a], self.t_delta[a]);
                 }
-                self.length = d(&p.length, self.length);
+                self.length = d(&p.lanes.length, self.length);
                 let lives = u(&p.live, _mm512_setzero_si512());
                 self.live = (self.live & !done) | _mm512_test_epi64_mask(lives, lives);
             }
@@ -771,18 +751,18 @@ mod avx512 {
                     let d = |a: &[f64; PENDING], v| {
                         _mm512_mask_expandloadu_pd(v, done, a.as_ptr().add(at))
                     };
-                    fresh = u(&p.current, fresh);
-                    end = u(&p.end, end);
-                    sx = u(&p.step[0], sx);
-                    sy = u(&p.step[1], sy);
-                    sz = u(&p.step[2], sz);
-                    tx = d(&p.t_max[0], tx);
-                    ty = d(&p.t_max[1], ty);
-                    tz = d(&p.t_max[2], tz);
-                    dx = d(&p.t_delta[0], dx);
-                    dy = d(&p.t_delta[1], dy);
-                    dz = d(&p.t_delta[2], dz);
-                    length = d(&p.length, length);
+                    fresh = u(&p.lanes.current, fresh);
+                    end = u(&p.lanes.end, end);
+                    sx = u(&p.lanes.step[0], sx);
+                    sy = u(&p.lanes.step[1], sy);
+                    sz = u(&p.lanes.step[2], sz);
+                    tx = d(&p.lanes.t_max[0], tx);
+                    ty = d(&p.lanes.t_max[1], ty);
+                    tz = d(&p.lanes.t_max[2], tz);
+                    dx = d(&p.lanes.t_delta[0], dx);
+                    dy = d(&p.lanes.t_delta[1], dy);
+                    dz = d(&p.lanes.t_delta[2], dz);
+                    length = d(&p.lanes.length, length);
                     let lives = u(&p.live, _mm512_setzero_si512());
                     live = (live & !done) | _mm512_test_epi64_mask(lives, lives);
                 }
@@ -808,12 +788,7 @@ mod avx512 {
     pub(super) fn walk(mut walks: impl Iterator<Item = RayWalk>, sink: &mut impl BlockSink) {
         let mut edge = None;
         let mut p = Box::new(Pending {
-            current: [0; PENDING],
-            end: [0; PENDING],
-            step: [[0; PENDING]; 3],
-            t_max: [[0.0; PENDING]; 3],
-            t_delta: [[0.0; PENDING]; 3],
-            length: [0.0; PENDING],
+            lanes: super::LaneState::parked(),
             live: [0; PENDING],
             at: 0,
             len: 0,
