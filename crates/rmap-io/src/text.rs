@@ -357,6 +357,38 @@ mod tests {
         }
     }
 
+    /// A `BufRead` that breaks its contract (a second `fill_buf` without a `consume` in
+    /// between returns less): an error naming the line, not a panic or a wrong line.
+    #[test]
+    fn a_reader_whose_buffer_shrinks_is_an_error() {
+        struct Shrinking {
+            data: &'static [u8],
+            fills: usize,
+        }
+        impl std::io::Read for Shrinking {
+            fn read(&mut self, _: &mut [u8]) -> std::io::Result<usize> {
+                unreachable!("Lines reads through fill_buf")
+            }
+        }
+        impl BufRead for Shrinking {
+            fn fill_buf(&mut self) -> std::io::Result<&[u8]> {
+                self.fills += 1;
+                // Fills 1 and 2 read the first line (copied through `read_until`), fill 3
+                // finds the second in place; fill 4, which must return fill 3's bytes
+                // again, returns none.
+                Ok(if self.fills == 4 { &[] } else { self.data })
+            }
+            fn consume(&mut self, n: usize) {
+                self.data = &self.data[n..];
+            }
+        }
+        let ctx = Ctx { name: "t".into(), strict: false, warnings: Default::default() };
+        let mut lines = Lines::new(Box::new(Shrinking { data: b"1 2 3\n4 5 6\n", fills: 0 }));
+        assert_eq!(lines.next_line(&ctx).unwrap(), Some(&b"1 2 3"[..]));
+        let e = lines.next_line(&ctx).unwrap_err().to_string();
+        assert!(e.contains("line 2") && e.contains("buffer changed"), "{e}");
+    }
+
     #[test]
     fn header_picks_columns() {
         let p = LineParser::from_header(b"id,X,Y,Z,intensity").unwrap();
