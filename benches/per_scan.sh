@@ -5,16 +5,22 @@
 #   bash benches/per_scan.sh [SCANS] [RES] [OUT]
 #
 # SCANS defaults to 100, RES to 0.1, OUT to $CARGO_TARGET_DIR/per_scan (target/per_scan).
-# `rmap simulate` writes the drive as a 3DTK folder: by default (SIM) the block preset (3×2
-# blocks), one scan every 6 m (enough trajectory for 100 scans), 32 beams to 60 m; every tool inserts every scan from its own sensor origin, rmap with OctoMap's
+# `rmap simulate` writes the drive as a 3DTK folder: by default (SIM) a long straight street
+# (24×1 blocks), one scan every 6 m, 32 beams to 60 m, so that every scan sees about the same
+# work (ray cells per 10-scan block within 10 % of each other) and the per-scan trend shows
+# the map's growth alone. SIM="--size block --spacing 6" is the city block (3×2 blocks) that
+# earlier runs used, whose later scans walk up to 1.46× the first ones' ray cells. Every tool
+# inserts every scan from its own sensor origin, rmap with OctoMap's
 # ray arithmetic (--octomap-arith) so that both mark the same cells, on all cores (rmap's
 # default; OctoMap has one thread). Each writes one CSV row per scan (rmap insert
 # --metrics-per-scan; the octomap_insert example's flag of the same name), and
 # `rmap compare --per-scan` draws them as OUT/plot/plots/per_scan.svg.
 #
 # Prints per tool: the peak RSS of the process and the final map's bytes, the mean seconds
-# per scan of the first and last 10 scans, the largest 10-scan mean over the first one, and
-# the least and median per-scan time ratio OctoMap / rmap. Then the streaming check: peak
+# per scan of the first and last 10 scans, the largest 10-scan mean over the first one in
+# wall and in CPU seconds (the per-scan CSV's cpu_seconds: all threads; a busy machine moves
+# it less than the wall time), and the least and median per-scan wall-time ratio
+# OctoMap / rmap. Then the streaming check: peak
 # RSS less map bytes after 25, 50 and all scans (flat when memory is the map plus one scan).
 # PEER=0 leaves OctoMap out (it takes ~20-40× rmap's time: minutes per 10 scans on a busy
 # machine). Needs liboctomap-dev (unless PEER=0) and /usr/bin/time.
@@ -23,7 +29,7 @@ set -euo pipefail
 scans=${1:-100}
 res=${2:-0.1}
 out=${3:-$target/per_scan}
-sim=${SIM:---size block --spacing 6}
+sim=${SIM:---blocks 24,1 --spacing 6}
 peer=${PEER:-1}
 
 cargo build --release -q --manifest-path "$root/Cargo.toml" --bin rmap
@@ -50,25 +56,30 @@ for s in hash octree; do
 done
 
 echo
-echo "tool,first10_s_per_scan,last10_s_per_scan,max_10scan_mean_vs_first,min_octomap_ratio,median_octomap_ratio"
+echo "tool,first10_s_per_scan,last10_s_per_scan,max_10scan_mean_vs_first,first10_cpu_s_per_scan,max_10scan_cpu_vs_first,min_octomap_ratio,median_octomap_ratio"
 # No peer: no OctoMap ratio ("-"); the tool's own file stands in the paste so the columns line up.
 for s in $tools; do
   peer_csv="$out/octomap.csv"
   [ "$peer" != 0 ] || peer_csv="$out/$s.csv"
-  # Columns: scan,points,seconds,cells,occupied,free,bytes.
+  # Columns: scan,points,seconds,cells,occupied,free,bytes,cpu_seconds (the peer's from $9).
   paste -d, "$out/$s.csv" "$peer_csv" | awk -F, -v tool="$s" -v peer="$peer" '
-    NR > 1 { t[NR - 2] = $3; o[NR - 2] = $10; n = NR - 1 }
+    NR > 1 { t[NR - 2] = $3; c[NR - 2] = $8; o[NR - 2] = $11; n = NR - 1 }
+    # The largest mean of w consecutive values of v (blocks from the first) over the first one.
+    function worst_block(v, w,   i, j, m, first, worst) {
+      for (i = 0; i < w; i++) first += v[i]
+      for (i = 0; i + w <= n; i += w) { m = 0; for (j = i; j < i + w; j++) m += v[j]; if (m / first > worst) worst = m / first }
+      return worst
+    }
     END {
       for (i = 0; i < n; i++) r[i] = o[i] / t[i]
       # sort the ratios (insertion sort: n is small)
       for (i = 1; i < n; i++) { v = r[i]; j = i - 1; while (j >= 0 && r[j] > v) { r[j + 1] = r[j]; j-- } r[j + 1] = v }
       w = (n < 10) ? n : 10
-      for (i = 0; i < w; i++) { first += t[i]; last += t[n - 1 - i] }
-      first /= w; last /= w
-      worst = 0
-      for (i = 0; i + w <= n; i += w) { m = 0; for (j = i; j < i + w; j++) m += t[j]; m /= w; if (m / first > worst) worst = m / first }
-      if (peer == 0 || tool == "octomap") printf "%s,%.4f,%.4f,%.2f,-,-\n", tool, first, last, worst
-      else printf "%s,%.4f,%.4f,%.2f,%.1f,%.1f\n", tool, first, last, worst, r[0], r[int(n / 2)]
+      for (i = 0; i < w; i++) { first += t[i]; last += t[n - 1 - i]; cfirst += c[i] }
+      first /= w; last /= w; cfirst /= w
+      worst = worst_block(t, w); cworst = worst_block(c, w)
+      if (peer == 0 || tool == "octomap") printf "%s,%.4f,%.4f,%.2f,%.4f,%.2f,-,-\n", tool, first, last, worst, cfirst, cworst
+      else printf "%s,%.4f,%.4f,%.2f,%.4f,%.2f,%.1f,%.1f\n", tool, first, last, worst, cfirst, cworst, r[0], r[int(n / 2)]
     }'
 done
 

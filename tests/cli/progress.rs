@@ -2,7 +2,7 @@
 
 use crate::util::*;
 
-const PER_SCAN_HEADER: &str = "scan,points,seconds,cells,occupied,free,bytes";
+const PER_SCAN_HEADER: &str = "scan,points,seconds,cells,occupied,free,bytes,cpu_seconds";
 
 /// A small simulated drive (3DTK folder) in `dir/drive`; returns the folder and the
 /// simulator's own points per scan (its stdout, independent of rmap's reader).
@@ -34,10 +34,16 @@ fn per_scan_rows(text: &str) -> Vec<Vec<String>> {
     lines.map(|l| l.split(',').map(str::to_owned).collect()).collect()
 }
 
-/// Every column but `seconds` (the only timing column).
+/// Every column but `seconds` and `cpu_seconds` (the timing columns).
 fn without_seconds(rows: &[Vec<String>]) -> Vec<Vec<String>> {
     rows.iter()
-        .map(|r| r.iter().enumerate().filter(|(i, _)| *i != 2).map(|(_, v)| v.clone()).collect())
+        .map(|r| {
+            r.iter()
+                .enumerate()
+                .filter(|(i, _)| ![2, 7].contains(i))
+                .map(|(_, v)| v.clone())
+                .collect()
+        })
         .collect()
 }
 
@@ -71,11 +77,13 @@ fn metrics_per_scan_has_a_row_per_scan_ending_at_the_final_map() {
     assert_eq!(rows.len(), 5, "one row per scan");
     let int = |r: &Vec<String>, i: usize| r[i].parse::<u64>().unwrap();
     for (i, r) in rows.iter().enumerate() {
-        assert_eq!(r.len(), 7);
+        assert_eq!(r.len(), 8);
         assert_eq!(int(r, 0), i as u64);
         assert_eq!(int(r, 1), sim_points[i], "scan {i}: the simulator's point count");
-        // Fixed formatting: six decimals.
-        assert_eq!(r[2].split('.').nth(1).map(str::len), Some(6), "{}", r[2]);
+        // Fixed formatting: six decimals, wall and CPU seconds.
+        for c in [2, 7] {
+            assert_eq!(r[c].split('.').nth(1).map(str::len), Some(6), "{}", r[c]);
+        }
         assert_eq!(int(r, 3), int(r, 4) + int(r, 5), "cells = occupied + free");
     }
     // Full free space only adds cells: the map grows (or stays) scan by scan.

@@ -35,7 +35,9 @@ pub use error::{Error, Result};
 pub use figures::draw_figures;
 pub use measure::{Progress, Row, RowSink, Spread};
 pub use output::{CompareOutput, Machine, Series, Summary, series};
-pub use per_scan::{PER_SCAN_HEADER, PerScanRun, draw_per_scan, read_per_scan};
+pub use per_scan::{
+    PER_SCAN_HEADER, PerScanRun, draw_per_scan, process_cpu_seconds, read_per_scan,
+};
 pub use plan::{Experiment, Scale, Structure, thesis_plan};
 pub use plots::plots_available;
 pub use subject::{Subject, SubjectFactory, SubjectStats};

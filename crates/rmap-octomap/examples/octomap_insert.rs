@@ -37,18 +37,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let points: usize = scans.iter().map(|s| s.points.len()).sum();
 
     let mut map = OctoMap::new(res, &SensorModel::default())?;
-    let mut per_scan = String::from("scan,points,seconds,cells,occupied,free,bytes\n");
+    let mut per_scan = String::from("scan,points,seconds,cells,occupied,free,bytes,cpu_seconds\n");
     let mut seconds = 0.0;
     for (i, scan) in scans.iter().enumerate() {
-        let start = Instant::now();
+        let (start, cpu0) = (Instant::now(), thread_cpu_seconds());
         map.insert_point_cloud(&scan.points, scan.info.origin, &options)?;
         let s = start.elapsed().as_secs_f64();
+        let cpu = thread_cpu_seconds() - cpu0;
         seconds += s;
         if per_scan_out.is_some() {
             // Counted outside the timed insertion, as rmap does.
             let c = map.counts()?;
             per_scan.push_str(&format!(
-                "{i},{},{s:.6},{},{},{},{}\n",
+                "{i},{},{s:.6},{},{},{},{},{cpu:.6}\n",
                 scan.points.len(),
                 c.occupied + c.free,
                 c.occupied,
@@ -85,4 +86,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         std::fs::rename(&tmp, out)?;
     }
     Ok(())
+}
+
+/// CPU seconds this thread has run (`/proc/thread-self/schedstat`, nanoseconds; 0 where it
+/// cannot be read): OctoMap inserts on this one thread, so this is the insertion's CPU time.
+fn thread_cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/thread-self/schedstat").unwrap_or_default();
+    stat.split_whitespace().next().and_then(|v| v.parse::<u64>().ok()).unwrap_or(0) as f64 * 1e-9
 }

@@ -395,17 +395,21 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             if offset != Vector3::zeros() {
                 scan.points.iter_mut().for_each(|p| *p -= offset);
             }
-            let t = Instant::now();
+            // The CPU clock is read only for the per-scan rows (a system call each time).
+            let rows = per_scan.is_some();
+            let cpu_now = || rows.then(rmap_eval::process_cpu_seconds).flatten();
+            let (t, cpu0) = (Instant::now(), cpu_now());
             let inserted = pool.install(|| map.insert_scan_local(&o, &scan.points, &opts));
             if let Err(e) = inserted {
                 return Err(out_of_extent_error(e, &map, path, &args, &scan, &o));
             }
             let secs = t.elapsed().as_secs_f64();
+            let cpu = cpu0.zip(cpu_now()).map(|(a, b)| b - a);
             insert_secs += secs;
             scans += 1;
             points += scan.points.len() as u64;
             if let Some(m) = &mut per_scan {
-                m.row(&map, scan.points.len(), secs)?;
+                m.row(&map, scan.points.len(), secs, cpu)?;
             }
             bar.scan_done(scan.points.len() as u64);
         }

@@ -6,9 +6,9 @@ use rmap_eval::PER_SCAN_HEADER;
 use rmap_io::AtomicFile;
 use rmap_map::OccupancyMap;
 
-/// Rows ([`PER_SCAN_HEADER`]; `seconds` is the scan's insertion time, the only column that
-/// differs between runs) written into an output opened before the work and committed with
-/// the other outputs.
+/// Rows ([`PER_SCAN_HEADER`]; `seconds` and `cpu_seconds`, the scan's insertion time in wall
+/// and CPU seconds, are the only columns that differ between runs) written into an output
+/// opened before the work and committed with the other outputs.
 pub struct PerScanMetrics {
     file: AtomicFile,
     next: u64,
@@ -21,13 +21,21 @@ impl PerScanMetrics {
         Ok(PerScanMetrics { file, next: 0 })
     }
 
-    /// The row of the scan just inserted: `points` of it in `seconds`, the map after it.
-    /// Scans are numbered 0, 1, ... over all inputs in the order inserted.
-    pub fn row(&mut self, map: &OccupancyMap, points: usize, seconds: f64) -> anyhow::Result<()> {
+    /// The row of the scan just inserted: `points` of it in `seconds` (wall) and
+    /// `cpu_seconds` (all threads; empty where the platform has no process CPU clock), the
+    /// map after it. Scans are numbered 0, 1, ... over all inputs in the order inserted.
+    pub fn row(
+        &mut self,
+        map: &OccupancyMap,
+        points: usize,
+        seconds: f64,
+        cpu_seconds: Option<f64>,
+    ) -> anyhow::Result<()> {
         let counts = map.counts();
+        let cpu = cpu_seconds.map(|c| format!("{c:.6}")).unwrap_or_default();
         writeln!(
             self.file,
-            "{},{points},{seconds:.6},{},{},{},{}",
+            "{},{points},{seconds:.6},{},{},{},{},{cpu}",
             self.next,
             counts.total(),
             counts.occupied,
