@@ -126,9 +126,10 @@ fn slot_with_room(n: u32) -> u32 {
 
 impl Arena {
     /// A slot of `cap` cells: the smallest free one that fits (its rest kept free), else the
-    /// end of the buffer (`end`, advanced; the caller extends `cells` to it). Returns the
-    /// start and whether the slot is reused (its cells hold stale values, not NaN).
-    fn take(&mut self, cap: u32, end: &mut usize) -> (usize, bool) {
+    /// end of the buffer (`end`, advanced; the caller extends `cells` to it). Returns its
+    /// start; its cells hold whatever they held (a block's cells beyond its values are never
+    /// read).
+    fn take(&mut self, cap: u32, end: &mut usize) -> usize {
         if let Some(size) = self.smallest_free(cap as usize)
             && let Some(start) = self.free.get_mut(size).and_then(Vec::pop)
         {
@@ -137,11 +138,11 @@ impl Arena {
             }
             self.free_cells -= size;
             self.give_back(start + cap as usize, (size - cap as usize) as u32);
-            return (start, true);
+            return start;
         }
         let start = *end;
         *end += cap as usize;
-        (start, false)
+        start
     }
 
     /// The smallest size at least `cap` with a free slot.
@@ -171,18 +172,25 @@ impl Arena {
         self.free_cells += c;
     }
 
-    /// Extend `cells` to `end` with NaN (unknown). The first growth is exact (a single
-    /// frame's table holds nothing but its values); later ones add an eighth, so that a
-    /// drive's buffer grows a few dozen times in all, not once a scan (a buffer this big is
-    /// its own mapping, which `realloc` moves without copying).
+    /// Extend `cells` to `end`. The first growth is exact (a single frame's table holds
+    /// nothing but its values) and zeroed by the allocator (`calloc`: fresh pages, not
+    /// written here, so they are first touched by the threads that fill them, in parallel;
+    /// a fill here cost a frame's update a serial pass over its 18 MB at 0.1 m, page faults
+    /// and all); later ones add an eighth, so that a drive's buffer grows a few dozen times
+    /// in all, not once a scan (a buffer this big is its own mapping, which `realloc` moves
+    /// without copying). The new cells' values are never read before they are written.
     fn extend_to(&mut self, end: usize) {
         let (len, capacity) = (self.cells.len(), self.cells.capacity());
-        if end > capacity && len > 0 {
+        if len == 0 && end > capacity {
+            self.cells = vec![0.0; end];
+            return;
+        }
+        if end > capacity {
             let want = end.max(capacity + capacity / 8);
             self.cells.reserve_exact(want - len);
         }
         if end > len {
-            self.cells.resize(end, f32::NAN);
+            self.cells.resize(end, 0.0);
         }
     }
 
@@ -302,49 +310,60 @@ impl BlockHash {
         i as usize
     }
 
-    /// Give every block of `grow` (slab index, its cells after the change) a slot with room
-    /// for them, its values at the slot's start as before, and its `len` the new count; its
-    /// `known` is left for the caller. A new block's slot is NaN throughout.
-    fn make_room(&mut self, grow: impl Iterator<Item = (usize, u32)>) {
-        let mut end = self.values.cells.len();
-        // (from, len, to) of the values of blocks that move, and slots to fill with NaN.
-        let (mut moves, mut stale, mut freed) = (Vec::new(), Vec::new(), Vec::new());
-        for (i, n) in grow {
-            let Some((_, b)) = self.blocks.get_mut(i) else { continue };
-            if n > b.cap {
-                let cap = if b.len == 0 { n } else { slot_with_room(n) };
-                let (start, reused) = self.values.take(cap, &mut end);
-                if b.len > 0 {
-                    moves.push((b.start, b.len as usize, start));
-                } else if reused {
-                    stale.push(start..start + n as usize);
-                }
+    /// Give block `b` (of the slab; `values` and `len` the table's) a slot with room for `n`
+    /// cells, its values at the slot's start as before once `room` is [`Room::finish`]ed,
+    /// and its `len` the new count; its `known` is left for the caller. The cells beyond its
+    /// old values hold anything.
+    fn grow_block(values: &mut Arena, len: &mut usize, b: &mut Block, n: u32, room: &mut Room) {
+        if n > b.cap {
+            let cap = if b.len == 0 { n } else { slot_with_room(n) };
+            let start = values.take(cap, &mut room.end);
+            if b.len > 0 {
+                room.moves.push((b.start, b.len as usize, start));
+            }
+            if b.cap > 0 {
                 // Given back only after the moves: a slot left now may be taken again below.
-                freed.push((b.start, b.cap));
-                (b.start, b.cap) = (start, cap);
+                room.freed.push((b.start, b.cap));
             }
-            self.len += (n - b.len) as usize;
-            b.len = n;
+            (b.start, b.cap) = (start, cap);
         }
-        self.values.extend_to(end);
-        let cells = &mut self.values.cells;
-        for (from, len, to) in moves {
-            cells.copy_within(from..from + len, to);
+        *len += (n - b.len) as usize;
+        b.len = n;
+    }
+}
+
+/// The arena's changes while a scan's blocks are given room ([`BlockHash::grow_block`]),
+/// made once all have theirs.
+#[derive(Debug, Default)]
+struct Room {
+    /// The arena's length after the change.
+    end: usize,
+    /// (from, len, to) of the values of blocks that move.
+    moves: Vec<(usize, usize, usize)>,
+    /// Slots left by blocks that moved.
+    freed: Vec<(usize, u32)>,
+}
+
+impl Room {
+    fn new(values: &Arena) -> Room {
+        Room { end: values.cells.len(), ..Room::default() }
+    }
+
+    /// Extend the arena, move the values of the blocks that moved, keep the slots they left.
+    fn finish(self, values: &mut Arena) {
+        values.extend_to(self.end);
+        for (from, len, to) in self.moves {
+            values.cells.copy_within(from..from + len, to);
         }
-        for r in stale {
-            if let Some(s) = cells.get_mut(r) {
-                s.fill(f32::NAN);
-            }
-        }
-        for (start, cap) in freed {
-            self.values.give_back(start, cap);
+        for (start, cap) in self.freed {
+            values.give_back(start, cap);
         }
     }
 }
 
 /// Apply one scan's update to a block: `values` is its slot (its known cells after the
 /// update, `(known | touched).count()` long), the first `known.count()` holding the values
-/// of `known` (its cells before); `threshold` is the tracked one (NaN: none). Returns the
+/// of `known` (its cells before; the rest, and all of a new block's slot, hold anything); `threshold` is the tracked one (NaN: none). Returns the
 /// change in the cells at or above it.
 ///
 /// Only the touched cells are visited, a word of the masks at a time. A cell's position
@@ -365,9 +384,11 @@ fn apply_block(
     threshold: f32,
 ) -> isize {
     let touched = ub.free | ub.occupied;
+    if known.is_empty() {
+        return fill_new_block(values, ub, hit, miss, threshold);
+    }
     let new_known = *known | touched;
-    // A new block's slot is NaN already.
-    if new_known != *known && !known.is_empty() {
+    if new_known != *known {
         spread(values, known, &new_known);
     }
     let mut change = 0isize;
@@ -410,6 +431,41 @@ fn apply_block(
     change
 }
 
+/// [`apply_block`] for a block that was not known: its slot's cells (whatever they hold) get
+/// the values of cells updated from unknown, in the order of `ub`'s cells.
+#[inline(always)]
+fn fill_new_block(
+    values: &mut [f32],
+    ub: &UpdateBlock,
+    hit: &Update,
+    miss: &Update,
+    threshold: f32,
+) -> isize {
+    let (h, m) = (hit.apply(None), miss.apply(None));
+    let mut at = 0;
+    for (&free, &occupied) in ub.free.words().iter().zip(ub.occupied.words()) {
+        let touched = free | occupied;
+        let n = touched.count_ones() as usize;
+        let Some(values) = values.get_mut(at..at + n) else { break };
+        at += n;
+        if occupied == 0 {
+            values.fill(m);
+        } else if free == 0 {
+            values.fill(h);
+        } else {
+            let mut bits = touched;
+            for v in values.iter_mut() {
+                let i = bits.trailing_zeros();
+                bits &= bits - 1;
+                *v = if occupied >> i & 1 == 1 { h } else { m };
+            }
+        }
+    }
+    // From unknown (counted nowhere) to these; NaN (no threshold) compares false.
+    let (occupied, free) = (ub.occupied.count() as isize, ub.free.count() as isize);
+    occupied * (h >= threshold) as isize + free * (m >= threshold) as isize
+}
+
 /// Update one cell's value (NaN: unknown) and the change in the cells at or above
 /// `threshold` (NaN compares false: an unknown cell, or no threshold, counts nowhere).
 #[inline(always)]
@@ -432,23 +488,25 @@ impl BlockHash {
         }
     }
 
-    /// Make cell `bit` of block `i` known (NaN if new); its value's position.
-    fn make_known(&mut self, i: usize, bit: usize) -> Option<usize> {
-        let b = self.blocks.get(i)?.1;
-        if !b.known.contains(bit) {
+    /// Make cell `bit` of block `i` known; its value's position, and whether it was known
+    /// (if not, the value there is NaN or, in a block that was empty, anything).
+    fn make_known(&mut self, i: usize, bit: usize) -> Option<(usize, bool)> {
+        let (_, b) = self.blocks.get_mut(i)?;
+        let was_known = b.known.contains(bit);
+        if !was_known {
             let mut known = b.known;
             known.set(bit);
-            self.make_room(std::iter::once((i, b.len + 1)));
-            let b = &mut self.blocks.get_mut(i)?.1;
-            if let Some(values) = self.values.cells.get_mut(b.start..b.start + b.len as usize)
+            let mut room = Room::new(&self.values);
+            Self::grow_block(&mut self.values, &mut self.len, b, b.len + 1, &mut room);
+            room.finish(&mut self.values);
+            if let Some(values) = self.values.cells.get_mut(b.range())
                 && !b.known.is_empty()
             {
                 spread(values, &b.known, &known);
             }
             b.known = known;
         }
-        let b = &self.blocks.get(i)?.1;
-        Some(b.start + b.known.rank(bit))
+        Some((b.start + b.known.rank(bit), was_known))
     }
 
     /// [`OccupancyStore::apply_scan`] with the blocks updated by `kernel`'s compilation.
@@ -459,36 +517,59 @@ impl BlockHash {
         hit: &Update,
         miss: &Update,
     ) {
+        let ubs = scan.blocks();
         // Room for every block of the scan being new: growing the slab and the index
         // block by block copied them over and over (8 % of a 0.05 m frame).
-        self.index.reserve(scan.blocks().len());
-        self.blocks.reserve(scan.blocks().len());
-        let mut jobs: Vec<Job> = Vec::with_capacity(scan.blocks().len());
-        for ub in scan.blocks() {
-            let i = self.block_index(ub.code);
-            let Some((_, b)) = self.blocks.get(i) else { continue };
-            let known = b.known | ub.free | ub.occupied;
-            let n = if known == b.known { b.len } else { known.count() as u32 };
-            jobs.push(Job { start: 0, n, slab: i as u32, ub });
+        self.index.reserve(ubs.len());
+        self.blocks.reserve(ubs.len());
+        let old_blocks = self.blocks.len();
+        // One pass: each block found or added to the slab and given room, its job made. The
+        // blocks a scan adds enter the index later, beside the update.
+        let mut room = Room::new(&self.values);
+        let mut jobs: Vec<Job> = Vec::with_capacity(ubs.len());
+        for ub in ubs {
+            let touched = ub.free | ub.occupied;
+            let (values, len) = (&mut self.values, &mut self.len);
+            let slab = match self.index.get(&ub.code) {
+                Some(&i) => i as usize,
+                None => {
+                    // A scan's blocks are distinct: this one is added once.
+                    self.blocks.push((ub.code, Block::default()));
+                    self.blocks.len() - 1
+                }
+            };
+            let Some((_, b)) = self.blocks.get_mut(slab) else { continue };
+            let known = b.known | touched;
+            if known != b.known {
+                Self::grow_block(values, len, b, known.count() as u32, &mut room);
+            }
+            jobs.push(Job { start: b.start, n: b.len, slab: slab as u32, ub });
         }
-        self.make_room(jobs.iter().map(|j| (j.slab as usize, j.n)));
-        for j in &mut jobs {
-            j.start = self.blocks.get(j.slab as usize).map_or(0, |b| b.1.start);
-        }
+        room.finish(&mut self.values);
         // Slots in buffer order, so that the parallel update can split the buffer (one
-        // thread takes them in any order).
-        if rayon::current_num_threads() > 1 {
+        // thread takes them in any order; a new map's are in order already).
+        if rayon::current_num_threads() > 1 && !jobs.is_sorted_by_key(|j| j.start) {
             jobs.sort_unstable_by_key(|j| j.start);
         }
         let threshold = self.threshold();
-        let blocks = &self.blocks;
-        let changes = for_each_disjoint_slice(
-            &mut self.values.cells,
-            &jobs,
-            &|j: &Job| j.start..j.start + j.n as usize,
-            &|values, j| {
-                let known = blocks.get(j.slab as usize).map_or(BlockMask::EMPTY, |b| b.1.known);
-                kernel.apply(values, &known, j.ub, hit, miss, threshold)
+        let (index, blocks, cells) = (&mut self.index, &self.blocks, &mut self.values.cells);
+        let (changes, ()) = rayon::join(
+            || {
+                for_each_disjoint_slice(
+                    cells,
+                    &jobs,
+                    &|j: &Job| j.start..j.start + j.n as usize,
+                    &|values, j| {
+                        let known =
+                            blocks.get(j.slab as usize).map_or(BlockMask::EMPTY, |b| b.1.known);
+                        kernel.apply(values, &known, j.ub, hit, miss, threshold)
+                    },
+                )
+            },
+            || {
+                for (i, (code, _)) in blocks.iter().enumerate().skip(old_blocks) {
+                    index.insert(*code, i as u32);
+                }
             },
         );
         for j in &jobs {
@@ -523,9 +604,9 @@ impl OccupancyStore for BlockHash {
         let (code, bit) = Self::split(key);
         let i = self.block_index(code);
         let threshold = self.threshold();
-        let Some(at) = self.make_known(i, bit) else { return };
+        let Some((at, was_known)) = self.make_known(i, bit) else { return };
         if let Some(v) = self.values.cells.get_mut(at) {
-            let old = if v.is_nan() { None } else { Some(*v) };
+            let old = was_known.then_some(*v);
             *v = value;
             let change = at_least(Some(value), threshold) - at_least(old, threshold);
             self.account(change);
@@ -791,6 +872,34 @@ mod tests {
             assert_eq!(portable.memory_bytes(), detected.memory_bytes(), "round {round}");
         }
         assert!(portable.len() > 1000);
+    }
+
+    #[test]
+    fn new_blocks_in_reused_slots_match_the_plain_table() {
+        // Blocks that outgrow their slots leave them free; later scans' new blocks (and single
+        // cells set into new blocks) take them with the old blocks' values still in them, and
+        // the arena's fresh cells are zero, not NaN: none of that may show.
+        let m = crate::model::SensorModel::default();
+        let mut rng = crate::testkit::Rng::new(23);
+        let (mut blocks, mut plain) = (BlockHash::new(), PlainHash::new());
+        blocks.track_threshold(0.0);
+        let mut reused = 0;
+        for round in 0..40 {
+            let centre = CellKey::new(round % 7 * 11 - 30, round % 4 * 9, round % 3 - 1);
+            let scan = crate::testkit::random_scan(&mut rng, centre, 12);
+            let free_before = blocks.values.free_cells;
+            blocks.apply_scan(&scan, &m.hit(), &m.miss());
+            plain.apply_scan(&scan, &m.hit(), &m.miss());
+            reused += (blocks.values.free_cells < free_before) as usize;
+            let k = CellKey::new(rng.range(-60, 60), rng.range(-20, 50), rng.range(-4, 4));
+            let v = rng.range(-3, 4) as f32 * 0.5;
+            blocks.set(k, v);
+            plain.set(k, v);
+            assert_eq!(sorted_cells(&blocks), sorted_cells(&plain), "round {round}");
+            let walked = blocks.count_walked(0.0);
+            assert_eq!(blocks.count_split(0.0).0, walked, "round {round}");
+        }
+        assert!(reused > 5, "free slots taken in {reused} rounds");
     }
 
     #[test]
