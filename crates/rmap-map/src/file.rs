@@ -289,10 +289,11 @@ impl OccupancyMap {
 
     /// Parse a map file's bytes (`path` names it in errors).
     pub fn from_bytes(b: &[u8], path: &Path) -> Result<Self> {
-        let (mut map, cells) = Self::parse(b, path)?;
+        let (mut map, cells) = Self::parse(b, path, true)?;
         match cells {
             FileCells::Blocks(blocks) => map.store_mut().set_blocks(blocks),
             FileCells::Sorted(cells) => map.store_mut().set_cells(&cells),
+            FileCells::Stored => {}
         }
         Ok(map)
     }
@@ -301,18 +302,20 @@ impl OccupancyMap {
     /// and no cells, and the file's cells (checked, sorted by key `(z, y, x)`) beside it —
     /// for a caller that wants the cells in order, not a structure (`rmap merge`).
     pub fn from_bytes_unstored(b: &[u8], path: &Path) -> Result<(Self, Vec<(CellKey, f32)>)> {
-        let (map, cells) = Self::parse(b, path)?;
+        let (map, cells) = Self::parse(b, path, false)?;
         Ok((
             map,
             match cells {
                 FileCells::Blocks(blocks) => block_cells(blocks),
                 FileCells::Sorted(cells) => cells,
+                FileCells::Stored => Vec::new(),
             },
         ))
     }
 
-    /// The header as a map with an empty store, and the checked cells.
-    fn parse(b: &[u8], path: &Path) -> Result<(Self, FileCells)> {
+    /// The header as a map with an empty store, and the checked cells; or, with `store`, a
+    /// hash map's blocks decoded into its store already ([`FileCells::Stored`]).
+    fn parse(b: &[u8], path: &Path, store: bool) -> Result<(Self, FileCells)> {
         let bad = bad_in(path);
         let version = check_start(b, b.len(), &bad)?;
         let header = if version == 1 { HEADER_V1 } else { HEADER };
@@ -337,23 +340,49 @@ impl OccupancyMap {
             return Err(checksum_mismatch(stored, crc, version, body, &bad));
         }
         let map = parse_header(b, version, &bad)?;
-        let cells = if version == VERSION {
+        let cells = if version == VERSION && store && map.params().structure == Structure::Hash {
+            let (heads, values) = parse_blocks_into_one(b, &bad)?;
+            check_tile(&map, heads.iter().map(|h| (h.0, h.1.count())), &bad)?;
+            let threshold = map.params().model.threshold_log();
+            let table = crate::hash::BlockHash::from_file_blocks(&heads, values, threshold);
+            let (params, offset) = (*map.params(), map.offset());
+            let tile = map.tile();
+            let mut stored = OccupancyMap::from_parts(
+                params,
+                Box::new(table),
+                map.scans(),
+                map.points(),
+                offset,
+            );
+            stored.set_loaded_tile(tile);
+            return Ok((stored, FileCells::Stored));
+        } else if version == VERSION {
             let blocks = parse_blocks(b, &bad)?;
-            if let Some(t) = map.tile() {
-                let mut at = HEADER;
-                for (i, blk) in blocks.iter().enumerate() {
-                    if !t.contains_block(blk.code) {
-                        return Err(bad(at, format!("block {i}: lies outside the map's tile {t}")));
-                    }
-                    at += BLOCK_HEAD + 4 * blk.values.len();
-                }
-            }
+            check_tile(&map, blocks.iter().map(|blk| (blk.code, blk.values.len())), &bad)?;
             FileCells::Blocks(blocks)
         } else {
             FileCells::Sorted(parse_cells(&b[header..body], header, &bad)?)
         };
         Ok((map, cells))
     }
+}
+
+/// Every block (code, values) lies in the map's tile, if it has one.
+fn check_tile(
+    map: &OccupancyMap,
+    blocks: impl Iterator<Item = (u64, usize)>,
+    bad: &dyn Fn(usize, String) -> Error,
+) -> Result<()> {
+    if let Some(t) = map.tile() {
+        let mut at = HEADER;
+        for (i, (code, n)) in blocks.enumerate() {
+            if !t.contains_block(code) {
+                return Err(bad(at, format!("block {i}: lies outside the map's tile {t}")));
+            }
+            at += BLOCK_HEAD + 4 * n;
+        }
+    }
+    Ok(())
 }
 
 /// The error maker of a map file's checks: `bad(offset, reason)`.
@@ -481,6 +510,8 @@ fn parse_header(
 enum FileCells {
     Blocks(Vec<CellBlock>),
     Sorted(Vec<(CellKey, f32)>),
+    /// In the map's store already (a hash map's blocks, decoded into its values' buffer).
+    Stored,
 }
 
 /// Version 3's blocks (the bytes from [`HEADER`] to the trailer), checked.
@@ -489,27 +520,7 @@ enum FileCells {
 /// are decoded in parallel. The error is the one a block-by-block check meets first: a bad
 /// value in a block before the first bad head, else that head's.
 fn parse_blocks(b: &[u8], bad: &dyn Fn(usize, String) -> Error) -> Result<Vec<CellBlock>> {
-    let end = b.len() - TRAILER;
-    let mut list = BlockList::new(b.len(), u64_at(b, end), u64_at(b, end + 8), bad)?;
-    // Per block: code, mask, and the offset of its values (whose count the mask gives).
-    let mut heads: Vec<(u64, BlockMask, usize)> = Vec::with_capacity(list.blocks as usize);
-    let mut head_error = None;
-    while list.more() {
-        let checked = list.room_for_head(bad).and_then(|()| {
-            let head = b[list.at..list.at + BLOCK_HEAD].try_into().expect("a block head");
-            list.head(head, bad)
-        });
-        match checked {
-            Ok((code, known, k)) => {
-                heads.push((code, known, list.at + BLOCK_HEAD));
-                list.skip_values(k);
-            }
-            Err(e) => {
-                head_error = Some(e);
-                break;
-            }
-        }
-    }
+    let (heads, list, head_error) = parse_heads(b, bad)?;
     let decoded: Vec<std::result::Result<CellBlock, (usize, f32)>> = heads
         .into_par_iter()
         .map(|(code, known, from)| {
@@ -531,6 +542,92 @@ fn parse_blocks(b: &[u8], bad: &dyn Fn(usize, String) -> Error) -> Result<Vec<Ce
     }
     list.finish(bad)?;
     Ok(blocks)
+}
+
+/// Version 3's block heads, checked one after the other: per block its code, mask and the
+/// offset of its values (whose count the mask gives), up to the first bad head (returned
+/// beside them, so that a bad value before it is reported first); and the list, to finish.
+#[allow(clippy::type_complexity)]
+fn parse_heads(
+    b: &[u8],
+    bad: &dyn Fn(usize, String) -> Error,
+) -> Result<(Vec<(u64, BlockMask, usize)>, BlockList, Option<Error>)> {
+    let end = b.len() - TRAILER;
+    let mut list = BlockList::new(b.len(), u64_at(b, end), u64_at(b, end + 8), bad)?;
+    let mut heads: Vec<(u64, BlockMask, usize)> = Vec::with_capacity(list.blocks as usize);
+    let mut head_error = None;
+    while list.more() {
+        let checked = list.room_for_head(bad).and_then(|()| {
+            let head = b[list.at..list.at + BLOCK_HEAD].try_into().expect("a block head");
+            list.head(head, bad)
+        });
+        match checked {
+            Ok((code, known, k)) => {
+                heads.push((code, known, list.at + BLOCK_HEAD));
+                list.skip_values(k);
+            }
+            Err(e) => {
+                head_error = Some(e);
+                break;
+            }
+        }
+    }
+    Ok((heads, list, head_error))
+}
+
+/// [`parse_blocks`] into one buffer of values, a hash table's (see
+/// [`crate::hash::BlockHash::from_file_blocks`]): the heads (code, mask, start of its values
+/// in the buffer), and the buffer. One buffer, decoded in parallel into its blocks' parts,
+/// rather than a `Vec` per block copied into the table's buffer after: a 0.05 m frame's
+/// load held both (226 MB against 189 MB before the table kept its values in one buffer).
+#[allow(clippy::type_complexity)]
+fn parse_blocks_into_one(
+    b: &[u8],
+    bad: &dyn Fn(usize, String) -> Error,
+) -> Result<(Vec<(u64, BlockMask, usize)>, Vec<f32>)> {
+    let (mut heads, list, head_error) = parse_heads(b, bad)?;
+    // (offset in the file, start in the buffer, count) per block.
+    let mut total = 0;
+    let parts: Vec<(usize, usize, usize)> = heads
+        .iter_mut()
+        .map(|h| {
+            let (from, k) = (h.2, h.1.count());
+            h.2 = total;
+            total += k;
+            (from, h.2, k)
+        })
+        .collect();
+    // Zeroed by the allocator (fresh pages): each is first written by the thread decoding it.
+    let mut values = vec![0.0f32; total];
+    let decoded = crate::par::for_each_disjoint_slice(
+        &mut values,
+        &parts,
+        &|&(_, start, k)| start..start + k,
+        &|out, &(from, _, k)| {
+            decode_into(&b[from..from + 4 * k], out).map_err(|j| (from + 4 * j, out[j]))
+        },
+    );
+    if let Some((i, &(at, v))) =
+        decoded.iter().enumerate().find_map(|(i, d)| d.as_ref().err().map(|e| (i, e)))
+    {
+        return Err(bad(at, not_finite(i as u64, v)));
+    }
+    if let Some(e) = head_error {
+        return Err(e);
+    }
+    list.finish(bad)?;
+    Ok((heads, values))
+}
+
+/// [`decode_values`] into `out` (as many values as `bytes` holds).
+fn decode_into(bytes: &[u8], out: &mut [f32]) -> std::result::Result<(), usize> {
+    for (v, c) in out.iter_mut().zip(bytes.chunks_exact(4)) {
+        *v = crate::model::read_log_odds(f32::from_le_bytes([c[0], c[1], c[2], c[3]]));
+    }
+    if out.iter().fold(true, |all, v| all & v.is_finite()) {
+        return Ok(());
+    }
+    out.iter().position(|v| !v.is_finite()).map_or(Ok(()), Err)
 }
 
 /// Decode little-endian log-odds into `values` (cleared first; -0.0 read as 0.0, see
@@ -926,6 +1023,19 @@ mod tests {
             assert_eq!(back.cells_sorted(), m.cells_sorted());
             assert_eq!((back.scans(), back.points()), (2, 400));
             assert_eq!(back.to_bytes(), std::fs::read(&p).unwrap());
+            assert_eq!(back.counts(), m.counts(), "{s}");
+            // A loaded map (the hash table's values as the file's one buffer) takes more scans
+            // as the map it was saved from does.
+            let (mut back, mut m) = (back, m);
+            let pts: Vec<Point3> = (0..300)
+                .map(|i| Point3::new(3.5 - i as f64 * 0.02, 1.0, 0.1 * (i % 5) as f64))
+                .collect();
+            for map in [&mut back, &mut m] {
+                map.insert_scan(&Point3::new(0.5, -0.5, 0.2), &pts, &InsertOptions::default())
+                    .unwrap();
+            }
+            assert_eq!(back.cells_sorted(), m.cells_sorted(), "{s}");
+            assert_eq!(back.counts(), m.counts(), "{s}");
         }
         // Only the map files: no temporaries left.
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), all.len());

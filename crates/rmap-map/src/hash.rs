@@ -580,6 +580,43 @@ impl BlockHash {
         self.account(changes.iter().sum());
     }
 
+    /// A map file's blocks as a table (the file's load): `heads` (code, known cells, start
+    /// of its values in `values`) in increasing code order, each block's values in bit order
+    /// at `start..start + known.count()`; `values` becomes the arena as it is. Tracks
+    /// `threshold` (counted in parallel).
+    pub(crate) fn from_file_blocks(
+        heads: &[(u64, BlockMask, usize)],
+        values: Vec<f32>,
+        threshold: f32,
+    ) -> BlockHash {
+        use rayon::prelude::*;
+        let mut index = U64Map::default();
+        index.reserve(heads.len());
+        let mut blocks = Vec::with_capacity(heads.len());
+        let ((), at_least) = rayon::join(
+            || {
+                for (i, &(code, known, start)) in heads.iter().enumerate() {
+                    let len = known.count() as u32;
+                    index.insert(code, i as u32);
+                    blocks.push((code, Block { known, start, len, cap: len }));
+                }
+            },
+            || {
+                values
+                    .par_chunks(1 << 16)
+                    .map(|c| c.iter().filter(|&&v| v >= threshold).count())
+                    .sum()
+            },
+        );
+        BlockHash {
+            index,
+            blocks,
+            len: values.len(),
+            values: Arena { cells: values, ..Arena::default() },
+            tracked: Some(Tracked { threshold, at_least }),
+        }
+    }
+
     /// `count_split` by a walk of every value.
     fn count_walked(&self, threshold: f32) -> usize {
         self.blocks
@@ -680,6 +717,9 @@ impl OccupancyStore for BlockHash {
     }
 
     fn track_threshold(&mut self, threshold: f32) {
+        if self.tracked.is_some_and(|t| t.threshold == threshold) {
+            return; // kept up to date all along
+        }
         let at_least = self.count_walked(threshold);
         self.tracked = Some(Tracked { threshold, at_least });
     }
