@@ -29,9 +29,18 @@ pub const BLOCK_WORDS: usize = BLOCK_CELLS / 64;
 /// assert_eq!(m.rank(70), 1); // one set bit below 70
 /// assert_eq!(m.iter().collect::<Vec<_>>(), [3, 70, 511]);
 /// ```
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, Default, Eq, Hash)]
 #[repr(transparent)]
 pub struct BlockMask([u64; BLOCK_WORDS]);
+
+impl PartialEq for BlockMask {
+    /// Branch-free over the words (the derived comparison of the array calls `memcmp`, 1.6 %
+    /// of a KITTI frame's one-thread insertion at 0.1 m, in the hash store's update).
+    #[inline(always)]
+    fn eq(&self, other: &Self) -> bool {
+        self.0.iter().zip(&other.0).fold(0, |d, (a, b)| d | (a ^ b)) == 0
+    }
+}
 
 impl BlockMask {
     /// No cell.

@@ -102,6 +102,28 @@ impl RayWalk {
         end: &Point3,
         arith: RayArith,
     ) -> GridResult<Option<RayWalk>> {
+        Ok(Self::with_end_key(grid, origin, end, arith)?.1)
+    }
+
+    /// [`RayWalk::new`], and the key of `end`'s cell as the walk computes it (`end` rounded
+    /// to `f32` first with [`RayArith::OctoMapF32`]): a scan's hit cell, without keying the
+    /// point a second time.
+    ///
+    /// ```
+    /// use rmap_geom::{CellKey, Grid, Point3, RayArith, RayWalk};
+    /// let g = Grid::cubic(1.0).unwrap();
+    /// let (o, e) = (Point3::new(0.5, 0.5, 0.5), Point3::new(2.5, 0.5, 0.5));
+    /// let (key, walk) = RayWalk::with_end_key(&g, &o, &e, RayArith::OctoMapF32).unwrap();
+    /// assert_eq!(key, CellKey::new(2, 0, 0));
+    /// assert_eq!(walk.unwrap().key(), CellKey::new(0, 0, 0));
+    /// ```
+    #[inline]
+    pub fn with_end_key(
+        grid: &Grid,
+        origin: &Point3,
+        end: &Point3,
+        arith: RayArith,
+    ) -> GridResult<(CellKey, Option<RayWalk>)> {
         let (o, e) = match arith {
             RayArith::F64 => (*origin, *end),
             RayArith::OctoMapF32 => (round_f32(origin), round_f32(end)),
@@ -109,7 +131,7 @@ impl RayWalk {
         let key_origin = grid.key(&o)?;
         let key_end = grid.key(&e)?;
         if key_origin == key_end {
-            return Ok(None);
+            return Ok((key_end, None));
         }
 
         let (dir, length) = match arith {
@@ -152,7 +174,10 @@ impl RayWalk {
                 t_delta[i] = size[i] / dir[i].abs();
             }
         }
-        Ok(Some(RayWalk { current, end: key_end.to_array(), step, t_max, t_delta, length }))
+        Ok((
+            key_end,
+            Some(RayWalk { current, end: key_end.to_array(), step, t_max, t_delta, length }),
+        ))
     }
 
     /// The cell the walk stands in.

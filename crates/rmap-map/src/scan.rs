@@ -494,21 +494,36 @@ fn update_to(
         }
         let pts = &points[from..points.len().min(from + chunk)];
         let Accum { free, occupied, error } = acc;
+        // The block the last hit fell into and its index in `occupied`: consecutive points
+        // of a scan ring mostly share a block, so most hits skip the set's lookup.
+        let mut last_hit = (NO_BLOCK, 0);
         // The walks are made as the walker asks for them; the first failing point ends
         // the chunk's walks (and is reported).
         let walks = pts.iter().enumerate().map_while(|(j, p)| {
             let (end, hit) = ray_end(origin, p, opts);
             let mut step = || -> std::result::Result<Option<RayWalk>, GridError> {
-                let walk = match opts.rays {
-                    true => RayWalk::new(grid, &o, &end, opts.arith)?,
-                    false => None,
+                // A hit's ray ends at its point (`ray_end`): the walk keys the hit cell.
+                let (walk, hit_key) = match (opts.rays, hit) {
+                    (true, true) => {
+                        let (key, walk) = RayWalk::with_end_key(grid, &o, &end, opts.arith)?;
+                        (walk, Some(key))
+                    }
+                    (true, false) => (RayWalk::new(grid, &o, &end, opts.arith)?, None),
+                    (false, true) => {
+                        let q = match opts.arith {
+                            RayArith::OctoMapF32 => round_f32(p),
+                            _ => *p,
+                        };
+                        (None, Some(grid.key(&q)?))
+                    }
+                    (false, false) => (None, None),
                 };
-                if hit {
-                    let q = match opts.arith {
-                        RayArith::OctoMapF32 => round_f32(p),
-                        _ => *p,
-                    };
-                    occupied.insert(grid.key(&q)?);
+                if let Some(key) = hit_key {
+                    let packed = packed_block(key);
+                    if packed != last_hit.0 {
+                        last_hit = (packed, occupied.packed_block(packed));
+                    }
+                    occupied.set(last_hit.1, local_bit(local(key)));
                 }
                 Ok(walk)
             };
