@@ -203,6 +203,10 @@ mod avx2 {
     /// masked to `2 · RING`, the masks array's length, for the same reason.
     const JUNK: usize = RING;
 
+    thread_local! {
+        static RING_KEPT: std::cell::Cell<Option<Ring>> = const { std::cell::Cell::new(None) };
+    }
+
     struct Ring {
         masks: Box<[BlockMask; 2 * RING]>,
         /// Queued blocks: packed block and slot. Below `FLUSH_AT` at the top of each step,
@@ -261,12 +265,15 @@ mod avx2 {
             }
         });
         let mut s = State::parked();
-        let mut ring = Ring {
+        // A thread's ring, kept from call to call (as the AVX-512 walker's buffers): every
+        // call ends with all its slots flushed, so empty (the parked lanes' `JUNK` slot is
+        // never read).
+        let mut ring = RING_KEPT.take().unwrap_or_else(|| Ring {
             masks: Box::new([BlockMask::EMPTY; 2 * RING]),
             queue: Box::new([(0, 0); QUEUE]),
             queued: 0,
             next: 0,
-        };
+        });
         let mut slot = [JUNK; LANES];
         let mut live = 0u32;
         for lane in 0..LANES {
@@ -390,6 +397,7 @@ mod avx2 {
             }
         }
         drop(walks);
+        RING_KEPT.set(Some(ring));
         if let Some(blocks) = edge {
             for (block, bits) in blocks.0 {
                 sink.merge(block, &bits);
@@ -787,23 +795,12 @@ mod avx512 {
     #[target_feature(enable = "avx512f")]
     pub(super) fn walk(mut walks: impl Iterator<Item = RayWalk>, sink: &mut impl BlockSink) {
         let mut edge = None;
-        let mut p = Box::new(Pending {
-            lanes: super::LaneState::parked(),
-            live: [0; PENDING],
-            at: 0,
-            len: 0,
-            exhausted: false,
-        });
-        let mut ring: Box<[Snapshot; SNAPSHOTS]> = Box::new(std::array::from_fn(|_| Snapshot {
-            words: [[0; LANES]; 8],
-            blocks: [0; LANES],
-            leaving: 0,
-        }));
+        let Scratch { pending: mut p, mut ring, mut coalesced } =
+            SCRATCH.take().unwrap_or_else(Scratch::new);
+        // What the last call left: its walks all taken and the table drained (every slot
+        // empty); the lane arrays past `len` and the snapshots are written before they are read.
+        (p.at, p.len, p.exhausted) = (0, 0, false);
         let mut snapped = 0usize;
-        let mut coalesced = Box::new(Coalesced {
-            blocks: [NO_BLOCK; COALESCED],
-            masks: [AlignedMask(BlockMask::EMPTY); COALESCED],
-        });
         let (zero, zd) = (_mm512_setzero_si512(), _mm512_setzero_pd());
         // Every lane parked, then each takes a walk.
         let mut lanes = Lanes {
@@ -835,9 +832,46 @@ mod avx512 {
             waiting = run(&mut lanes, &mut p, &mut ring, &mut snapped);
         }
         coalesced.drain(sink);
+        SCRATCH.set(Some(Scratch { pending: p, ring, coalesced }));
         if let Some(blocks) = edge {
             for (block, bits) in blocks.0 {
                 sink.merge(block, &bits);
+            }
+        }
+    }
+
+    /// A thread's buffers for [`walk`], kept from call to call: `rmap insert` walks a scan in
+    /// calls of 1024 rays, and making them anew each time (98 KB, the table built on the
+    /// stack and copied) was about 3 % of a KITTI frame's one-thread insertion at 0.1 m.
+    struct Scratch {
+        pending: Box<Pending>,
+        ring: Box<[Snapshot; SNAPSHOTS]>,
+        coalesced: Box<Coalesced>,
+    }
+
+    thread_local! {
+        static SCRATCH: std::cell::Cell<Option<Scratch>> = const { std::cell::Cell::new(None) };
+    }
+
+    impl Scratch {
+        fn new() -> Self {
+            Scratch {
+                pending: Box::new(Pending {
+                    lanes: super::LaneState::parked(),
+                    live: [0; PENDING],
+                    at: 0,
+                    len: 0,
+                    exhausted: false,
+                }),
+                ring: Box::new(std::array::from_fn(|_| Snapshot {
+                    words: [[0; LANES]; 8],
+                    blocks: [0; LANES],
+                    leaving: 0,
+                })),
+                coalesced: Box::new(Coalesced {
+                    blocks: [NO_BLOCK; COALESCED],
+                    masks: [AlignedMask(BlockMask::EMPTY); COALESCED],
+                }),
             }
         }
     }

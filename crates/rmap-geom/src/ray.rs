@@ -389,6 +389,31 @@ mod tests {
 
     proptest::proptest! {
         #[test]
+        fn the_end_key_is_the_key_of_the_end_as_the_walk_rounds_it(
+            o in proptest::array::uniform3(-20.0f64..20.0),
+            e in proptest::array::uniform3(-20.0f64..20.0),
+            res in 0.05f64..1.0,
+        ) {
+            let g = Grid::cubic(res).unwrap();
+            let (po, pe) = (Point3::from(o), Point3::from(e));
+            for arith in [RayArith::F64, RayArith::OctoMapF32] {
+                let (key, walk) = RayWalk::with_end_key(&g, &po, &pe, arith).unwrap();
+                let end = match arith {
+                    RayArith::OctoMapF32 => round_f32(&pe),
+                    _ => pe,
+                };
+                proptest::prop_assert_eq!(key, g.key(&end).unwrap());
+                proptest::prop_assert_eq!(walk, RayWalk::new(&g, &po, &pe, arith).unwrap());
+            }
+            // Near a cell border the two arithmetics key the end differently.
+            let border = Point3::new(res * 7.0 - 1e-9, e[1], e[2]);
+            let (k32, _) = RayWalk::with_end_key(&g, &po, &border, RayArith::OctoMapF32).unwrap();
+            let (k64, _) = RayWalk::with_end_key(&g, &po, &border, RayArith::F64).unwrap();
+            proptest::prop_assert_eq!(k32, g.key(&round_f32(&border)).unwrap());
+            proptest::prop_assert_eq!(k64, g.key(&border).unwrap());
+        }
+
+        #[test]
         fn walk_is_a_face_connected_path_along_the_segment(
             o in proptest::array::uniform3(-20.0f64..20.0),
             e in proptest::array::uniform3(-20.0f64..20.0),

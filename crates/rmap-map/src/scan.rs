@@ -638,6 +638,32 @@ mod tests {
     }
 
     #[test]
+    fn hits_in_runs_of_one_block_match_the_reference() {
+        // Consecutive points in one block (a scan ring's), a block left and met again, runs
+        // across a chunk's end: the hits that skip the set's lookup land where they belong.
+        let g = Grid::cubic(0.2).unwrap();
+        let o = Point3::new(0.1, -0.3, 0.5);
+        let mut pts = cloud(3000, 13);
+        let block = |p: &Point3| packed_block(g.key(p).unwrap());
+        pts.sort_by_key(block);
+        let again: Vec<Point3> = pts.iter().step_by(7).copied().collect();
+        pts.extend(again);
+        assert!(pts.windows(2).filter(|w| block(&w[0]) == block(&w[1])).count() > 2000);
+        for opts in [
+            InsertOptions::default(),
+            InsertOptions { max_range: Some(6.0), ..Default::default() },
+            InsertOptions { rays: false, ..Default::default() },
+        ] {
+            let u = compute_scan_update(&g, &o, &pts, &opts).unwrap();
+            let (free, occ) = reference(&g, &o, &pts, &opts);
+            let f: BTreeSet<_> = u.free_keys().into_iter().collect();
+            let oc: BTreeSet<_> = u.occupied_keys().into_iter().collect();
+            assert_eq!(oc, occ);
+            assert_eq!(f, free);
+        }
+    }
+
+    #[test]
     fn max_range_adds_no_hit_and_cuts_the_ray() {
         let g = Grid::cubic(1.0).unwrap();
         let o = Point3::new(0.5, 0.5, 0.5);
