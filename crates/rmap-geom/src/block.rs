@@ -29,9 +29,16 @@ pub const BLOCK_WORDS: usize = BLOCK_CELLS / 64;
 /// assert_eq!(m.rank(70), 1); // one set bit below 70
 /// assert_eq!(m.iter().collect::<Vec<_>>(), [3, 70, 511]);
 /// ```
-#[derive(Debug, Clone, Copy, Default, Eq, Hash)]
+#[derive(Debug, Clone, Copy, Default, Eq)]
 #[repr(transparent)]
 pub struct BlockMask([u64; BLOCK_WORDS]);
+
+impl std::hash::Hash for BlockMask {
+    /// The words, as the derived hash did (equal masks have equal words).
+    fn hash<H: std::hash::Hasher>(&self, state: &mut H) {
+        self.0.hash(state);
+    }
+}
 
 impl PartialEq for BlockMask {
     /// Branch-free over the words (the derived comparison of the array calls `memcmp`, 1.6 %
