@@ -102,6 +102,28 @@ impl RayWalk {
         end: &Point3,
         arith: RayArith,
     ) -> GridResult<Option<RayWalk>> {
+        Ok(Self::with_end_key(grid, origin, end, arith)?.1)
+    }
+
+    /// [`RayWalk::new`], and the key of `end`'s cell as the walk computes it (`end` rounded
+    /// to `f32` first with [`RayArith::OctoMapF32`]): a scan's hit cell, without keying the
+    /// point a second time.
+    ///
+    /// ```
+    /// use rmap_geom::{CellKey, Grid, Point3, RayArith, RayWalk};
+    /// let g = Grid::cubic(1.0).unwrap();
+    /// let (o, e) = (Point3::new(0.5, 0.5, 0.5), Point3::new(2.5, 0.5, 0.5));
+    /// let (key, walk) = RayWalk::with_end_key(&g, &o, &e, RayArith::OctoMapF32).unwrap();
+    /// assert_eq!(key, CellKey::new(2, 0, 0));
+    /// assert_eq!(walk.unwrap().key(), CellKey::new(0, 0, 0));
+    /// ```
+    #[inline]
+    pub fn with_end_key(
+        grid: &Grid,
+        origin: &Point3,
+        end: &Point3,
+        arith: RayArith,
+    ) -> GridResult<(CellKey, Option<RayWalk>)> {
         let (o, e) = match arith {
             RayArith::F64 => (*origin, *end),
             RayArith::OctoMapF32 => (round_f32(origin), round_f32(end)),
@@ -109,7 +131,7 @@ impl RayWalk {
         let key_origin = grid.key(&o)?;
         let key_end = grid.key(&e)?;
         if key_origin == key_end {
-            return Ok(None);
+            return Ok((key_end, None));
         }
 
         let (dir, length) = match arith {
@@ -152,7 +174,10 @@ impl RayWalk {
                 t_delta[i] = size[i] / dir[i].abs();
             }
         }
-        Ok(Some(RayWalk { current, end: key_end.to_array(), step, t_max, t_delta, length }))
+        Ok((
+            key_end,
+            Some(RayWalk { current, end: key_end.to_array(), step, t_max, t_delta, length }),
+        ))
     }
 
     /// The cell the walk stands in.
@@ -363,6 +388,31 @@ mod tests {
     }
 
     proptest::proptest! {
+        #[test]
+        fn the_end_key_is_the_key_of_the_end_as_the_walk_rounds_it(
+            o in proptest::array::uniform3(-20.0f64..20.0),
+            e in proptest::array::uniform3(-20.0f64..20.0),
+            res in 0.05f64..1.0,
+        ) {
+            let g = Grid::cubic(res).unwrap();
+            let (po, pe) = (Point3::from(o), Point3::from(e));
+            for arith in [RayArith::F64, RayArith::OctoMapF32] {
+                let (key, walk) = RayWalk::with_end_key(&g, &po, &pe, arith).unwrap();
+                let end = match arith {
+                    RayArith::OctoMapF32 => round_f32(&pe),
+                    _ => pe,
+                };
+                proptest::prop_assert_eq!(key, g.key(&end).unwrap());
+                proptest::prop_assert_eq!(walk, RayWalk::new(&g, &po, &pe, arith).unwrap());
+            }
+            // Near a cell border the two arithmetics key the end differently.
+            let border = Point3::new(res * 7.0 - 1e-9, e[1], e[2]);
+            let (k32, _) = RayWalk::with_end_key(&g, &po, &border, RayArith::OctoMapF32).unwrap();
+            let (k64, _) = RayWalk::with_end_key(&g, &po, &border, RayArith::F64).unwrap();
+            proptest::prop_assert_eq!(k32, g.key(&round_f32(&border)).unwrap());
+            proptest::prop_assert_eq!(k64, g.key(&border).unwrap());
+        }
+
         #[test]
         fn walk_is_a_face_connected_path_along_the_segment(
             o in proptest::array::uniform3(-20.0f64..20.0),

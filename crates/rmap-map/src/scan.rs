@@ -494,21 +494,36 @@ fn update_to(
         }
         let pts = &points[from..points.len().min(from + chunk)];
         let Accum { free, occupied, error } = acc;
+        // The block the last hit fell into and its index in `occupied`: consecutive points
+        // of a scan ring mostly share a block, so most hits skip the set's lookup.
+        let mut last_hit = (NO_BLOCK, 0);
         // The walks are made as the walker asks for them; the first failing point ends
         // the chunk's walks (and is reported).
         let walks = pts.iter().enumerate().map_while(|(j, p)| {
             let (end, hit) = ray_end(origin, p, opts);
             let mut step = || -> std::result::Result<Option<RayWalk>, GridError> {
-                let walk = match opts.rays {
-                    true => RayWalk::new(grid, &o, &end, opts.arith)?,
-                    false => None,
+                // A hit's ray ends at its point (`ray_end`): the walk keys the hit cell.
+                let (walk, hit_key) = match (opts.rays, hit) {
+                    (true, true) => {
+                        let (key, walk) = RayWalk::with_end_key(grid, &o, &end, opts.arith)?;
+                        (walk, Some(key))
+                    }
+                    (true, false) => (RayWalk::new(grid, &o, &end, opts.arith)?, None),
+                    (false, true) => {
+                        let q = match opts.arith {
+                            RayArith::OctoMapF32 => round_f32(p),
+                            _ => *p,
+                        };
+                        (None, Some(grid.key(&q)?))
+                    }
+                    (false, false) => (None, None),
                 };
-                if hit {
-                    let q = match opts.arith {
-                        RayArith::OctoMapF32 => round_f32(p),
-                        _ => *p,
-                    };
-                    occupied.insert(grid.key(&q)?);
+                if let Some(key) = hit_key {
+                    let packed = packed_block(key);
+                    if packed != last_hit.0 {
+                        last_hit = (packed, occupied.packed_block(packed));
+                    }
+                    occupied.set(last_hit.1, local_bit(local(key)));
                 }
                 Ok(walk)
             };
@@ -619,6 +634,32 @@ mod tests {
             } else {
                 assert!(free.is_empty());
             }
+        }
+    }
+
+    #[test]
+    fn hits_in_runs_of_one_block_match_the_reference() {
+        // Consecutive points in one block (a scan ring's), a block left and met again, runs
+        // across a chunk's end: the hits that skip the set's lookup land where they belong.
+        let g = Grid::cubic(0.2).unwrap();
+        let o = Point3::new(0.1, -0.3, 0.5);
+        let mut pts = cloud(3000, 13);
+        let block = |p: &Point3| packed_block(g.key(p).unwrap());
+        pts.sort_by_key(block);
+        let again: Vec<Point3> = pts.iter().step_by(7).copied().collect();
+        pts.extend(again);
+        assert!(pts.windows(2).filter(|w| block(&w[0]) == block(&w[1])).count() > 2000);
+        for opts in [
+            InsertOptions::default(),
+            InsertOptions { max_range: Some(6.0), ..Default::default() },
+            InsertOptions { rays: false, ..Default::default() },
+        ] {
+            let u = compute_scan_update(&g, &o, &pts, &opts).unwrap();
+            let (free, occ) = reference(&g, &o, &pts, &opts);
+            let f: BTreeSet<_> = u.free_keys().into_iter().collect();
+            let oc: BTreeSet<_> = u.occupied_keys().into_iter().collect();
+            assert_eq!(oc, occ);
+            assert_eq!(f, free);
         }
     }
 
