@@ -8,10 +8,16 @@
 peers_die() { echo "vs_peers: $*" >&2; exit 1; }
 
 # `timed OUT CMD...`: CMD's stdout into OUT; its wall seconds and peak RSS (KiB) into $work/time.
+# The wall is bash's microsecond clock around the whole run (time(1)'s own %e has 10 ms steps,
+# 5 % of a 0.2 s run); it includes time(1)'s fork and exec, so it errs against the tool.
 timed() {
-  local out=$1
+  local out=$1 t0 t1 rss
   shift
-  /usr/bin/time -f "%e %M" -o "$work/time" "$@" >"$out" || peers_die "failed (exit $?): $*"
+  t0=$EPOCHREALTIME
+  /usr/bin/time -f "%M" -o "$work/rss" "$@" >"$out" || peers_die "failed (exit $?): $*"
+  t1=$EPOCHREALTIME
+  read -r rss <"$work/rss"
+  awk -v a="$t0" -v b="$t1" -v m="$rss" 'BEGIN { printf "%.6f %s\n", b - a, m }' >"$work/time"
 }
 
 # `json_fields FILE KEY...`: the numeric values of KEYs in FILE, one JSON object on one line.
@@ -87,13 +93,14 @@ rmap_row() {
   shift 5
   tag=${flags//--/}
   tag=${tag// /}
-  rm -f "$work/metrics"
+  # The metrics row on stdout, as `rmap insert` prints it by default: `--metrics FILE` would
+  # add an fsync and a rename (its atomic write) to the whole process's wall.
   # shellcheck disable=SC2086 # FLAGS is a list of flags
   timed "$work/out" "$target/release/rmap" insert "$@" --res "$res" --structure "$s" \
-    --threads "$t" --octomap-arith $flags --metrics "$work/metrics"
+    --threads "$t" --octomap-arith $flags
   read -r wall rss <"$work/time"
   # structure,resolution,scans,points,cells,occupied,free,insert_seconds,memory_bytes
-  tail -n 1 "$work/metrics" | awk -F, -v s="$s" -v n="$s${tag:++$tag}" -v t="$t" -v w="$wall" -v m="$rss" '
+  tail -n 1 "$work/out" | awk -F, -v s="$s" -v n="$s${tag:++$tag}" -v t="$t" -v w="$wall" -v m="$rss" '
     NF != 9 || $1 != s { bad = 1 }
     { for (c = 2; c <= 9; c++) if ($c !~ /^[0-9]+(\.[0-9]+)?([eE][-+]?[0-9]+)?$/) bad = 1 }
     bad { print "vs_peers: malformed rmap metrics row: " $0 > "/dev/stderr"; exit 1 }
