@@ -17,7 +17,9 @@ use crate::hashing::U64Map;
 use crate::{Error, Result};
 
 pub use rmap_geom::block::{BLOCK_CELLS, BLOCK_LEVEL, BlockMask};
-pub(crate) use rmap_geom::block::{block_code, local, local_bit, packed_block, unpack_block};
+pub(crate) use rmap_geom::block::{
+    block_code, local, local_bit, packed_block, packed_cell, unpack_block,
+};
 
 /// How a scan is integrated.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -63,6 +65,9 @@ fn discretize_indexed(
     seen.reserve(points.len() / 4);
     let mut out = Vec::with_capacity(points.len() / 4);
     let mut from = Vec::with_capacity(points.len() / 4);
+    // The cell of the point before: a scan's consecutive points often share one (a 3DTK
+    // scan's near the scanner), and a repeat needs no lookup.
+    let mut last = u64::MAX;
     for (i, p) in points.iter().enumerate() {
         let q = match arith {
             RayArith::OctoMapF32 => round_f32(p),
@@ -70,10 +75,13 @@ fn discretize_indexed(
         };
         match grid.key(&q) {
             Ok(k) => {
-                if seen.insert(k.morton(), ()).is_none() {
+                // The packed key, not the Morton code: only identity matters here.
+                let cell = packed_cell(k);
+                if cell != last && seen.insert(cell, ()).is_none() {
                     out.push(grid.center(k));
                     from.push(i);
                 }
+                last = cell;
             }
             Err(_) => {
                 out.push(*p);
