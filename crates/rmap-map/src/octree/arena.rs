@@ -1,6 +1,6 @@
 //! The arenas: nodes in blocks of 8 siblings, one for the top tier and one per brick.
 
-use super::*;
+use super::{Node, Octree};
 
 /// Nodes in blocks of 8 siblings, with released blocks reused before the arena grows.
 #[derive(Debug, Clone, Default)]
@@ -17,6 +17,19 @@ impl Arena {
         } else {
             let b = self.nodes.len() as u32;
             self.nodes.extend_from_slice(&[fill; 8]);
+            b
+        }
+    }
+
+    /// [`Arena::alloc_block`] holding `nodes`.
+    #[inline]
+    pub(super) fn alloc_block_of(&mut self, nodes: &[Node; 8]) -> u32 {
+        if let Some(b) = self.free_blocks.pop() {
+            self.nodes[b as usize..b as usize + 8].copy_from_slice(nodes);
+            b
+        } else {
+            let b = self.nodes.len() as u32;
+            self.nodes.extend_from_slice(nodes);
             b
         }
     }

@@ -1,7 +1,7 @@
 //! The three kinds of change a batch applies to a block: a scan's, a map file's, one cell's.
 
-use super::build::{BuiltBlock, build_cells, build_fresh_scan};
-use super::*;
+use super::build::{BuiltBlock, LANES, build_cells, build_fresh_scan};
+use super::{BLOCK_CELLS, BlockMask, UNKNOWN, Update, UpdateBlock};
 
 /// What one batch does to the cells of one 8³ block.
 pub(super) trait BlockChange: Sync {
@@ -19,6 +19,21 @@ pub(super) trait BlockChange: Sync {
     /// The brick of this change applied to a block whose cells are all unknown.
     fn build_fresh(&self, threshold: f32) -> BuiltBlock {
         build_from_unknown(self, threshold)
+    }
+    /// The new values of the 8 cells below depth-20 node `j` of depth-19 node `w` (cells
+    /// `64 w + 8 j ..`), whose values are `old` (NaN unknown): `byte`, the touched ones, by
+    /// [`BlockChange::value`]; the others keep theirs.
+    #[inline]
+    fn values8(&self, w: usize, j: usize, byte: u64, old: [f32; 8]) -> [f32; 8] {
+        let mut out = old;
+        let mut b = byte;
+        while b != 0 {
+            let k = b.trailing_zeros() as usize;
+            b &= b - 1;
+            let v = old[k];
+            out[k] = self.value(w * 64 + j * 8 + k, if v.is_nan() { None } else { Some(v) });
+        }
+        out
     }
 }
 
@@ -61,6 +76,25 @@ impl BlockChange for ScanChange<'_> {
         (free && self.miss.apply(Some(v)) != v) || (occupied && self.hit.apply(Some(v)) != v)
     }
 
+    #[inline(always)]
+    fn values8(&self, w: usize, j: usize, _byte: u64, old: [f32; 8]) -> [f32; 8] {
+        let shift = 8 * j;
+        let ob = (self.block.occupied.words()[w] >> shift) as usize & 0xff;
+        let fb = (self.block.free.words()[w] >> shift) as usize & 0xff;
+        // Both updates on all 8 lanes, then lane masks from a table pick (occupied first,
+        // as `value`): selects, not branches, which the compiler vectorizes.
+        let (o, f) = (&LANES[ob], &LANES[fb]);
+        let (hit, miss) = (self.hit, self.miss);
+        std::array::from_fn(|k| {
+            let v = old[k];
+            let base = if v.is_nan() { 0.0 } else { v };
+            let (h, m) = (clamped(base + hit.delta, hit), clamped(base + miss.delta, miss));
+            let (v, h, m) = (v.to_bits(), h.to_bits(), m.to_bits());
+            let r = v ^ (f[k] & (m ^ v));
+            f32::from_bits(r ^ (o[k] & (h ^ r)))
+        })
+    }
+
     fn build_fresh(&self, threshold: f32) -> BuiltBlock {
         // From unknown every occupied cell becomes one value and every free one another.
         let (hit, miss) = (self.hit.apply(None), self.miss.apply(None));
@@ -68,6 +102,13 @@ impl BlockChange for ScanChange<'_> {
         build_fresh_scan(free, occupied, hit, miss, threshold)
             .unwrap_or_else(|| build_from_unknown(self, threshold))
     }
+}
+
+/// `Update::apply`'s clamp of `v`, the sum of a value and the update's delta, as selects.
+#[inline(always)]
+fn clamped(v: f32, update: &Update) -> f32 {
+    let upper = if v > update.max { update.max } else { v };
+    if v < update.min { update.min } else { upper }
 }
 
 /// Cells of one block set to given values (`values` in local Morton order).

@@ -1,7 +1,7 @@
 //! Pruning and expanding: what 8 siblings make of their parent (OctoMap's `pruneNode` and
 //! `updateInnerOccupancy`), and a pruned node given children again.
 
-use super::*;
+use super::{Arena, NONE, Node, UNKNOWN};
 
 /// What 8 siblings make of their parent.
 #[derive(Debug, Clone, Copy)]

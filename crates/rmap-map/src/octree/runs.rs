@@ -2,7 +2,7 @@
 //! one walk of the top arena lists where each block comes from, in code order, then each
 //! run of consecutive blocks is read from its bricks on its own.
 
-use super::*;
+use super::{BLOCK_CELLS, BRICK_DEPTH, BlockMask, NONE, Node, Octree};
 use crate::store::BlockRuns;
 
 /// Blocks per run: about half a megabyte of map file at 0.05 m, and enough runs (hundreds)
@@ -164,8 +164,12 @@ pub(super) fn brick_block(brick: &[Node], values: &mut [f32; BLOCK_CELLS]) -> (B
 
 #[cfg(test)]
 mod tests {
+    use rmap_geom::CellKey;
+
     use super::*;
     use crate::model::SensorModel;
+    use crate::scan::ScanUpdate;
+    use crate::store::OccupancyStore;
     use crate::store::for_each_block_sorted;
 
     type Blocks = Vec<(u64, BlockMask, Vec<f32>)>;

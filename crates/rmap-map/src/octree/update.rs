@@ -2,29 +2,10 @@
 
 use super::change::{BlockChange, CellChange};
 use super::prune::{Summary, summarize};
-use super::*;
-
-/// The blocks of 8 that `touched` adds to a brick (released blocks count as room): for an
-/// empty brick, one per touched depth-19 node and one per touched depth-20 node.
-pub(super) fn blocks_missing(brick: &Brick, touched: &BlockMask) -> usize {
-    let mut n = 0;
-    for (w, &t) in touched.words().iter().enumerate() {
-        if t == 0 {
-            continue;
-        }
-        let bytes = (0..8).filter(|j| (t >> (8 * j)) & 0xff != 0);
-        match brick.nodes.get(w) {
-            Some(node) if node.children != NONE => {
-                let c = node.children as usize;
-                n += bytes
-                    .filter(|&j| brick.nodes.get(c + j).is_some_and(|k| k.children == NONE))
-                    .count();
-            }
-            _ => n += 1 + bytes.count(),
-        }
-    }
-    n.saturating_sub(brick.free_blocks.len())
-}
+use super::{
+    BLOCK_LEVEL, BRICK_DEPTH, Brick, CellKey, DEPTH, NONE, Node, Octree, UNKNOWN, digit,
+    for_each_disjoint,
+};
 
 /// What applying a change did to a brick, for the tree's running totals.
 #[derive(Debug, Clone, Copy, Default)]
@@ -35,12 +16,6 @@ pub(super) struct BrickDelta {
     pub(super) at_least: isize,
     /// Change in the brick's capacity in bytes.
     pub(super) bytes: isize,
-}
-
-/// Whether `v` (a cell's value, `None` when unknown) counts at or above `threshold`.
-#[inline]
-pub(super) fn at_least(v: Option<f32>, threshold: f32) -> isize {
-    v.is_some_and(|v| v >= threshold) as isize
 }
 
 /// Apply `change` to one brick; returns what its 8 top nodes make of the depth-18 node, and
@@ -67,12 +42,34 @@ pub(super) fn apply_brick(
         };
         return (built.summary, delta);
     }
-    update_cells(brick, change, fill, threshold)
+    update_blocks(brick, change, fill, threshold)
 }
 
-/// [`apply_brick`] cell by cell: each touched node's path expanded, each leaf updated, each
-/// node on the way recomputed.
-fn update_cells(
+/// Stands in for the index of a block of 8 children not yet allocated: any value but `NONE`,
+/// so that [`summarize`] sees an inner node.
+const PENDING: u32 = u32::MAX;
+
+/// One depth-19 node's new state, computed before the brick is written (so that the brick
+/// grows once, by exactly the blocks it needs).
+#[derive(Clone, Copy)]
+struct WordUpdate {
+    /// The node; `children` is its old block, `NONE`, or `PENDING` for a new block.
+    n19: Node,
+    /// Its children (when it keeps or gets them); a `PENDING` one's leaves are in `leaves`.
+    n20: [Node; 8],
+    leaves: [[Node; 8]; 8],
+}
+
+impl WordUpdate {
+    const EMPTY: WordUpdate =
+        WordUpdate { n19: Node::EMPTY, n20: [Node::EMPTY; 8], leaves: [[Node::EMPTY; 8]; 8] };
+}
+
+/// [`apply_brick`] block by block: the 8 cells below each touched depth-20 node updated at
+/// once ([`BlockChange::values8`]), summarized bottom-up as [`Arena::recompute`] would, and
+/// written back, allocating only the blocks of nodes that keep children: the tree the
+/// cell-by-cell update makes, node for node.
+fn update_blocks(
     brick: &mut Brick,
     change: &impl BlockChange,
     fill: Option<Node>,
@@ -81,50 +78,100 @@ fn update_cells(
     let bytes_before = brick.capacity_bytes();
     let mut delta = BrickDelta::default();
     let touched = change.touched();
-    if let Some(fill) = fill {
-        // A new brick: every block it may need, in one allocation.
-        brick.nodes = Vec::with_capacity(8 * (1 + blocks_missing(brick, &touched)));
-        brick.nodes.extend_from_slice(&[fill; 8]);
+    let top: [Node; 8] = match fill {
+        Some(f) => [f; 8],
+        None => std::array::from_fn(|w| brick.nodes[w]),
+    };
+    let mut words = [WordUpdate::EMPTY; 8];
+    // Blocks the brick needs, and blocks released here (reused first).
+    let mut needed = 0usize;
+    for (w, &t) in touched.words().iter().enumerate() {
+        if t == 0 {
+            continue;
+        }
+        let old19 = top[w];
+        let u = &mut words[w];
+        u.n20 = if old19.children != NONE {
+            let c = old19.children as usize;
+            std::array::from_fn(|j| brick.nodes[c + j])
+        } else {
+            [Node { value: old19.value, children: NONE }; 8]
+        };
+        for j in 0..8 {
+            let byte = (t >> (8 * j)) & 0xff;
+            if byte == 0 {
+                continue;
+            }
+            let old20 = u.n20[j];
+            let c20 = old20.children as usize;
+            let old: [f32; 8] = if old20.children != NONE {
+                std::array::from_fn(|k| brick.nodes[c20 + k].value)
+            } else {
+                [old20.value; 8]
+            };
+            let new = change.values8(w, j, byte, old);
+            for k in 0..8 {
+                delta.known += !new[k].is_nan() as isize - !old[k].is_nan() as isize;
+                delta.at_least += (new[k] >= threshold) as isize - (old[k] >= threshold) as isize;
+            }
+            let leaves = new.map(|value| Node { value, children: NONE });
+            match summarize(&leaves) {
+                Summary::Pruned(v) => {
+                    if old20.children != NONE {
+                        brick.free_blocks.push(old20.children);
+                    }
+                    u.n20[j] = Node { value: v, children: NONE };
+                }
+                Summary::Max(v) if old20.children != NONE => {
+                    brick.nodes[c20..c20 + 8].copy_from_slice(&leaves);
+                    u.n20[j].value = v;
+                }
+                Summary::Max(v) => {
+                    u.leaves[j] = leaves;
+                    u.n20[j] = Node { value: v, children: PENDING };
+                    needed += 1;
+                }
+            }
+        }
+        u.n19 = match summarize(&u.n20) {
+            Summary::Pruned(v) => {
+                if old19.children != NONE {
+                    brick.free_blocks.push(old19.children);
+                }
+                Node { value: v, children: NONE }
+            }
+            Summary::Max(v) if old19.children != NONE => Node { value: v, ..old19 },
+            Summary::Max(v) => {
+                needed += 1;
+                Node { value: v, children: PENDING }
+            }
+        };
+    }
+    // Grow once, exactly: growing block by block reallocated and left spare capacity.
+    let fresh = needed.saturating_sub(brick.free_blocks.len());
+    if fill.is_some() {
+        brick.nodes = Vec::with_capacity(8 * (1 + fresh));
+        brick.nodes.extend_from_slice(&top);
+    } else if fresh > 0 {
+        brick.nodes.reserve_exact(8 * fresh);
     }
     for (w, &t) in touched.words().iter().enumerate() {
         if t == 0 {
             continue;
         }
-        // Node `w` at depth 19 holds the 64 cells of word `w`; byte `j` of the word is its
-        // child `j` at depth 20; bit `k` of the byte is that node's leaf `k`.
-        let word_mask = |bits: u64| {
-            let mut m = BlockMask::EMPTY;
-            m.words_mut()[w] = bits;
-            m
-        };
-        let Some(c19) = brick.children_for_update(w, |v| change.changes(&word_mask(t), v)) else {
-            continue;
-        };
-        for j in 0..8usize {
-            let byte = (t >> (8 * j)) & 0xff;
-            if byte == 0 {
-                continue;
+        let u = &mut words[w];
+        for j in 0..8 {
+            if u.n20[j].children == PENDING {
+                u.n20[j].children = brick.alloc_block_of(&u.leaves[j]);
             }
-            let n20 = c19 as usize + j;
-            let bits = byte << (8 * j);
-            let Some(c20) = brick.children_for_update(n20, |v| change.changes(&word_mask(bits), v))
-            else {
-                continue;
-            };
-            let mut b = byte;
-            while b != 0 {
-                let k = b.trailing_zeros() as usize;
-                b &= b - 1;
-                let leaf = &mut brick.nodes[c20 as usize + k];
-                let old = leaf.known();
-                leaf.value = change.value(w * 64 + j * 8 + k, old);
-                let new = leaf.known();
-                delta.known += new.is_some() as isize - old.is_some() as isize;
-                delta.at_least += at_least(new, threshold) - at_least(old, threshold);
-            }
-            brick.recompute(n20);
         }
-        brick.recompute(w);
+        if u.n19.children == PENDING {
+            u.n19.children = brick.alloc_block_of(&u.n20);
+        } else if u.n19.children != NONE {
+            let c = u.n19.children as usize;
+            brick.nodes[c..c + 8].copy_from_slice(&u.n20);
+        }
+        brick.nodes[w] = u.n19;
     }
     delta.bytes = brick.capacity_bytes() as isize - bytes_before as isize;
     (summarize(&brick.nodes[0..8]), delta)
@@ -208,17 +255,7 @@ impl Octree {
             }
             let n = self.top.nodes[i];
             let brick = if n.children != NONE {
-                let b = n.children - 1;
-                // Room for the blocks this change adds, made here: growing in the parallel
-                // pass reallocated across the threads' allocator arenas and stopped scaling.
-                let brick = &mut self.bricks[b as usize];
-                let need = 8 * blocks_missing(brick, &touched);
-                if need > brick.nodes.capacity() - brick.nodes.len() {
-                    let before = brick.capacity_bytes();
-                    brick.nodes.reserve_exact(need);
-                    self.brick_bytes += brick.capacity_bytes() - before;
-                }
-                (b, None)
+                (n.children - 1, None)
             } else {
                 let fill = match n.known() {
                     Some(v) if !change.changes(&touched, v) => continue,
@@ -300,8 +337,100 @@ impl Octree {
 mod tests {
     use proptest::prelude::*;
 
+    use super::super::change::ScanChange;
     use super::*;
-    use crate::model::SensorModel;
+    use crate::model::{SensorModel, Update};
+    use crate::scan::{BlockMask, UpdateBlock};
+
+    /// The blocks of 8 that `touched` adds to a brick (released blocks count as room): for an
+    /// empty brick, one per touched depth-19 node and one per touched depth-20 node.
+    fn blocks_missing(brick: &Brick, touched: &BlockMask) -> usize {
+        let mut n = 0;
+        for (w, &t) in touched.words().iter().enumerate() {
+            if t == 0 {
+                continue;
+            }
+            let bytes = (0..8).filter(|j| (t >> (8 * j)) & 0xff != 0);
+            match brick.nodes.get(w) {
+                Some(node) if node.children != NONE => {
+                    let c = node.children as usize;
+                    n += bytes
+                        .filter(|&j| brick.nodes.get(c + j).is_some_and(|k| k.children == NONE))
+                        .count();
+                }
+                _ => n += 1 + bytes.count(),
+            }
+        }
+        n.saturating_sub(brick.free_blocks.len())
+    }
+
+    /// Whether `v` (a cell's value, `None` when unknown) counts at or above `threshold`.
+    #[inline]
+    fn at_least(v: Option<f32>, threshold: f32) -> isize {
+        v.is_some_and(|v| v >= threshold) as isize
+    }
+
+    /// [`apply_brick`] cell by cell: each touched node's path expanded, each leaf updated, each
+    /// node on the way recomputed. The reference the block-by-block update is tested against.
+    fn update_cells(
+        brick: &mut Brick,
+        change: &impl BlockChange,
+        fill: Option<Node>,
+        threshold: f32,
+    ) -> (Summary, BrickDelta) {
+        let bytes_before = brick.capacity_bytes();
+        let mut delta = BrickDelta::default();
+        let touched = change.touched();
+        if let Some(fill) = fill {
+            // A new brick: every block it may need, in one allocation.
+            brick.nodes = Vec::with_capacity(8 * (1 + blocks_missing(brick, &touched)));
+            brick.nodes.extend_from_slice(&[fill; 8]);
+        }
+        for (w, &t) in touched.words().iter().enumerate() {
+            if t == 0 {
+                continue;
+            }
+            // Node `w` at depth 19 holds the 64 cells of word `w`; byte `j` of the word is its
+            // child `j` at depth 20; bit `k` of the byte is that node's leaf `k`.
+            let word_mask = |bits: u64| {
+                let mut m = BlockMask::EMPTY;
+                m.words_mut()[w] = bits;
+                m
+            };
+            let Some(c19) = brick.children_for_update(w, |v| change.changes(&word_mask(t), v))
+            else {
+                continue;
+            };
+            for j in 0..8usize {
+                let byte = (t >> (8 * j)) & 0xff;
+                if byte == 0 {
+                    continue;
+                }
+                let n20 = c19 as usize + j;
+                let bits = byte << (8 * j);
+                let Some(c20) =
+                    brick.children_for_update(n20, |v| change.changes(&word_mask(bits), v))
+                else {
+                    continue;
+                };
+                let mut b = byte;
+                while b != 0 {
+                    let k = b.trailing_zeros() as usize;
+                    b &= b - 1;
+                    let leaf = &mut brick.nodes[c20 as usize + k];
+                    let old = leaf.known();
+                    leaf.value = change.value(w * 64 + j * 8 + k, old);
+                    let new = leaf.known();
+                    delta.known += new.is_some() as isize - old.is_some() as isize;
+                    delta.at_least += at_least(new, threshold) - at_least(old, threshold);
+                }
+                brick.recompute(n20);
+            }
+            brick.recompute(w);
+        }
+        delta.bytes = brick.capacity_bytes() as isize - bytes_before as isize;
+        (summarize(&brick.nodes[0..8]), delta)
+    }
 
     /// A brick's nodes depth first from its 8 top nodes: depth, value bits (`None` when
     /// unknown), whether it has children. Equal shapes are equal bricks but for indices.
@@ -356,8 +485,78 @@ mod tests {
             })
     }
 
+    /// The blocks of 8 reachable from a brick's top nodes.
+    fn reachable_blocks(brick: &Brick) -> Vec<u32> {
+        let mut out = Vec::new();
+        let mut stack: Vec<usize> = (0..8).collect();
+        while let Some(i) = stack.pop() {
+            let c = brick.nodes[i].children;
+            if c != NONE {
+                out.push(c);
+                stack.extend(c as usize..c as usize + 8);
+            }
+        }
+        out
+    }
+
+    /// The sensor models of the tests: OctoMap's, one whose miss clamps to the hit's value
+    /// (so that mixed cells prune), and one where a miss outweighs a hit.
+    fn model_updates(model: usize) -> (Update, Update) {
+        let m = SensorModel::default();
+        match model {
+            0 => (m.hit(), m.miss()),
+            1 => (m.hit(), Update { delta: 2.0, min: -1.0, max: m.hit().apply(None) }),
+            _ => (Update { delta: -0.2, ..m.hit() }, Update { delta: 0.3, ..m.miss() }),
+        }
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// A brick that exists (built by earlier changes, cell by cell, below an unknown or a
+        /// known depth-18 node) updated block by block is the brick the cell-by-cell update
+        /// makes: same nodes, summary and counts; its byte count true, every block reachable
+        /// or released, none both.
+        #[test]
+        fn an_existing_brick_updated_block_by_block_is_the_cell_by_cell_brick(
+            history in prop::collection::vec(masks(), 0..4),
+            (free, occupied) in masks(),
+            model in 0..3usize,
+            parent in prop::option::of(0..3usize),
+        ) {
+            let (hit, miss) = model_updates(model);
+            let threshold = 0.1;
+            let fill = match parent {
+                None => Node::EMPTY,
+                Some(0) => Node { value: miss.apply(None), children: NONE },
+                Some(1) => Node { value: hit.apply(None), children: NONE },
+                Some(_) => Node { value: miss.min, children: NONE },
+            };
+            let mut before = Brick::default();
+            let mut first = Some(fill);
+            for (f, o) in &history {
+                let block = UpdateBlock { code: 5, free: *f, occupied: *o };
+                let change = ScanChange { block: &block, hit: &hit, miss: &miss };
+                update_cells(&mut before, &change, first.take(), threshold);
+            }
+            let block = UpdateBlock { code: 5, free, occupied };
+            let change = ScanChange { block: &block, hit: &hit, miss: &miss };
+            let (mut by_blocks, mut by_cells) = (before.clone(), before);
+            let capacity = by_blocks.capacity_bytes() as isize;
+            let (s1, d1) = update_blocks(&mut by_blocks, &change, first, threshold);
+            let (s2, d2) = update_cells(&mut by_cells, &change, first, threshold);
+            prop_assert_eq!(summary_bits(s1), summary_bits(s2));
+            prop_assert_eq!((d1.known, d1.at_least), (d2.known, d2.at_least));
+            prop_assert_eq!(shape(&by_blocks), shape(&by_cells));
+            prop_assert_eq!(d1.bytes, by_blocks.capacity_bytes() as isize - capacity);
+            let mut used = reachable_blocks(&by_blocks);
+            used.extend(&by_blocks.free_blocks);
+            used.sort_unstable();
+            used.dedup();
+            let blocks = 1 + reachable_blocks(&by_blocks).len() + by_blocks.free_blocks.len();
+            prop_assert_eq!(used.len() + 1, blocks, "a block both used and released");
+            prop_assert_eq!(8 * blocks, by_blocks.nodes.len(), "a block lost");
+        }
 
         /// A new brick built bottom-up is the brick the cell-by-cell update makes from the
         /// same unknown cells: same nodes, summary and counts, for OctoMap's model, one
@@ -368,12 +567,7 @@ mod tests {
             (free, occupied) in masks(),
             model in 0..3usize,
         ) {
-            let m = SensorModel::default();
-            let (hit, miss) = match model {
-                0 => (m.hit(), m.miss()),
-                1 => (m.hit(), Update { delta: 2.0, min: -1.0, max: m.hit().apply(None) }),
-                _ => (Update { delta: -0.2, ..m.hit() }, Update { delta: 0.3, ..m.miss() }),
-            };
+            let (hit, miss) = model_updates(model);
             let block = UpdateBlock { code: 5, free, occupied };
             let change = ScanChange { block: &block, hit: &hit, miss: &miss };
             let threshold = 0.1;

@@ -1,7 +1,9 @@
 //! The walks: counts, lookups by node, and the visits of cells, blocks, leaves, boxes and
 //! coarse levels.
 
-use super::*;
+use rayon::prelude::*;
+
+use super::{BRICK_DEPTH, Brick, CellKey, CoarseKey, DEPTH, NONE, Node, Octree};
 
 /// Counts of a brick's known finest cells, `(≥ threshold, below)`.
 pub(super) fn count_brick(brick: &Brick, threshold: f32) -> (usize, usize) {
