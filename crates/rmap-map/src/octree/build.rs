@@ -29,7 +29,7 @@ const BYTE_ONES: [u8; 256] = {
 };
 
 /// Each byte as 8 lanes, all ones where its bit is set.
-pub(super) static LANES: [[u32; 8]; 256] = {
+static LANES: [[u32; 8]; 256] = {
     let mut t = [[0u32; 8]; 256];
     let mut i = 0;
     while i < 256 {

@@ -1,6 +1,6 @@
 //! The three kinds of change a batch applies to a block: a scan's, a map file's, one cell's.
 
-use super::build::{BuiltBlock, LANES, build_cells, build_fresh_scan};
+use super::build::{BuiltBlock, build_cells, build_fresh_scan};
 use super::{BLOCK_CELLS, BlockMask, UNKNOWN, Update, UpdateBlock};
 
 /// What one batch does to the cells of one 8³ block.
@@ -20,20 +20,38 @@ pub(super) trait BlockChange: Sync {
     fn build_fresh(&self, threshold: f32) -> BuiltBlock {
         build_from_unknown(self, threshold)
     }
-    /// The new values of the 8 cells below depth-20 node `j` of depth-19 node `w` (cells
-    /// `64 w + 8 j ..`), whose values are `old` (NaN unknown): `byte`, the touched ones, by
-    /// [`BlockChange::value`]; the others keep theirs.
+    /// Update the cells `byte` of the 8 below depth-20 node `j` of depth-19 node `w` (cells
+    /// `64 w + 8 j ..`) in `vals` (NaN unknown) by [`BlockChange::value`]; returns the change
+    /// in known cells and in known cells at or above `threshold`.
     #[inline]
-    fn values8(&self, w: usize, j: usize, byte: u64, old: [f32; 8]) -> [f32; 8] {
-        let mut out = old;
+    fn apply8(&self, w: usize, j: usize, byte: u64, vals: &mut [f32; 8], threshold: f32) -> Counts {
+        let mut counts = Counts::default();
         let mut b = byte;
         while b != 0 {
             let k = b.trailing_zeros() as usize;
             b &= b - 1;
-            let v = old[k];
-            out[k] = self.value(w * 64 + j * 8 + k, if v.is_nan() { None } else { Some(v) });
+            let old = vals[k];
+            let new = self.value(w * 64 + j * 8 + k, if old.is_nan() { None } else { Some(old) });
+            vals[k] = new;
+            counts.add(old, new, threshold);
         }
-        out
+        counts
+    }
+}
+
+/// Changes in a brick's counts of known cells, and of known cells at or above a threshold.
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct Counts {
+    pub(super) known: isize,
+    pub(super) at_least: isize,
+}
+
+impl Counts {
+    /// A cell went from `old` to `new` (NaN unknown; NaN compares below any threshold).
+    #[inline(always)]
+    fn add(&mut self, old: f32, new: f32, threshold: f32) {
+        self.known += !new.is_nan() as isize - !old.is_nan() as isize;
+        self.at_least += (new >= threshold) as isize - (old >= threshold) as isize;
     }
 }
 
@@ -77,22 +95,28 @@ impl BlockChange for ScanChange<'_> {
     }
 
     #[inline(always)]
-    fn values8(&self, w: usize, j: usize, _byte: u64, old: [f32; 8]) -> [f32; 8] {
-        let shift = 8 * j;
-        let ob = (self.block.occupied.words()[w] >> shift) as usize & 0xff;
-        let fb = (self.block.free.words()[w] >> shift) as usize & 0xff;
-        // Both updates on all 8 lanes, then lane masks from a table pick (occupied first,
-        // as `value`): selects, not branches, which the compiler vectorizes.
-        let (o, f) = (&LANES[ob], &LANES[fb]);
-        let (hit, miss) = (self.hit, self.miss);
-        std::array::from_fn(|k| {
-            let v = old[k];
-            let base = if v.is_nan() { 0.0 } else { v };
-            let (h, m) = (clamped(base + hit.delta, hit), clamped(base + miss.delta, miss));
-            let (v, h, m) = (v.to_bits(), h.to_bits(), m.to_bits());
-            let r = v ^ (f[k] & (m ^ v));
-            f32::from_bits(r ^ (o[k] & (h ^ r)))
-        })
+    fn apply8(&self, w: usize, j: usize, byte: u64, vals: &mut [f32; 8], threshold: f32) -> Counts {
+        let ob = (self.block.occupied.words()[w] >> (8 * j)) & 0xff;
+        let (hit, miss) = (*self.hit, *self.miss);
+        let mut counts = Counts::default();
+        let mut b = byte;
+        while b != 0 {
+            let k = b.trailing_zeros();
+            b &= b - 1;
+            let old = vals[k as usize];
+            // `Update::apply`, with the update picked by a select: which cells of a byte are
+            // occupied follows the scan, which no predictor learns.
+            let occupied = (ob >> k) & 1 != 0;
+            let update = Update {
+                delta: if occupied { hit.delta } else { miss.delta },
+                min: if occupied { hit.min } else { miss.min },
+                max: if occupied { hit.max } else { miss.max },
+            };
+            let new = clamped(if old.is_nan() { 0.0 } else { old } + update.delta, &update);
+            vals[k as usize] = new;
+            counts.add(old, new, threshold);
+        }
+        counts
     }
 
     fn build_fresh(&self, threshold: f32) -> BuiltBlock {

@@ -49,26 +49,24 @@ pub(super) fn apply_brick(
 /// so that [`summarize`] sees an inner node.
 const PENDING: u32 = u32::MAX;
 
-/// One depth-19 node's new state, computed before the brick is written (so that the brick
-/// grows once, by exactly the blocks it needs).
-#[derive(Clone, Copy)]
-struct WordUpdate {
-    /// The node; `children` is its old block, `NONE`, or `PENDING` for a new block.
-    n19: Node,
-    /// Its children (when it keeps or gets them); a `PENDING` one's leaves are in `leaves`.
-    n20: [Node; 8],
-    leaves: [[Node; 8]; 8],
+/// [`summarize`] of 8 childless leaves of values `vals`, on the values alone (so that the
+/// comparisons run on one array, not on nodes).
+#[inline(always)]
+fn summarize_leaves(vals: &[f32; 8]) -> Summary {
+    let first = vals[0];
+    let pruned = vals.iter().fold(!first.is_nan(), |p, &v| p & (v == first));
+    let mut max = UNKNOWN;
+    for &v in vals {
+        let take = ((v > max) | max.is_nan()) & !v.is_nan();
+        max = if take { v } else { max };
+    }
+    if pruned { Summary::Pruned(first) } else { Summary::Max(max) }
 }
 
-impl WordUpdate {
-    const EMPTY: WordUpdate =
-        WordUpdate { n19: Node::EMPTY, n20: [Node::EMPTY; 8], leaves: [[Node::EMPTY; 8]; 8] };
-}
-
-/// [`apply_brick`] block by block: the 8 cells below each touched depth-20 node updated at
-/// once ([`BlockChange::values8`]), summarized bottom-up as [`Arena::recompute`] would, and
-/// written back, allocating only the blocks of nodes that keep children: the tree the
-/// cell-by-cell update makes, node for node.
+/// [`apply_brick`] block by block: the touched cells below each depth-20 node updated
+/// together ([`BlockChange::apply8`]), each depth-20 and depth-19 node summarized once as
+/// [`Arena::recompute`] would, and only the blocks of nodes that keep children allocated:
+/// the tree the cell-by-cell update makes, node for node.
 fn update_blocks(
     brick: &mut Brick,
     change: &impl BlockChange,
@@ -78,62 +76,59 @@ fn update_blocks(
     let bytes_before = brick.capacity_bytes();
     let mut delta = BrickDelta::default();
     let touched = change.touched();
-    let top: [Node; 8] = match fill {
-        Some(f) => [f; 8],
-        None => std::array::from_fn(|w| brick.nodes[w]),
-    };
-    let mut words = [WordUpdate::EMPTY; 8];
-    // Blocks the brick needs, and blocks released here (reused first).
-    let mut needed = 0usize;
+    if let Some(f) = fill {
+        brick.nodes = Vec::with_capacity(8);
+        brick.nodes.extend_from_slice(&[f; 8]);
+    }
     for (w, &t) in touched.words().iter().enumerate() {
         if t == 0 {
             continue;
         }
-        let old19 = top[w];
-        let u = &mut words[w];
-        u.n20 = if old19.children != NONE {
-            let c = old19.children as usize;
-            std::array::from_fn(|j| brick.nodes[c + j])
+        let old19 = brick.nodes[w];
+        let c19 = old19.children as usize;
+        let mut n20 = if old19.children != NONE {
+            std::array::from_fn(|j| brick.nodes[c19 + j])
         } else {
             [Node { value: old19.value, children: NONE }; 8]
         };
+        // The leaves of depth-20 nodes that get children, until the brick has room.
+        let mut pending = [[Node::EMPTY; 8]; 8];
+        let mut needed = 0;
         for j in 0..8 {
             let byte = (t >> (8 * j)) & 0xff;
             if byte == 0 {
                 continue;
             }
-            let old20 = u.n20[j];
+            let old20 = n20[j];
             let c20 = old20.children as usize;
-            let old: [f32; 8] = if old20.children != NONE {
+            let mut vals: [f32; 8] = if old20.children != NONE {
                 std::array::from_fn(|k| brick.nodes[c20 + k].value)
             } else {
                 [old20.value; 8]
             };
-            let new = change.values8(w, j, byte, old);
-            for k in 0..8 {
-                delta.known += !new[k].is_nan() as isize - !old[k].is_nan() as isize;
-                delta.at_least += (new[k] >= threshold) as isize - (old[k] >= threshold) as isize;
-            }
-            let leaves = new.map(|value| Node { value, children: NONE });
-            match summarize(&leaves) {
+            let counts = change.apply8(w, j, byte, &mut vals, threshold);
+            delta.known += counts.known;
+            delta.at_least += counts.at_least;
+            let leaves = vals.map(|value| Node { value, children: NONE });
+            match summarize_leaves(&vals) {
                 Summary::Pruned(v) => {
                     if old20.children != NONE {
                         brick.free_blocks.push(old20.children);
                     }
-                    u.n20[j] = Node { value: v, children: NONE };
+                    n20[j] = Node { value: v, children: NONE };
                 }
                 Summary::Max(v) if old20.children != NONE => {
                     brick.nodes[c20..c20 + 8].copy_from_slice(&leaves);
-                    u.n20[j].value = v;
+                    n20[j].value = v;
                 }
                 Summary::Max(v) => {
-                    u.leaves[j] = leaves;
-                    u.n20[j] = Node { value: v, children: PENDING };
+                    pending[j] = leaves;
+                    n20[j] = Node { value: v, children: PENDING };
                     needed += 1;
                 }
             }
         }
-        u.n19 = match summarize(&u.n20) {
+        let n19 = match summarize(&n20) {
             Summary::Pruned(v) => {
                 if old19.children != NONE {
                     brick.free_blocks.push(old19.children);
@@ -146,32 +141,23 @@ fn update_blocks(
                 Node { value: v, children: PENDING }
             }
         };
-    }
-    // Grow once, exactly: growing block by block reallocated and left spare capacity.
-    let fresh = needed.saturating_sub(brick.free_blocks.len());
-    if fill.is_some() {
-        brick.nodes = Vec::with_capacity(8 * (1 + fresh));
-        brick.nodes.extend_from_slice(&top);
-    } else if fresh > 0 {
-        brick.nodes.reserve_exact(8 * fresh);
-    }
-    for (w, &t) in touched.words().iter().enumerate() {
-        if t == 0 {
-            continue;
+        if needed > brick.free_blocks.len() {
+            // Exactly the room this node needs, released blocks first.
+            brick.nodes.reserve_exact(8 * (needed - brick.free_blocks.len()));
         }
-        let u = &mut words[w];
         for j in 0..8 {
-            if u.n20[j].children == PENDING {
-                u.n20[j].children = brick.alloc_block_of(&u.leaves[j]);
+            if n20[j].children == PENDING {
+                n20[j].children = brick.alloc_block_of(&pending[j]);
             }
         }
-        if u.n19.children == PENDING {
-            u.n19.children = brick.alloc_block_of(&u.n20);
-        } else if u.n19.children != NONE {
-            let c = u.n19.children as usize;
-            brick.nodes[c..c + 8].copy_from_slice(&u.n20);
-        }
-        brick.nodes[w] = u.n19;
+        brick.nodes[w] = match n19.children {
+            PENDING => Node { children: brick.alloc_block_of(&n20), ..n19 },
+            NONE => n19,
+            c => {
+                brick.nodes[c as usize..c as usize + 8].copy_from_slice(&n20);
+                n19
+            }
+        };
     }
     delta.bytes = brick.capacity_bytes() as isize - bytes_before as isize;
     (summarize(&brick.nodes[0..8]), delta)
