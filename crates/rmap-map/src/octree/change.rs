@@ -1,7 +1,7 @@
 //! The three kinds of change a batch applies to a block: a scan's, a map file's, one cell's.
 
 use super::build::{BuiltBlock, build_cells, build_fresh_scan};
-use super::{BLOCK_CELLS, BlockMask, UNKNOWN, Update, UpdateBlock};
+use super::{BLOCK_CELLS, BlockMask, Node, UNKNOWN, Update, UpdateBlock};
 
 /// What one batch does to the cells of one 8³ block.
 pub(super) trait BlockChange: Sync {
@@ -20,19 +20,26 @@ pub(super) trait BlockChange: Sync {
     fn build_fresh(&self, threshold: f32) -> BuiltBlock {
         build_from_unknown(self, threshold)
     }
-    /// Update the cells `byte` of the 8 below depth-20 node `j` of depth-19 node `w` (cells
-    /// `64 w + 8 j ..`) in `vals` (NaN unknown) by [`BlockChange::value`]; returns the change
-    /// in known cells and in known cells at or above `threshold`.
+    /// Update the cells `byte` of the 8 `leaves` below depth-20 node `j` of depth-19 node `w`
+    /// (cells `64 w + 8 j ..`) by [`BlockChange::value`]; returns the change in known cells
+    /// and in known cells at or above `threshold`.
     #[inline]
-    fn apply8(&self, w: usize, j: usize, byte: u64, vals: &mut [f32; 8], threshold: f32) -> Counts {
+    fn apply8(
+        &self,
+        w: usize,
+        j: usize,
+        byte: u64,
+        leaves: &mut [Node; 8],
+        threshold: f32,
+    ) -> Counts {
         let mut counts = Counts::default();
         let mut b = byte;
         while b != 0 {
             let k = b.trailing_zeros() as usize;
             b &= b - 1;
-            let old = vals[k];
+            let old = leaves[k].value;
             let new = self.value(w * 64 + j * 8 + k, if old.is_nan() { None } else { Some(old) });
-            vals[k] = new;
+            leaves[k].value = new;
             counts.add(old, new, threshold);
         }
         counts
@@ -95,7 +102,14 @@ impl BlockChange for ScanChange<'_> {
     }
 
     #[inline(always)]
-    fn apply8(&self, w: usize, j: usize, byte: u64, vals: &mut [f32; 8], threshold: f32) -> Counts {
+    fn apply8(
+        &self,
+        w: usize,
+        j: usize,
+        byte: u64,
+        leaves: &mut [Node; 8],
+        threshold: f32,
+    ) -> Counts {
         let ob = (self.block.occupied.words()[w] >> (8 * j)) & 0xff;
         let (hit, miss) = (*self.hit, *self.miss);
         let mut counts = Counts::default();
@@ -103,7 +117,7 @@ impl BlockChange for ScanChange<'_> {
         while b != 0 {
             let k = b.trailing_zeros();
             b &= b - 1;
-            let old = vals[k as usize];
+            let old = leaves[k as usize].value;
             // `Update::apply`, with the update picked by a select: which cells of a byte are
             // occupied follows the scan, which no predictor learns.
             let occupied = (ob >> k) & 1 != 0;
@@ -113,7 +127,7 @@ impl BlockChange for ScanChange<'_> {
                 max: if occupied { hit.max } else { miss.max },
             };
             let new = clamped(if old.is_nan() { 0.0 } else { old } + update.delta, &update);
-            vals[k as usize] = new;
+            leaves[k as usize].value = new;
             counts.add(old, new, threshold);
         }
         counts

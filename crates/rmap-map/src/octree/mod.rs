@@ -16,7 +16,8 @@
 //! 2. the bricks are filled and updated in parallel, each by one task ([`crate::par`]),
 //!    each returning its new depth-18 value (a new brick below an unknown node, all of
 //!    whose cells were unknown, is built bottom-up from the change, as `build.rs` builds
-//!    a map file's);
+//!    a map file's; a brick that exists is updated 8 cells at a time, each depth-20 and
+//!    depth-19 node summarized once, and grows only by the blocks its nodes keep);
 //! 3. in Morton order again, those values are written and every ancestor is recomputed
 //!    (and pruned) once, when the walk leaves it.
 //!

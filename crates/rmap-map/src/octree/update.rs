@@ -49,20 +49,6 @@ pub(super) fn apply_brick(
 /// so that [`summarize`] sees an inner node.
 const PENDING: u32 = u32::MAX;
 
-/// [`summarize`] of 8 childless leaves of values `vals`, on the values alone (so that the
-/// comparisons run on one array, not on nodes).
-#[inline(always)]
-fn summarize_leaves(vals: &[f32; 8]) -> Summary {
-    let first = vals[0];
-    let pruned = vals.iter().fold(!first.is_nan(), |p, &v| p & (v == first));
-    let mut max = UNKNOWN;
-    for &v in vals {
-        let take = ((v > max) | max.is_nan()) & !v.is_nan();
-        max = if take { v } else { max };
-    }
-    if pruned { Summary::Pruned(first) } else { Summary::Max(max) }
-}
-
 /// [`apply_brick`] block by block: the touched cells below each depth-20 node updated
 /// together ([`BlockChange::apply8`]), each depth-20 and depth-19 node summarized once as
 /// [`Arena::recompute`] would, and only the blocks of nodes that keep children allocated:
@@ -101,28 +87,27 @@ fn update_blocks(
             }
             let old20 = n20[j];
             let c20 = old20.children as usize;
-            let mut vals: [f32; 8] = if old20.children != NONE {
-                std::array::from_fn(|k| brick.nodes[c20 + k].value)
+            // The leaves are updated where they are (a scan touches one or two cells of a byte
+            // on average), or in `fresh` for a node without children.
+            let mut fresh = [Node { value: old20.value, children: NONE }; 8];
+            let leaves: &mut [Node; 8] = if old20.children != NONE {
+                (&mut brick.nodes[c20..c20 + 8]).try_into().expect("8 leaves")
             } else {
-                [old20.value; 8]
+                &mut fresh
             };
-            let counts = change.apply8(w, j, byte, &mut vals, threshold);
+            let counts = change.apply8(w, j, byte, leaves, threshold);
             delta.known += counts.known;
             delta.at_least += counts.at_least;
-            let leaves = vals.map(|value| Node { value, children: NONE });
-            match summarize_leaves(&vals) {
+            match summarize(leaves) {
                 Summary::Pruned(v) => {
                     if old20.children != NONE {
                         brick.free_blocks.push(old20.children);
                     }
                     n20[j] = Node { value: v, children: NONE };
                 }
-                Summary::Max(v) if old20.children != NONE => {
-                    brick.nodes[c20..c20 + 8].copy_from_slice(&leaves);
-                    n20[j].value = v;
-                }
+                Summary::Max(v) if old20.children != NONE => n20[j].value = v,
                 Summary::Max(v) => {
-                    pending[j] = leaves;
+                    pending[j] = fresh;
                     n20[j] = Node { value: v, children: PENDING };
                     needed += 1;
                 }
