@@ -1,7 +1,7 @@
 //! The three kinds of change a batch applies to a block: a scan's, a map file's, one cell's.
 
 use super::build::{BuiltBlock, build_cells, build_fresh_scan};
-use super::*;
+use super::{BLOCK_CELLS, BlockMask, Node, UNKNOWN, Update, UpdateBlock};
 
 /// What one batch does to the cells of one 8³ block.
 pub(super) trait BlockChange: Sync {
@@ -19,6 +19,46 @@ pub(super) trait BlockChange: Sync {
     /// The brick of this change applied to a block whose cells are all unknown.
     fn build_fresh(&self, threshold: f32) -> BuiltBlock {
         build_from_unknown(self, threshold)
+    }
+    /// Update the cells `byte` of the 8 `leaves` below depth-20 node `j` of depth-19 node `w`
+    /// (cells `64 w + 8 j ..`) by [`BlockChange::value`]; returns the change in known cells
+    /// and in known cells at or above `threshold`.
+    #[inline]
+    fn apply8(
+        &self,
+        w: usize,
+        j: usize,
+        byte: u64,
+        leaves: &mut [Node; 8],
+        threshold: f32,
+    ) -> Counts {
+        let mut counts = Counts::default();
+        let mut b = byte;
+        while b != 0 {
+            let k = b.trailing_zeros() as usize;
+            b &= b - 1;
+            let old = leaves[k].value;
+            let new = self.value(w * 64 + j * 8 + k, if old.is_nan() { None } else { Some(old) });
+            leaves[k].value = new;
+            counts.add(old, new, threshold);
+        }
+        counts
+    }
+}
+
+/// Changes in a brick's counts of known cells, and of known cells at or above a threshold.
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct Counts {
+    pub(super) known: isize,
+    pub(super) at_least: isize,
+}
+
+impl Counts {
+    /// A cell went from `old` to `new` (NaN unknown; NaN compares below any threshold).
+    #[inline(always)]
+    fn add(&mut self, old: f32, new: f32, threshold: f32) {
+        self.known += !new.is_nan() as isize - !old.is_nan() as isize;
+        self.at_least += (new >= threshold) as isize - (old >= threshold) as isize;
     }
 }
 
@@ -61,6 +101,38 @@ impl BlockChange for ScanChange<'_> {
         (free && self.miss.apply(Some(v)) != v) || (occupied && self.hit.apply(Some(v)) != v)
     }
 
+    #[inline(always)]
+    fn apply8(
+        &self,
+        w: usize,
+        j: usize,
+        byte: u64,
+        leaves: &mut [Node; 8],
+        threshold: f32,
+    ) -> Counts {
+        let ob = (self.block.occupied.words()[w] >> (8 * j)) & 0xff;
+        let (hit, miss) = (*self.hit, *self.miss);
+        let mut counts = Counts::default();
+        let mut b = byte;
+        while b != 0 {
+            let k = b.trailing_zeros();
+            b &= b - 1;
+            let old = leaves[k as usize].value;
+            // `Update::apply`, with the update picked by a select: which cells of a byte are
+            // occupied follows the scan, which no predictor learns.
+            let occupied = (ob >> k) & 1 != 0;
+            let update = Update {
+                delta: if occupied { hit.delta } else { miss.delta },
+                min: if occupied { hit.min } else { miss.min },
+                max: if occupied { hit.max } else { miss.max },
+            };
+            let new = clamped(if old.is_nan() { 0.0 } else { old } + update.delta, &update);
+            leaves[k as usize].value = new;
+            counts.add(old, new, threshold);
+        }
+        counts
+    }
+
     fn build_fresh(&self, threshold: f32) -> BuiltBlock {
         // From unknown every occupied cell becomes one value and every free one another.
         let (hit, miss) = (self.hit.apply(None), self.miss.apply(None));
@@ -68,6 +140,13 @@ impl BlockChange for ScanChange<'_> {
         build_fresh_scan(free, occupied, hit, miss, threshold)
             .unwrap_or_else(|| build_from_unknown(self, threshold))
     }
+}
+
+/// `Update::apply`'s clamp of `v`, the sum of a value and the update's delta, as selects.
+#[inline(always)]
+fn clamped(v: f32, update: &Update) -> f32 {
+    let upper = if v > update.max { update.max } else { v };
+    if v < update.min { update.min } else { upper }
 }
 
 /// Cells of one block set to given values (`values` in local Morton order).

@@ -2,29 +2,10 @@
 
 use super::change::{BlockChange, CellChange};
 use super::prune::{Summary, summarize};
-use super::*;
-
-/// The blocks of 8 that `touched` adds to a brick (released blocks count as room): for an
-/// empty brick, one per touched depth-19 node and one per touched depth-20 node.
-pub(super) fn blocks_missing(brick: &Brick, touched: &BlockMask) -> usize {
-    let mut n = 0;
-    for (w, &t) in touched.words().iter().enumerate() {
-        if t == 0 {
-            continue;
-        }
-        let bytes = (0..8).filter(|j| (t >> (8 * j)) & 0xff != 0);
-        match brick.nodes.get(w) {
-            Some(node) if node.children != NONE => {
-                let c = node.children as usize;
-                n += bytes
-                    .filter(|&j| brick.nodes.get(c + j).is_some_and(|k| k.children == NONE))
-                    .count();
-            }
-            _ => n += 1 + bytes.count(),
-        }
-    }
-    n.saturating_sub(brick.free_blocks.len())
-}
+use super::{
+    BLOCK_LEVEL, BRICK_DEPTH, Brick, CellKey, DEPTH, NONE, Node, Octree, UNKNOWN, digit,
+    for_each_disjoint,
+};
 
 /// What applying a change did to a brick, for the tree's running totals.
 #[derive(Debug, Clone, Copy, Default)]
@@ -35,12 +16,6 @@ pub(super) struct BrickDelta {
     pub(super) at_least: isize,
     /// Change in the brick's capacity in bytes.
     pub(super) bytes: isize,
-}
-
-/// Whether `v` (a cell's value, `None` when unknown) counts at or above `threshold`.
-#[inline]
-pub(super) fn at_least(v: Option<f32>, threshold: f32) -> isize {
-    v.is_some_and(|v| v >= threshold) as isize
 }
 
 /// Apply `change` to one brick; returns what its 8 top nodes make of the depth-18 node, and
@@ -67,12 +42,18 @@ pub(super) fn apply_brick(
         };
         return (built.summary, delta);
     }
-    update_cells(brick, change, fill, threshold)
+    update_blocks(brick, change, fill, threshold)
 }
 
-/// [`apply_brick`] cell by cell: each touched node's path expanded, each leaf updated, each
-/// node on the way recomputed.
-fn update_cells(
+/// Stands in for the index of a block of 8 children not yet allocated: any value but `NONE`,
+/// so that [`summarize`] sees an inner node.
+const PENDING: u32 = u32::MAX;
+
+/// [`apply_brick`] block by block: the touched cells below each depth-20 node updated
+/// together ([`BlockChange::apply8`]), each depth-20 and depth-19 node summarized once as
+/// [`Arena::recompute`] would, and only the blocks of nodes that keep children allocated:
+/// the tree the cell-by-cell update makes, node for node.
+fn update_blocks(
     brick: &mut Brick,
     change: &impl BlockChange,
     fill: Option<Node>,
@@ -81,50 +62,87 @@ fn update_cells(
     let bytes_before = brick.capacity_bytes();
     let mut delta = BrickDelta::default();
     let touched = change.touched();
-    if let Some(fill) = fill {
-        // A new brick: every block it may need, in one allocation.
-        brick.nodes = Vec::with_capacity(8 * (1 + blocks_missing(brick, &touched)));
-        brick.nodes.extend_from_slice(&[fill; 8]);
+    if let Some(f) = fill {
+        brick.nodes = Vec::with_capacity(8);
+        brick.nodes.extend_from_slice(&[f; 8]);
     }
     for (w, &t) in touched.words().iter().enumerate() {
         if t == 0 {
             continue;
         }
-        // Node `w` at depth 19 holds the 64 cells of word `w`; byte `j` of the word is its
-        // child `j` at depth 20; bit `k` of the byte is that node's leaf `k`.
-        let word_mask = |bits: u64| {
-            let mut m = BlockMask::EMPTY;
-            m.words_mut()[w] = bits;
-            m
+        let old19 = brick.nodes[w];
+        let c19 = old19.children as usize;
+        let mut n20 = if old19.children != NONE {
+            std::array::from_fn(|j| brick.nodes[c19 + j])
+        } else {
+            [Node { value: old19.value, children: NONE }; 8]
         };
-        let Some(c19) = brick.children_for_update(w, |v| change.changes(&word_mask(t), v)) else {
-            continue;
-        };
-        for j in 0..8usize {
+        // The leaves of depth-20 nodes that get children, until the brick has room.
+        let mut pending = [[Node::EMPTY; 8]; 8];
+        let mut needed = 0;
+        for j in 0..8 {
             let byte = (t >> (8 * j)) & 0xff;
             if byte == 0 {
                 continue;
             }
-            let n20 = c19 as usize + j;
-            let bits = byte << (8 * j);
-            let Some(c20) = brick.children_for_update(n20, |v| change.changes(&word_mask(bits), v))
-            else {
-                continue;
+            let old20 = n20[j];
+            let c20 = old20.children as usize;
+            // The leaves are updated where they are (a scan touches one or two cells of a byte
+            // on average), or in `fresh` for a node without children.
+            let mut fresh = [Node { value: old20.value, children: NONE }; 8];
+            let leaves: &mut [Node; 8] = if old20.children != NONE {
+                (&mut brick.nodes[c20..c20 + 8]).try_into().expect("8 leaves")
+            } else {
+                &mut fresh
             };
-            let mut b = byte;
-            while b != 0 {
-                let k = b.trailing_zeros() as usize;
-                b &= b - 1;
-                let leaf = &mut brick.nodes[c20 as usize + k];
-                let old = leaf.known();
-                leaf.value = change.value(w * 64 + j * 8 + k, old);
-                let new = leaf.known();
-                delta.known += new.is_some() as isize - old.is_some() as isize;
-                delta.at_least += at_least(new, threshold) - at_least(old, threshold);
+            let counts = change.apply8(w, j, byte, leaves, threshold);
+            delta.known += counts.known;
+            delta.at_least += counts.at_least;
+            match summarize(leaves) {
+                Summary::Pruned(v) => {
+                    if old20.children != NONE {
+                        brick.free_blocks.push(old20.children);
+                    }
+                    n20[j] = Node { value: v, children: NONE };
+                }
+                Summary::Max(v) if old20.children != NONE => n20[j].value = v,
+                Summary::Max(v) => {
+                    pending[j] = fresh;
+                    n20[j] = Node { value: v, children: PENDING };
+                    needed += 1;
+                }
             }
-            brick.recompute(n20);
         }
-        brick.recompute(w);
+        let n19 = match summarize(&n20) {
+            Summary::Pruned(v) => {
+                if old19.children != NONE {
+                    brick.free_blocks.push(old19.children);
+                }
+                Node { value: v, children: NONE }
+            }
+            Summary::Max(v) if old19.children != NONE => Node { value: v, ..old19 },
+            Summary::Max(v) => {
+                needed += 1;
+                Node { value: v, children: PENDING }
+            }
+        };
+        if needed > brick.free_blocks.len() {
+            // Exactly the room this node needs, released blocks first.
+            brick.nodes.reserve_exact(8 * (needed - brick.free_blocks.len()));
+        }
+        for j in 0..8 {
+            if n20[j].children == PENDING {
+                n20[j].children = brick.alloc_block_of(&pending[j]);
+            }
+        }
+        brick.nodes[w] = match n19.children {
+            PENDING => Node { children: brick.alloc_block_of(&n20), ..n19 },
+            NONE => n19,
+            c => {
+                brick.nodes[c as usize..c as usize + 8].copy_from_slice(&n20);
+                n19
+            }
+        };
     }
     delta.bytes = brick.capacity_bytes() as isize - bytes_before as isize;
     (summarize(&brick.nodes[0..8]), delta)
@@ -208,17 +226,7 @@ impl Octree {
             }
             let n = self.top.nodes[i];
             let brick = if n.children != NONE {
-                let b = n.children - 1;
-                // Room for the blocks this change adds, made here: growing in the parallel
-                // pass reallocated across the threads' allocator arenas and stopped scaling.
-                let brick = &mut self.bricks[b as usize];
-                let need = 8 * blocks_missing(brick, &touched);
-                if need > brick.nodes.capacity() - brick.nodes.len() {
-                    let before = brick.capacity_bytes();
-                    brick.nodes.reserve_exact(need);
-                    self.brick_bytes += brick.capacity_bytes() - before;
-                }
-                (b, None)
+                (n.children - 1, None)
             } else {
                 let fill = match n.known() {
                     Some(v) if !change.changes(&touched, v) => continue,
@@ -300,8 +308,100 @@ impl Octree {
 mod tests {
     use proptest::prelude::*;
 
+    use super::super::change::ScanChange;
     use super::*;
-    use crate::model::SensorModel;
+    use crate::model::{SensorModel, Update};
+    use crate::scan::{BlockMask, UpdateBlock};
+
+    /// The blocks of 8 that `touched` adds to a brick (released blocks count as room): for an
+    /// empty brick, one per touched depth-19 node and one per touched depth-20 node.
+    fn blocks_missing(brick: &Brick, touched: &BlockMask) -> usize {
+        let mut n = 0;
+        for (w, &t) in touched.words().iter().enumerate() {
+            if t == 0 {
+                continue;
+            }
+            let bytes = (0..8).filter(|j| (t >> (8 * j)) & 0xff != 0);
+            match brick.nodes.get(w) {
+                Some(node) if node.children != NONE => {
+                    let c = node.children as usize;
+                    n += bytes
+                        .filter(|&j| brick.nodes.get(c + j).is_some_and(|k| k.children == NONE))
+                        .count();
+                }
+                _ => n += 1 + bytes.count(),
+            }
+        }
+        n.saturating_sub(brick.free_blocks.len())
+    }
+
+    /// Whether `v` (a cell's value, `None` when unknown) counts at or above `threshold`.
+    #[inline]
+    fn at_least(v: Option<f32>, threshold: f32) -> isize {
+        v.is_some_and(|v| v >= threshold) as isize
+    }
+
+    /// [`apply_brick`] cell by cell: each touched node's path expanded, each leaf updated, each
+    /// node on the way recomputed. The reference the block-by-block update is tested against.
+    fn update_cells(
+        brick: &mut Brick,
+        change: &impl BlockChange,
+        fill: Option<Node>,
+        threshold: f32,
+    ) -> (Summary, BrickDelta) {
+        let bytes_before = brick.capacity_bytes();
+        let mut delta = BrickDelta::default();
+        let touched = change.touched();
+        if let Some(fill) = fill {
+            // A new brick: every block it may need, in one allocation.
+            brick.nodes = Vec::with_capacity(8 * (1 + blocks_missing(brick, &touched)));
+            brick.nodes.extend_from_slice(&[fill; 8]);
+        }
+        for (w, &t) in touched.words().iter().enumerate() {
+            if t == 0 {
+                continue;
+            }
+            // Node `w` at depth 19 holds the 64 cells of word `w`; byte `j` of the word is its
+            // child `j` at depth 20; bit `k` of the byte is that node's leaf `k`.
+            let word_mask = |bits: u64| {
+                let mut m = BlockMask::EMPTY;
+                m.words_mut()[w] = bits;
+                m
+            };
+            let Some(c19) = brick.children_for_update(w, |v| change.changes(&word_mask(t), v))
+            else {
+                continue;
+            };
+            for j in 0..8usize {
+                let byte = (t >> (8 * j)) & 0xff;
+                if byte == 0 {
+                    continue;
+                }
+                let n20 = c19 as usize + j;
+                let bits = byte << (8 * j);
+                let Some(c20) =
+                    brick.children_for_update(n20, |v| change.changes(&word_mask(bits), v))
+                else {
+                    continue;
+                };
+                let mut b = byte;
+                while b != 0 {
+                    let k = b.trailing_zeros() as usize;
+                    b &= b - 1;
+                    let leaf = &mut brick.nodes[c20 as usize + k];
+                    let old = leaf.known();
+                    leaf.value = change.value(w * 64 + j * 8 + k, old);
+                    let new = leaf.known();
+                    delta.known += new.is_some() as isize - old.is_some() as isize;
+                    delta.at_least += at_least(new, threshold) - at_least(old, threshold);
+                }
+                brick.recompute(n20);
+            }
+            brick.recompute(w);
+        }
+        delta.bytes = brick.capacity_bytes() as isize - bytes_before as isize;
+        (summarize(&brick.nodes[0..8]), delta)
+    }
 
     /// A brick's nodes depth first from its 8 top nodes: depth, value bits (`None` when
     /// unknown), whether it has children. Equal shapes are equal bricks but for indices.
@@ -356,8 +456,78 @@ mod tests {
             })
     }
 
+    /// The blocks of 8 reachable from a brick's top nodes.
+    fn reachable_blocks(brick: &Brick) -> Vec<u32> {
+        let mut out = Vec::new();
+        let mut stack: Vec<usize> = (0..8).collect();
+        while let Some(i) = stack.pop() {
+            let c = brick.nodes[i].children;
+            if c != NONE {
+                out.push(c);
+                stack.extend(c as usize..c as usize + 8);
+            }
+        }
+        out
+    }
+
+    /// The sensor models of the tests: OctoMap's, one whose miss clamps to the hit's value
+    /// (so that mixed cells prune), and one where a miss outweighs a hit.
+    fn model_updates(model: usize) -> (Update, Update) {
+        let m = SensorModel::default();
+        match model {
+            0 => (m.hit(), m.miss()),
+            1 => (m.hit(), Update { delta: 2.0, min: -1.0, max: m.hit().apply(None) }),
+            _ => (Update { delta: -0.2, ..m.hit() }, Update { delta: 0.3, ..m.miss() }),
+        }
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// A brick that exists (built by earlier changes, cell by cell, below an unknown or a
+        /// known depth-18 node) updated block by block is the brick the cell-by-cell update
+        /// makes: same nodes, summary and counts; its byte count true, every block reachable
+        /// or released, none both.
+        #[test]
+        fn an_existing_brick_updated_block_by_block_is_the_cell_by_cell_brick(
+            history in prop::collection::vec(masks(), 0..4),
+            (free, occupied) in masks(),
+            model in 0..3usize,
+            parent in prop::option::of(0..3usize),
+        ) {
+            let (hit, miss) = model_updates(model);
+            let threshold = 0.1;
+            let fill = match parent {
+                None => Node::EMPTY,
+                Some(0) => Node { value: miss.apply(None), children: NONE },
+                Some(1) => Node { value: hit.apply(None), children: NONE },
+                Some(_) => Node { value: miss.min, children: NONE },
+            };
+            let mut before = Brick::default();
+            let mut first = Some(fill);
+            for (f, o) in &history {
+                let block = UpdateBlock { code: 5, free: *f, occupied: *o };
+                let change = ScanChange { block: &block, hit: &hit, miss: &miss };
+                update_cells(&mut before, &change, first.take(), threshold);
+            }
+            let block = UpdateBlock { code: 5, free, occupied };
+            let change = ScanChange { block: &block, hit: &hit, miss: &miss };
+            let (mut by_blocks, mut by_cells) = (before.clone(), before);
+            let capacity = by_blocks.capacity_bytes() as isize;
+            let (s1, d1) = update_blocks(&mut by_blocks, &change, first, threshold);
+            let (s2, d2) = update_cells(&mut by_cells, &change, first, threshold);
+            prop_assert_eq!(summary_bits(s1), summary_bits(s2));
+            prop_assert_eq!((d1.known, d1.at_least), (d2.known, d2.at_least));
+            prop_assert_eq!(shape(&by_blocks), shape(&by_cells));
+            prop_assert_eq!(d1.bytes, by_blocks.capacity_bytes() as isize - capacity);
+            let mut used = reachable_blocks(&by_blocks);
+            used.extend(&by_blocks.free_blocks);
+            used.sort_unstable();
+            used.dedup();
+            let blocks = 1 + reachable_blocks(&by_blocks).len() + by_blocks.free_blocks.len();
+            prop_assert_eq!(used.len() + 1, blocks, "a block both used and released");
+            prop_assert_eq!(8 * blocks, by_blocks.nodes.len(), "a block lost");
+        }
 
         /// A new brick built bottom-up is the brick the cell-by-cell update makes from the
         /// same unknown cells: same nodes, summary and counts, for OctoMap's model, one
@@ -368,12 +538,7 @@ mod tests {
             (free, occupied) in masks(),
             model in 0..3usize,
         ) {
-            let m = SensorModel::default();
-            let (hit, miss) = match model {
-                0 => (m.hit(), m.miss()),
-                1 => (m.hit(), Update { delta: 2.0, min: -1.0, max: m.hit().apply(None) }),
-                _ => (Update { delta: -0.2, ..m.hit() }, Update { delta: 0.3, ..m.miss() }),
-            };
+            let (hit, miss) = model_updates(model);
             let block = UpdateBlock { code: 5, free, occupied };
             let change = ScanChange { block: &block, hit: &hit, miss: &miss };
             let threshold = 0.1;
