@@ -624,19 +624,9 @@ mod tests {
         let g = Grid::cubic(0.2).unwrap();
         let o = Point3::new(0.1, -0.3, 0.5);
         let pts = cloud(20_000, 7);
-        for opts in [
-            InsertOptions::default(),
-            InsertOptions { max_range: Some(6.0), ..Default::default() },
-            InsertOptions { rays: false, ..Default::default() },
-        ] {
-            let u = compute_scan_update(&g, &o, &pts, &opts).unwrap();
-            let (free, occ) = reference(&g, &o, &pts, &opts);
-            let f: BTreeSet<_> = u.free_keys().into_iter().collect();
-            let oc: BTreeSet<_> = u.occupied_keys().into_iter().collect();
-            assert_eq!(f, free);
-            assert_eq!(oc, occ);
+        for (opts, u, free, occ) in against_the_reference(&g, &o, &pts) {
             assert_eq!(u.free_len(), free.len());
-            assert!(f.is_disjoint(&oc));
+            assert!(free.is_disjoint(&occ));
             if opts.rays {
                 assert!(!free.is_empty());
             } else {
@@ -657,18 +647,31 @@ mod tests {
         let again: Vec<Point3> = pts.iter().step_by(7).copied().collect();
         pts.extend(again);
         assert!(pts.windows(2).filter(|w| block(&w[0]) == block(&w[1])).count() > 2000);
-        for opts in [
+        assert_eq!(against_the_reference(&g, &o, &pts).len(), 3);
+    }
+
+    /// The update of `pts` under rays, `--max-range` and `--no-rays`, each checked cell for
+    /// cell against [`reference`]: (options, update, free cells, occupied cells).
+    fn against_the_reference(
+        g: &Grid,
+        o: &Point3,
+        pts: &[Point3],
+    ) -> Vec<(InsertOptions, ScanUpdate, BTreeSet<CellKey>, BTreeSet<CellKey>)> {
+        let options = [
             InsertOptions::default(),
             InsertOptions { max_range: Some(6.0), ..Default::default() },
             InsertOptions { rays: false, ..Default::default() },
-        ] {
-            let u = compute_scan_update(&g, &o, &pts, &opts).unwrap();
-            let (free, occ) = reference(&g, &o, &pts, &opts);
-            let f: BTreeSet<_> = u.free_keys().into_iter().collect();
-            let oc: BTreeSet<_> = u.occupied_keys().into_iter().collect();
-            assert_eq!(oc, occ);
-            assert_eq!(f, free);
-        }
+        ];
+        options
+            .into_iter()
+            .map(|opts| {
+                let u = compute_scan_update(g, o, pts, &opts).unwrap();
+                let (free, occ) = reference(g, o, pts, &opts);
+                assert_eq!(u.free_keys().into_iter().collect::<BTreeSet<_>>(), free, "{opts:?}");
+                assert_eq!(u.occupied_keys().into_iter().collect::<BTreeSet<_>>(), occ, "{opts:?}");
+                (opts, u, free, occ)
+            })
+            .collect()
     }
 
     #[test]
