@@ -376,12 +376,25 @@ pub fn measure_approx(
     Ok(())
 }
 
-/// Start rayon's worker threads (once per process) before a live-heap window opens: the
-/// pool is built on first use, and its allocations, made while the first structure (or
-/// rectangle set) that uses it is measured, were counted into its heap (15–19 KiB more on
-/// the first octree of a run, a different amount each run).
+/// Start rayon's worker threads and have every thread walk a few rays (once per process)
+/// before a live-heap window opens. The pool is built on first use, and its allocations, made
+/// while the first structure (or rectangle set) that uses it is measured, were counted into
+/// its heap (15–19 KiB more on the first octree of a run, a different amount each run); the
+/// ray walkers keep their buffers per thread from call to call (about 100 KiB a thread), which
+/// the first structure measured would hold too.
 fn start_thread_pool() {
-    rayon::broadcast(|_| ());
+    rayon::broadcast(|_| walk_a_few_rays());
+    walk_a_few_rays();
+}
+
+/// Rays enough for the lane walkers (more than a lane group), through a throwaway update.
+fn walk_a_few_rays() {
+    let Ok(grid) = rmap_geom::Grid::cubic(0.5) else { return };
+    let ends: Vec<Point3> =
+        (0..64).map(|i| Point3::new(1.0 + 0.1 * i as f64, 2.0 - 0.05 * i as f64, 0.5)).collect();
+    let origin = Point3::new(0.0, 0.0, 0.0);
+    // Its result only matters as the walk it makes; an error cannot come from these rays.
+    let _ = rmap_map::compute_scan_update(&grid, &origin, &ends, &Default::default());
 }
 
 /// A row's identity without its repeat: rows sharing it are repeats of one measurement.
