@@ -520,7 +520,7 @@ enum FileCells {
 /// are decoded in parallel. The error is the one a block-by-block check meets first: a bad
 /// value in a block before the first bad head, else that head's.
 fn parse_blocks(b: &[u8], bad: &dyn Fn(usize, String) -> Error) -> Result<Vec<CellBlock>> {
-    let (heads, list, head_error) = parse_heads(b, bad)?;
+    let Heads { heads, list, error: head_error } = parse_heads(b, bad)?;
     let decoded: Vec<std::result::Result<CellBlock, (usize, f32)>> = heads
         .into_par_iter()
         .map(|(code, known, from)| {
@@ -544,17 +544,27 @@ fn parse_blocks(b: &[u8], bad: &dyn Fn(usize, String) -> Error) -> Result<Vec<Ce
     Ok(blocks)
 }
 
+/// A block's code, its mask of known cells, and where its values start (in the file, or in
+/// a buffer of values).
+type BlockHead = (u64, BlockMask, usize);
+
+/// Version 3's block heads, read up to the first bad one.
+struct Heads {
+    /// The good heads, values offsets in the file.
+    heads: Vec<BlockHead>,
+    /// The list after them, to finish once the values are checked.
+    list: BlockList,
+    /// The first bad head's error, reported after a bad value before it.
+    error: Option<Error>,
+}
+
 /// Version 3's block heads, checked one after the other: per block its code, mask and the
 /// offset of its values (whose count the mask gives), up to the first bad head (returned
 /// beside them, so that a bad value before it is reported first); and the list, to finish.
-#[allow(clippy::type_complexity)]
-fn parse_heads(
-    b: &[u8],
-    bad: &dyn Fn(usize, String) -> Error,
-) -> Result<(Vec<(u64, BlockMask, usize)>, BlockList, Option<Error>)> {
+fn parse_heads(b: &[u8], bad: &dyn Fn(usize, String) -> Error) -> Result<Heads> {
     let end = b.len() - TRAILER;
     let mut list = BlockList::new(b.len(), u64_at(b, end), u64_at(b, end + 8), bad)?;
-    let mut heads: Vec<(u64, BlockMask, usize)> = Vec::with_capacity(list.blocks as usize);
+    let mut heads: Vec<BlockHead> = Vec::with_capacity(list.blocks as usize);
     let mut head_error = None;
     while list.more() {
         let checked = list.room_for_head(bad).and_then(|()| {
@@ -572,7 +582,7 @@ fn parse_heads(
             }
         }
     }
-    Ok((heads, list, head_error))
+    Ok(Heads { heads, list, error: head_error })
 }
 
 /// [`parse_blocks`] into one buffer of values, a hash table's (see
@@ -580,12 +590,11 @@ fn parse_heads(
 /// in the buffer), and the buffer. One buffer, decoded in parallel into its blocks' parts,
 /// rather than a `Vec` per block copied into the table's buffer after: a 0.05 m frame's
 /// load held both (226 MB against 189 MB before the table kept its values in one buffer).
-#[allow(clippy::type_complexity)]
 fn parse_blocks_into_one(
     b: &[u8],
     bad: &dyn Fn(usize, String) -> Error,
-) -> Result<(Vec<(u64, BlockMask, usize)>, Vec<f32>)> {
-    let (mut heads, list, head_error) = parse_heads(b, bad)?;
+) -> Result<(Vec<BlockHead>, Vec<f32>)> {
+    let Heads { mut heads, list, error: head_error } = parse_heads(b, bad)?;
     // (offset in the file, start in the buffer, count) per block.
     let mut total = 0;
     let parts: Vec<(usize, usize, usize)> = heads
