@@ -21,36 +21,11 @@ where
     J: Sync,
     R: Send,
 {
-    let mut out = Vec::with_capacity(jobs.len());
-    run(items, 0, jobs, work, &mut out);
-    out
-}
-
-fn run<T: Send, J: Sync, R: Send>(
-    items: &mut [T],
-    base: usize,
-    jobs: &[(usize, J)],
-    work: &(impl Fn(&mut T, &J) -> R + Sync),
-    out: &mut Vec<R>,
-) {
-    if jobs.len() <= SEQUENTIAL_JOBS || rayon::current_num_threads() == 1 {
-        for (i, job) in jobs {
-            if let Some(item) = i.checked_sub(base).and_then(|k| items.get_mut(k)) {
-                out.push(work(item, job));
-            }
-        }
-        return;
-    }
-    let mid = jobs.len() / 2;
-    let split = jobs[mid].0.saturating_sub(base).min(items.len());
-    let (left_items, right_items) = items.split_at_mut(split);
-    let (left_jobs, right_jobs) = jobs.split_at(mid);
-    let mut right_out = Vec::with_capacity(right_jobs.len());
-    rayon::join(
-        || run(left_items, base, left_jobs, work, out),
-        || run(right_items, base + split, right_jobs, work, &mut right_out),
-    );
-    out.append(&mut right_out);
+    // A job owns the one-element run at its index.
+    let one = |job: &(usize, J)| job.0..job.0.saturating_add(1);
+    for_each_disjoint_slice(items, jobs, &one, &|part: &mut [T], job: &(usize, J)| {
+        work(&mut part[0], &job.1)
+    })
 }
 
 /// Run `work(&mut items[range(job)], job)` for every job, in parallel on the current rayon
