@@ -545,7 +545,11 @@ fn update_to(
                 }
             }
         });
-        rmap_geom::walk_into_blocks(walks.flatten(), free);
+        // The chunk's walks are made first, then walked: the setup's divisions overlap
+        // from ray to ray, and the walker refills a lane with a copy.
+        let mut made = Vec::with_capacity(pts.len());
+        made.extend(walks.flatten());
+        rmap_geom::walk_into_blocks(made.into_iter(), free);
     };
     // A ray of a scan crosses a block or two of its own beyond the ones it shares.
     let new_accum = || Accum {
