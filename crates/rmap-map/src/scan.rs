@@ -358,7 +358,9 @@ impl BlockSet {
 }
 
 impl BlockSink for BlockSet {
-    #[inline]
+    // Always: inlined, the OR is compiled in the walker's AVX2 context (an out-of-line
+    // merge, as one build's inliner chose, cost 9 % of a frame's insertion).
+    #[inline(always)]
     fn merge(&mut self, packed: u64, bits: &BlockMask) {
         let b = self.packed_block(packed);
         // `b` always indexes `masks`: it was pushed when first handed out.
