@@ -219,19 +219,23 @@ fn spread(values: &mut [f32], old: &BlockMask, new: &BlockMask) {
             }
             continue;
         }
-        let (mut s, mut d) = (src + n_old, dst + new.count_ones() as usize);
-        let mut bits = new;
+        // Each old cell's value to its rank among the new cells, from the highest (a value
+        // moves up or stays, so none is overwritten before it moves), then NaN at the new
+        // cells: no branch on whether a cell is new (a walk over the new cells with one was
+        // 46 % of the update's samples on a 100-scan drive, mostly mispredictions).
+        let mut s = src + n_old;
+        let mut bits = old;
         while bits != 0 {
             let i = 63 - bits.leading_zeros();
             bits &= !(1u64 << i);
-            d -= 1;
-            let v = if old >> i & 1 == 1 {
-                s -= 1;
-                values[s]
-            } else {
-                f32::NAN
-            };
-            values[d] = v;
+            s -= 1;
+            values[dst + (new & ((1u64 << i) - 1)).count_ones() as usize] = values[s];
+        }
+        let mut fresh = new & !old;
+        while fresh != 0 {
+            let i = fresh.trailing_zeros();
+            fresh &= fresh - 1;
+            values[dst + (new & ((1u64 << i) - 1)).count_ones() as usize] = f32::NAN;
         }
     }
 }
@@ -370,7 +374,7 @@ impl Room {
 /// among the values is its rank among the known cells; counting it per cell was a third
 /// of the update (`count_ones` is a dozen instructions without the `popcnt` extension),
 /// so where every known cell of a word is touched (every word of a new block) the
-/// positions are taken in order, and where most are, the known cells are walked.
+/// positions are taken in order.
 ///
 /// Always inlined, with [`spread`], so that [`kernel`]'s `popcnt` clone compiles the whole
 /// update (every `count_ones`) with the feature.
@@ -404,18 +408,19 @@ fn apply_block(
         }
         if touched == known && occupied == 0 {
             values.iter_mut().for_each(|v| update_cell(v, miss, threshold, &mut change));
-        } else if touched == known || n <= 2 * touched.count_ones() as usize {
-            // The known cells in order, updating the touched ones.
+        } else if touched == known {
+            // Every known cell touched: their values in order.
             let mut bits = known;
             for v in values.iter_mut() {
                 let i = bits.trailing_zeros();
                 bits &= bits - 1;
-                if touched >> i & 1 == 1 {
-                    let u = if occupied >> i & 1 == 1 { hit } else { miss };
-                    update_cell(v, u, threshold, &mut change);
-                }
+                let u = if occupied >> i & 1 == 1 { hit } else { miss };
+                update_cell(v, u, threshold, &mut change);
             }
         } else {
+            // The touched cells, each at its rank among the known ones. (A walk over the
+            // known cells that tested each for a touch, taken where most were touched, was
+            // a quarter of a 100-scan drive's mispredicted branches.)
             let mut bits = touched;
             while bits != 0 {
                 let i = bits.trailing_zeros();
