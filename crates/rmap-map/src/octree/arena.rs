@@ -21,17 +21,20 @@ impl Arena {
         }
     }
 
-    /// [`Arena::alloc_block`] holding `nodes`.
-    #[inline]
-    pub(super) fn alloc_block_of(&mut self, nodes: &[Node; 8]) -> u32 {
-        if let Some(b) = self.free_blocks.pop() {
-            self.nodes[b as usize..b as usize + 8].copy_from_slice(nodes);
-            b
-        } else {
-            let b = self.nodes.len() as u32;
+    /// Append `nodes` (whole blocks) with exactly the room they need. Short of room, the
+    /// arena grows into a new buffer and returns the old one, for the caller to free later:
+    /// a `realloc` in a parallel pass of a buffer another thread had allocated waited for
+    /// that thread's heap (glibc's arena lock, a futex), and two threads barely beat one.
+    pub(super) fn grow_into_new(&mut self, nodes: &[Node]) -> Vec<Node> {
+        let len = self.nodes.len() + nodes.len();
+        if len <= self.nodes.capacity() {
             self.nodes.extend_from_slice(nodes);
-            b
+            return Vec::new();
         }
+        let mut grown = Vec::with_capacity(len);
+        grown.extend_from_slice(&self.nodes);
+        grown.extend_from_slice(nodes);
+        std::mem::replace(&mut self.nodes, grown)
     }
 
     pub(super) fn capacity_bytes(&self) -> usize {

@@ -1,5 +1,7 @@
 //! The two-tier, three-pass update (see the module documentation).
 
+use rmap_geom::block::BLOCK_WORDS;
+
 use super::change::{BlockChange, CellChange};
 use super::prune::{Summary, summarize};
 use super::{
@@ -18,16 +20,25 @@ pub(super) struct BrickDelta {
     pub(super) bytes: isize,
 }
 
-/// Apply `change` to one brick; returns what its 8 top nodes make of the depth-18 node, and
-/// what changed in the brick's cells (`threshold` is the tracked one, NaN for none) and
-/// bytes. Only finest-level leaves change value: expanding or pruning a node keeps the
-/// cells it stands for.
+/// What applying a change to a brick made of it.
+pub(super) struct BrickUpdate {
+    /// What its 8 top nodes make of the depth-18 node.
+    pub(super) summary: Summary,
+    pub(super) delta: BrickDelta,
+    /// The brick's nodes before it grew, freed in the sequential pass
+    /// ([`Brick::grow_into_new`]).
+    pub(super) released: Vec<Node>,
+}
+
+/// Apply `change` to one brick (`threshold` is the tracked one, NaN for none). Only
+/// finest-level leaves change value: expanding or pruning a node keeps the cells it stands
+/// for.
 pub(super) fn apply_brick(
     brick: &mut Brick,
     change: &impl BlockChange,
     fill: Option<Node>,
     threshold: f32,
-) -> (Summary, BrickDelta) {
+) -> BrickUpdate {
     if fill.is_some_and(|f| f.known().is_none()) {
         // A new brick below an unknown node: every touched cell was unknown, so the brick is
         // built bottom-up as a map file's load builds it: the tree `update_cells` makes, node
@@ -40,7 +51,7 @@ pub(super) fn apply_brick(
             at_least: built.at_least as isize,
             bytes: brick.capacity_bytes() as isize - bytes_before as isize,
         };
-        return (built.summary, delta);
+        return BrickUpdate { summary: built.summary, delta, released: Vec::new() };
     }
     update_blocks(brick, change, fill, threshold)
 }
@@ -48,6 +59,37 @@ pub(super) fn apply_brick(
 /// Stands in for the index of a block of 8 children not yet allocated: any value but `NONE`,
 /// so that [`summarize`] sees an inner node.
 const PENDING: u32 = u32::MAX;
+
+/// The blocks of 8 that one update appends to a brick, held until the end so that the brick
+/// grows once ([`Brick::grow_into_new`]).
+struct Appended {
+    /// The brick's length before the update: the first appended block's index.
+    base: usize,
+    /// At most a block of children for each of a brick's 8 depth-19 nodes and each of their
+    /// 8 children.
+    nodes: [Node; 8 * 9 * BLOCK_WORDS],
+    len: usize,
+}
+
+impl Appended {
+    fn new(base: usize) -> Self {
+        Appended { base, nodes: [Node::EMPTY; 8 * 9 * BLOCK_WORDS], len: 0 }
+    }
+
+    /// A block holding `nodes`: a released one of `brick`, else the next appended one (the
+    /// order [`Arena::alloc_block`] gives).
+    #[inline]
+    fn alloc(&mut self, brick: &mut Brick, nodes: &[Node; 8]) -> u32 {
+        if let Some(b) = brick.free_blocks.pop() {
+            brick.nodes[b as usize..b as usize + 8].copy_from_slice(nodes);
+            return b;
+        }
+        let b = self.base + self.len;
+        self.nodes[self.len..self.len + 8].copy_from_slice(nodes);
+        self.len += 8;
+        b as u32
+    }
+}
 
 /// [`apply_brick`] block by block: the touched cells below each depth-20 node updated
 /// together ([`BlockChange::apply8`]), each depth-20 and depth-19 node summarized once as
@@ -58,7 +100,7 @@ fn update_blocks(
     change: &impl BlockChange,
     fill: Option<Node>,
     threshold: f32,
-) -> (Summary, BrickDelta) {
+) -> BrickUpdate {
     let bytes_before = brick.capacity_bytes();
     let mut delta = BrickDelta::default();
     let touched = change.touched();
@@ -66,6 +108,7 @@ fn update_blocks(
         brick.nodes = Vec::with_capacity(8);
         brick.nodes.extend_from_slice(&[f; 8]);
     }
+    let mut appended = Appended::new(brick.nodes.len());
     for (w, &t) in touched.words().iter().enumerate() {
         if t == 0 {
             continue;
@@ -77,9 +120,9 @@ fn update_blocks(
         } else {
             [Node { value: old19.value, children: NONE }; 8]
         };
-        // The leaves of depth-20 nodes that get children, until the brick has room.
+        // The leaves of depth-20 nodes that get children, placed once the blocks this node
+        // releases are known (they are reused first).
         let mut pending = [[Node::EMPTY; 8]; 8];
-        let mut needed = 0;
         for j in 0..8 {
             let byte = (t >> (8 * j)) & 0xff;
             if byte == 0 {
@@ -109,7 +152,6 @@ fn update_blocks(
                 Summary::Max(v) => {
                     pending[j] = fresh;
                     n20[j] = Node { value: v, children: PENDING };
-                    needed += 1;
                 }
             }
         }
@@ -121,22 +163,15 @@ fn update_blocks(
                 Node { value: v, children: NONE }
             }
             Summary::Max(v) if old19.children != NONE => Node { value: v, ..old19 },
-            Summary::Max(v) => {
-                needed += 1;
-                Node { value: v, children: PENDING }
-            }
+            Summary::Max(v) => Node { value: v, children: PENDING },
         };
-        if needed > brick.free_blocks.len() {
-            // Exactly the room this node needs, released blocks first.
-            brick.nodes.reserve_exact(8 * (needed - brick.free_blocks.len()));
-        }
         for j in 0..8 {
             if n20[j].children == PENDING {
-                n20[j].children = brick.alloc_block_of(&pending[j]);
+                n20[j].children = appended.alloc(brick, &pending[j]);
             }
         }
         brick.nodes[w] = match n19.children {
-            PENDING => Node { children: brick.alloc_block_of(&n20), ..n19 },
+            PENDING => Node { children: appended.alloc(brick, &n20), ..n19 },
             NONE => n19,
             c => {
                 brick.nodes[c as usize..c as usize + 8].copy_from_slice(&n20);
@@ -144,8 +179,9 @@ fn update_blocks(
             }
         };
     }
+    let released = brick.grow_into_new(&appended.nodes[..appended.len]);
     delta.bytes = brick.capacity_bytes() as isize - bytes_before as isize;
-    (summarize(&brick.nodes[0..8]), delta)
+    BrickUpdate { summary: summarize(&brick.nodes[0..8]), delta, released }
 }
 
 /// Pass 2's work on one brick.
@@ -247,9 +283,11 @@ impl Octree {
             apply_brick(brick, &changes[job.change], job.fill, threshold)
         });
         let mut summaries = Vec::with_capacity(results.len());
-        for (summary, delta) in results {
+        for BrickUpdate { summary, delta, released } in results {
             self.account(delta);
             summaries.push(summary);
+            // Here, in one thread, while the others wait: no heap is contended.
+            drop(released);
         }
 
         // Pass 3: depth-18 values, then every ancestor once, deepest first, in Morton order.
@@ -514,7 +552,8 @@ mod tests {
             let change = ScanChange { block: &block, hit: &hit, miss: &miss };
             let (mut by_blocks, mut by_cells) = (before.clone(), before);
             let capacity = by_blocks.capacity_bytes() as isize;
-            let (s1, d1) = update_blocks(&mut by_blocks, &change, first, threshold);
+            let BrickUpdate { summary: s1, delta: d1, .. } =
+                update_blocks(&mut by_blocks, &change, first, threshold);
             let (s2, d2) = update_cells(&mut by_cells, &change, first, threshold);
             prop_assert_eq!(summary_bits(s1), summary_bits(s2));
             prop_assert_eq!((d1.known, d1.at_least), (d2.known, d2.at_least));
@@ -543,7 +582,8 @@ mod tests {
             let change = ScanChange { block: &block, hit: &hit, miss: &miss };
             let threshold = 0.1;
             let (mut built, mut by_cells) = (Brick::default(), Brick::default());
-            let (s1, d1) = apply_brick(&mut built, &change, Some(Node::EMPTY), threshold);
+            let BrickUpdate { summary: s1, delta: d1, .. } =
+                apply_brick(&mut built, &change, Some(Node::EMPTY), threshold);
             let (s2, d2) = update_cells(&mut by_cells, &change, Some(Node::EMPTY), threshold);
             prop_assert_eq!(summary_bits(s1), summary_bits(s2));
             prop_assert_eq!((d1.known, d1.at_least), (d2.known, d2.at_least));
