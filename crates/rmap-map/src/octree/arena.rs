@@ -3,10 +3,29 @@
 use super::{Node, Octree};
 
 /// Nodes in blocks of 8 siblings, with released blocks reused before the arena grows.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Default)]
 pub(super) struct Arena {
     pub(super) nodes: Vec<Node>,
     pub(super) free_blocks: Vec<u32>,
+    /// The rayon worker that allocated `nodes`, if one did: glibc gives each thread a heap of
+    /// its own, and `realloc` in another thread's heap waits for that thread ([`Arena::grow`]).
+    pub(super) heap: Option<u16>,
+}
+
+impl Clone for Arena {
+    fn clone(&self) -> Self {
+        Arena {
+            nodes: self.nodes.clone(),
+            free_blocks: self.free_blocks.clone(),
+            heap: this_heap(),
+        }
+    }
+}
+
+/// The heap this thread allocates in: its index in the rayon pool, if it is a worker.
+#[inline]
+pub(super) fn this_heap() -> Option<u16> {
+    rayon::current_thread_index().and_then(|i| u16::try_from(i).ok())
 }
 
 impl Arena {
@@ -21,19 +40,24 @@ impl Arena {
         }
     }
 
-    /// Append `nodes` (whole blocks) with exactly the room they need. Short of room, the
-    /// arena grows into a new buffer and returns the old one, for the caller to free later:
-    /// a `realloc` in a parallel pass of a buffer another thread had allocated waited for
-    /// that thread's heap (glibc's arena lock, a futex), and two threads barely beat one.
-    pub(super) fn grow_into_new(&mut self, nodes: &[Node]) -> Vec<Node> {
+    /// Append `nodes` (whole blocks) with exactly the room they need. Short of room on a
+    /// rayon worker, in a heap other than the worker's, the arena moves to a new buffer in
+    /// the worker's heap and returns the old one, for the caller to free later: in a parallel
+    /// pass, `realloc` of a buffer another thread had allocated waited for that thread's heap
+    /// (glibc's arena lock, a futex), and two threads barely beat one. Otherwise it
+    /// reallocates, which often grows the buffer where it lies.
+    pub(super) fn grow(&mut self, nodes: &[Node]) -> Vec<Node> {
         let len = self.nodes.len() + nodes.len();
-        if len <= self.nodes.capacity() {
+        let here = this_heap();
+        if len <= self.nodes.capacity() || here.is_none() || here == self.heap {
+            self.nodes.reserve_exact(nodes.len());
             self.nodes.extend_from_slice(nodes);
             return Vec::new();
         }
         let mut grown = Vec::with_capacity(len);
         grown.extend_from_slice(&self.nodes);
         grown.extend_from_slice(nodes);
+        self.heap = here;
         std::mem::replace(&mut self.nodes, grown)
     }
 

@@ -12,6 +12,7 @@ use rayon::prelude::*;
 
 use rmap_geom::block::BLOCK_WORDS;
 
+use super::arena::this_heap;
 use super::prune::{Summary, summarize};
 use super::{Arena, BRICK_DEPTH, BlockMask, Brick, NONE, Node, Octree, UNKNOWN};
 use crate::store::CellBlock;
@@ -327,7 +328,8 @@ fn finish_brick(
         }
     }
     debug_assert_eq!(nodes.len(), 8 * blocks);
-    BuiltBlock { summary, brick: Some(Arena { nodes, free_blocks: Vec::new() }), known, at_least }
+    let brick = Arena { nodes, free_blocks: Vec::new(), heap: this_heap() };
+    BuiltBlock { summary, brick: Some(brick), known, at_least }
 }
 
 /// The digit of the depth-`d` node (1..=18) on the path to the depth-18 node `code`.

@@ -136,7 +136,7 @@ impl Octree {
     /// An empty tree (just an unknown root).
     pub fn new() -> Self {
         Octree {
-            top: Arena { nodes: vec![Node::EMPTY], free_blocks: Vec::new() },
+            top: Arena { nodes: vec![Node::EMPTY], free_blocks: Vec::new(), heap: None },
             bricks: Vec::new(),
             free_bricks: Vec::new(),
             len: 0,

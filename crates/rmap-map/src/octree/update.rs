@@ -2,6 +2,7 @@
 
 use rmap_geom::block::BLOCK_WORDS;
 
+use super::arena::this_heap;
 use super::change::{BlockChange, CellChange};
 use super::prune::{Summary, summarize};
 use super::{
@@ -26,7 +27,7 @@ pub(super) struct BrickUpdate {
     pub(super) summary: Summary,
     pub(super) delta: BrickDelta,
     /// The brick's nodes before it grew, freed in the sequential pass
-    /// ([`Brick::grow_into_new`]).
+    /// ([`Brick::grow`]).
     pub(super) released: Vec<Node>,
 }
 
@@ -61,7 +62,7 @@ pub(super) fn apply_brick(
 const PENDING: u32 = u32::MAX;
 
 /// The blocks of 8 that one update appends to a brick, held until the end so that the brick
-/// grows once ([`Brick::grow_into_new`]).
+/// grows once ([`Brick::grow`]).
 struct Appended {
     /// The brick's length before the update: the first appended block's index.
     base: usize,
@@ -107,6 +108,7 @@ fn update_blocks(
     if let Some(f) = fill {
         brick.nodes = Vec::with_capacity(8);
         brick.nodes.extend_from_slice(&[f; 8]);
+        brick.heap = this_heap();
     }
     let mut appended = Appended::new(brick.nodes.len());
     for (w, &t) in touched.words().iter().enumerate() {
@@ -179,7 +181,7 @@ fn update_blocks(
             }
         };
     }
-    let released = brick.grow_into_new(&appended.nodes[..appended.len]);
+    let released = brick.grow(&appended.nodes[..appended.len]);
     delta.bytes = brick.capacity_bytes() as isize - bytes_before as isize;
     BrickUpdate { summary: summarize(&brick.nodes[0..8]), delta, released }
 }
