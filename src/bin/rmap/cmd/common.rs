@@ -282,7 +282,8 @@ fn skipped_warning(
     if skipped == 0 {
         return None;
     }
-    let mut line = format!("{name}: dropped {skipped} non-finite points (NaN/Inf)");
+    let points = if skipped == 1 { "point" } else { "points" };
+    let mut line = format!("{name}: dropped {skipped} non-finite {points} (NaN/Inf)");
     if scans > 1 && !by_scan.is_empty() {
         let named: Vec<String> =
             by_scan.iter().take(NAMED).map(|(scan, k)| format!("{scan} {k}")).collect();
@@ -321,8 +322,10 @@ mod tests {
     #[test]
     fn skipped_warnings_name_the_first_scans() {
         assert_eq!(skipped_warning("a.xyz", 0, &[], 1), None);
-        let one = "a.xyz: dropped 2 non-finite points (NaN/Inf); --strict rejects them";
-        assert_eq!(skipped_warning("a.xyz", 2, &[("a.xyz", 2)], 1).as_deref(), Some(one));
+        let two = "a.xyz: dropped 2 non-finite points (NaN/Inf); --strict rejects them";
+        assert_eq!(skipped_warning("a.xyz", 2, &[("a.xyz", 2)], 1).as_deref(), Some(two));
+        let one = "a.xyz: dropped 1 non-finite point (NaN/Inf); --strict rejects them";
+        assert_eq!(skipped_warning("a.xyz", 1, &[("a.xyz", 1)], 1).as_deref(), Some(one));
         let by = [("0.pcd", 1), ("2.pcd", 2), ("5.pcd", 3), ("7.pcd", 4), ("9.pcd", 5)];
         let many = "d/: dropped 15 non-finite points (NaN/Inf) in 5 of 10 scans: 0.pcd 1, \
                     2.pcd 2, 5.pcd 3 and 2 more; --strict rejects them";
