@@ -32,18 +32,32 @@ pub(super) trait BlockChange: Sync {
         leaves: &mut [Node; 8],
         threshold: f32,
     ) -> Counts {
-        let mut counts = Counts::default();
-        let mut b = byte;
-        while b != 0 {
-            let k = b.trailing_zeros() as usize;
-            b &= b - 1;
-            let old = leaves[k].value;
-            let new = self.value(w * 64 + j * 8 + k, if old.is_nan() { None } else { Some(old) });
-            leaves[k].value = new;
-            counts.add(old, new, threshold);
-        }
-        counts
+        update_leaves(byte, leaves, threshold, |k, old| {
+            self.value(w * 64 + j * 8 + k, if old.is_nan() { None } else { Some(old) })
+        })
     }
+}
+
+/// Set the leaves `byte` of `leaves` to `new(k, old value)` (NaN unknown); returns the
+/// change in known cells and in known cells at or above `threshold`.
+#[inline(always)]
+fn update_leaves(
+    byte: u64,
+    leaves: &mut [Node; 8],
+    threshold: f32,
+    new: impl Fn(usize, f32) -> f32,
+) -> Counts {
+    let mut counts = Counts::default();
+    let mut b = byte;
+    while b != 0 {
+        let k = b.trailing_zeros() as usize;
+        b &= b - 1;
+        let old = leaves[k].value;
+        let value = new(k, old);
+        leaves[k].value = value;
+        counts.add(old, value, threshold);
+    }
+    counts
 }
 
 /// Changes in a brick's counts of known cells, and of known cells at or above a threshold.
@@ -112,12 +126,7 @@ impl BlockChange for ScanChange<'_> {
     ) -> Counts {
         let ob = (self.block.occupied.words()[w] >> (8 * j)) & 0xff;
         let (hit, miss) = (*self.hit, *self.miss);
-        let mut counts = Counts::default();
-        let mut b = byte;
-        while b != 0 {
-            let k = b.trailing_zeros();
-            b &= b - 1;
-            let old = leaves[k as usize].value;
+        update_leaves(byte, leaves, threshold, |k, old| {
             // `Update::apply`, with the update picked by a select: which cells of a byte are
             // occupied follows the scan, which no predictor learns.
             let occupied = (ob >> k) & 1 != 0;
@@ -126,11 +135,8 @@ impl BlockChange for ScanChange<'_> {
                 min: if occupied { hit.min } else { miss.min },
                 max: if occupied { hit.max } else { miss.max },
             };
-            let new = clamped(if old.is_nan() { 0.0 } else { old } + update.delta, &update);
-            leaves[k as usize].value = new;
-            counts.add(old, new, threshold);
-        }
-        counts
+            clamped(if old.is_nan() { 0.0 } else { old } + update.delta, &update)
+        })
     }
 
     fn build_fresh(&self, threshold: f32) -> BuiltBlock {
