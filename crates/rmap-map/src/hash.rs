@@ -272,13 +272,13 @@ pub struct BlockHash {
     tracked: Option<Tracked>,
 }
 
-/// One block of a scan's update, once its slot has room: the slab index, and its values'
-/// slot `start..start + n` after the update.
+/// One block of a scan's update, once its slot has room: its known cells before the update,
+/// and its values' slot `start..start + n` after it.
 #[derive(Debug, Clone, Copy)]
 struct Job<'a> {
     start: usize,
     n: u32,
-    slab: u32,
+    known: BlockMask,
     ub: &'a UpdateBlock,
 }
 
@@ -544,11 +544,13 @@ impl BlockHash {
                 }
             };
             let Some((_, b)) = self.blocks.get_mut(slab) else { continue };
-            let known = b.known | touched;
-            if known != b.known {
+            let (before, known) = (b.known, b.known | touched);
+            if known != before {
                 Self::grow_block(values, len, b, known.count() as u32, &mut room);
+                b.known = known;
             }
-            jobs.push(Job { start: b.start, n: b.len, slab: slab as u32, ub });
+            // The job carries the cells known before: the update reads no block again.
+            jobs.push(Job { start: b.start, n: b.len, known: before, ub });
         }
         room.finish(&mut self.values);
         // Slots in buffer order, so that the parallel update can split the buffer (one
@@ -564,11 +566,7 @@ impl BlockHash {
                     cells,
                     &jobs,
                     &|j: &Job| j.start..j.start + j.n as usize,
-                    &|values, j| {
-                        let known =
-                            blocks.get(j.slab as usize).map_or(BlockMask::EMPTY, |b| b.1.known);
-                        kernel.apply(values, &known, j.ub, hit, miss, threshold)
-                    },
+                    &|values, j| kernel.apply(values, &j.known, j.ub, hit, miss, threshold),
                 )
             },
             || {
@@ -577,11 +575,6 @@ impl BlockHash {
                 }
             },
         );
-        for j in &jobs {
-            if let Some((_, b)) = self.blocks.get_mut(j.slab as usize) {
-                b.known |= j.ub.free | j.ub.occupied;
-            }
-        }
         self.account(changes.iter().sum());
     }
 
