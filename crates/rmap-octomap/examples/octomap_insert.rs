@@ -43,13 +43,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let (start, cpu0) = (Instant::now(), thread_cpu_seconds());
         map.insert_point_cloud(&scan.points, scan.info.origin, &options)?;
         let s = start.elapsed().as_secs_f64();
-        let cpu = thread_cpu_seconds() - cpu0;
+        // Empty where the clock cannot be read, as rmap writes it: not a zero.
+        let cpu = cpu0.zip(thread_cpu_seconds()).map(|(a, b)| format!("{:.6}", b - a));
+        let cpu = cpu.unwrap_or_default();
         seconds += s;
         if per_scan_out.is_some() {
             // Counted outside the timed insertion, as rmap does.
             let c = map.counts()?;
             per_scan.push_str(&format!(
-                "{i},{},{s:.6},{},{},{},{},{cpu:.6}\n",
+                "{i},{},{s:.6},{},{},{},{},{cpu}\n",
                 scan.points.len(),
                 c.occupied + c.free,
                 c.occupied,
@@ -88,9 +90,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
-/// CPU seconds this thread has run (`/proc/thread-self/schedstat`, nanoseconds; 0 where it
-/// cannot be read): OctoMap inserts on this one thread, so this is the insertion's CPU time.
-fn thread_cpu_seconds() -> f64 {
-    let stat = std::fs::read_to_string("/proc/thread-self/schedstat").unwrap_or_default();
-    stat.split_whitespace().next().and_then(|v| v.parse::<u64>().ok()).unwrap_or(0) as f64 * 1e-9
+/// CPU seconds this thread has run (`/proc/thread-self/schedstat`, nanoseconds; `None` where
+/// it cannot be read): OctoMap inserts on this one thread, so this is the insertion's CPU time.
+fn thread_cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns = stat.split_whitespace().next()?.parse::<u64>().ok()?;
+    Some(ns as f64 * 1e-9)
 }
