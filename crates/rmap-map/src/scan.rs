@@ -553,10 +553,14 @@ fn update_to(
         made.extend(walks.flatten());
         rmap_geom::walk_into_blocks(made.into_iter(), free);
     };
-    // A ray of a scan crosses a block or two of its own beyond the ones it shares.
+    // A ray of a scan crosses a block or two of its own beyond the ones it shares; hits
+    // share blocks far more (a KITTI frame's 124,668 points fall into 5,925 blocks at 0.1 m).
+    // What is reserved and not touched costs nothing, except that a big buffer gets huge
+    // pages (`alloc`): a set reserved for a block per point had its first 2 MiB resident for
+    // the 0.4 MB it used. A set that outgrows its room doubles (a big one by moving pages).
     let new_accum = || Accum {
         free: BlockSet::with_capacity(per_thread * 2),
-        occupied: BlockSet::with_capacity(per_thread),
+        occupied: BlockSet::with_capacity(per_thread / 8),
         error: None,
     };
     // One pair of sets per thread, whatever the stealing. Rayon splits the chunks into
