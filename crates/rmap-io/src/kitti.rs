@@ -38,7 +38,14 @@ pub(crate) struct KittiBackend {
     scans: Vec<ScanInfo>,
     buf: Vec<u8>,
     done: bool,
+    /// The file's size, when the input is a file (for [`Backend::points_ahead`]).
+    len: Option<u64>,
 }
+
+/// Records read and converted at a time: the byte buffer (64 KiB of KITTI records) stays in
+/// cache and costs few page faults, where one sized for a whole chunk (a megabyte) was
+/// faulted in page by page for each file.
+const PIECE_RECORDS: usize = 4096;
 
 impl KittiBackend {
     pub(crate) fn open(input: Input, ctx: Ctx, opts: &ReadOptions) -> Result<KittiBackend> {
@@ -61,6 +68,10 @@ impl KittiBackend {
                 }
             },
         };
+        let len = match &input {
+            Input::Path(p) => std::fs::metadata(p).ok().map(|m| m.len()),
+            Input::Stream(_) => None,
+        };
         let read = input.into_read(&ctx)?;
         let scans = vec![ScanInfo {
             index: 0,
@@ -81,6 +92,7 @@ impl KittiBackend {
             scans,
             buf: Vec::new(),
             done: false,
+            len,
         })
     }
 }
@@ -185,36 +197,49 @@ fn roughness(floats: &[f32], n: usize) -> f64 {
 impl Backend for KittiBackend {
     fn read_chunk(&mut self, chunk: &mut Chunk, max: usize) -> Result<bool> {
         chunk.scan = 0;
-        if self.done {
-            return Ok(false);
-        }
         let record = self.layout.record_bytes();
-        let want = (max - chunk.points.len().min(max)).max(1) * record;
-        self.buf.resize(want, 0);
-        let n = read_full(&mut self.read, &mut self.buf).map_err(|e| self.ctx.io(e))?;
-        if n < want {
-            self.done = true;
-        }
-        if n % record != 0 {
-            let at = self.offset + (n - n % record) as u64;
-            return Err(self.ctx.invalid(
-                Location::Byte(at),
-                format!("truncated record: {} of {record} bytes", n % record),
-            ));
-        }
-        if n == 0 && self.offset == 0 {
-            return Err(self.ctx.invalid(Location::Byte(0), "empty file"));
-        }
         let [ix, iy, iz] = self.layout.xyz.map(|i| i * 4);
-        chunk.points.reserve(n / record);
-        for (i, rec) in self.buf[..n].chunks_exact(record).enumerate() {
-            let f = |k: usize| f32::from_le_bytes([rec[k], rec[k + 1], rec[k + 2], rec[k + 3]]);
-            let p = Point3::new(f(ix) as f64, f(iy) as f64, f(iz) as f64);
-            let at = self.offset + (i * record) as u64;
-            chunk.push(p, &self.ctx, || Location::Byte(at))?;
+        let mut left = (max - chunk.points.len().min(max)).max(1);
+        let mut read_any = false;
+        while left > 0 && !self.done {
+            let want = left.min(PIECE_RECORDS) * record;
+            self.buf.resize(want, 0);
+            let n = read_full(&mut self.read, &mut self.buf).map_err(|e| self.ctx.io(e))?;
+            if n < want {
+                self.done = true;
+            }
+            if n % record != 0 {
+                let at = self.offset + (n - n % record) as u64;
+                return Err(self.ctx.invalid(
+                    Location::Byte(at),
+                    format!("truncated record: {} of {record} bytes", n % record),
+                ));
+            }
+            if n == 0 && self.offset == 0 {
+                return Err(self.ctx.invalid(Location::Byte(0), "empty file"));
+            }
+            chunk.points.reserve(n / record);
+            for (i, rec) in self.buf[..n].chunks_exact(record).enumerate() {
+                let f = |k: usize| f32::from_le_bytes([rec[k], rec[k + 1], rec[k + 2], rec[k + 3]]);
+                let p = Point3::new(f(ix) as f64, f(iy) as f64, f(iz) as f64);
+                let at = self.offset + (i * record) as u64;
+                chunk.push(p, &self.ctx, || Location::Byte(at))?;
+            }
+            self.offset += n as u64;
+            left -= n / record;
+            read_any |= n > 0;
         }
-        self.offset += n as u64;
-        Ok(n > 0)
+        if self.done {
+            // Nothing more to read: the buffers need not live on through what follows.
+            self.buf = Vec::new();
+            self.read = Box::new(std::io::empty());
+        }
+        Ok(read_any)
+    }
+
+    fn points_ahead(&self) -> Option<usize> {
+        let left = self.len?.saturating_sub(self.offset);
+        usize::try_from(left / self.layout.record_bytes() as u64).ok()
     }
 
     fn scans(&self) -> &[ScanInfo] {
@@ -258,6 +283,50 @@ mod tests {
         assert_eq!(scans[0].points.len(), 2);
         assert_eq!(scans[0].skipped, 1);
         assert_eq!(scans[0].points[1].z, -3.5);
+    }
+
+    #[test]
+    fn a_file_reads_in_pieces_into_one_buffer_of_its_size() {
+        // Records over several pieces, some non-finite, and one cut short at the end.
+        let n = 3 * super::PIECE_RECORDS + 17;
+        let p = |i: usize| (i as f32 * 0.25, -(i as f32), 1.5);
+        let mut bytes: Vec<u8> = (0..n)
+            .flat_map(|i| {
+                if i % 1000 == 3 {
+                    record(f32::NAN, 0.0, 0.0)
+                } else {
+                    record(p(i).0, p(i).1, p(i).2)
+                }
+            })
+            .collect();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("k.bin");
+        std::fs::write(&path, &bytes).unwrap();
+        for chunk_size in [5, 1 << 16] {
+            let opts = ReadOptions { chunk_size, ..ReadOptions::default() };
+            let scans: Vec<_> = Reader::from_path(&path, &opts)
+                .unwrap()
+                .scans_iter()
+                .collect::<crate::Result<_>>()
+                .unwrap();
+            let s = &scans[0];
+            let want: Vec<_> = (0..n).filter(|i| i % 1000 != 3).collect();
+            assert_eq!((s.points.len(), s.skipped), (want.len(), (n - want.len()) as u64));
+            assert!(want.iter().zip(&s.points).all(|(&i, q)| {
+                (q.x, q.y, q.z) == (f64::from(p(i).0), f64::from(p(i).1), f64::from(p(i).2))
+            }));
+            // Sized once from the file's size (the non-finite records' room is left over).
+            assert_eq!(s.points.capacity(), n, "chunk size {chunk_size}");
+        }
+        bytes.truncate(bytes.len() - 5);
+        std::fs::write(&path, &bytes).unwrap();
+        let err = Reader::from_path(&path, &ReadOptions::default())
+            .unwrap()
+            .scans_iter()
+            .collect::<crate::Result<Vec<_>>>()
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains(&format!("byte {}", (n - 1) * 16)), "{err}");
     }
 
     proptest! {

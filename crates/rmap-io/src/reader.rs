@@ -370,6 +370,11 @@ pub(crate) trait Backend: Send {
     fn scans_known(&self) -> Option<usize> {
         (!self.applies_scan_range()).then_some(1)
     }
+    /// At most how many more points the scan being read holds, when the input tells
+    /// (a raw binary file by its size): [`ScanIter`] reads them into one buffer of that size.
+    fn points_ahead(&self) -> Option<usize> {
+        None
+    }
 }
 
 /// Reads any supported point-cloud input, in chunks, in the world frame.
@@ -582,6 +587,11 @@ impl Reader {
     /// Replace `chunk`'s contents with the next batch of points (world frame).
     /// Returns `false` at the end of the input.
     pub fn read_chunk(&mut self, chunk: &mut Chunk) -> Result<bool> {
+        self.read_chunk_of(chunk, self.chunk_size)
+    }
+
+    /// [`Reader::read_chunk`] of at most `max` points.
+    fn read_chunk_of(&mut self, chunk: &mut Chunk, max: usize) -> Result<bool> {
         chunk.points.clear();
         chunk.skipped = 0;
         if self.excluded {
@@ -598,7 +608,7 @@ impl Reader {
             // before looked like progress at the end of the input, and an input of only
             // non-finite points looped forever.
             let carried = std::mem::take(&mut chunk.skipped);
-            let more = self.backend.read_chunk(chunk, self.chunk_size);
+            let more = self.backend.read_chunk(chunk, max);
             let now = chunk.skipped;
             chunk.skipped += carried;
             self.skipped += now;
@@ -637,7 +647,7 @@ impl Reader {
 
     /// The input as whole scans, one at a time.
     pub fn scans_iter(self) -> ScanIter {
-        ScanIter { reader: self, pending: None, done: false }
+        ScanIter { reader: self, pending: None, spare: Vec::new(), done: false }
     }
 }
 
@@ -645,6 +655,8 @@ impl Reader {
 pub struct ScanIter {
     reader: Reader,
     pending: Option<Chunk>,
+    /// A chunk buffer emptied into a scan, for the next chunk.
+    spare: Vec<Point3>,
     done: bool,
 }
 
@@ -669,8 +681,19 @@ impl Iterator for ScanIter {
         }
         let mut scan: Option<Scan> = self.pending.take().map(|c| self.start(c));
         loop {
-            let mut chunk = Chunk::default();
-            match self.reader.read_chunk(&mut chunk) {
+            let mut chunk = Chunk { points: std::mem::take(&mut self.spare), ..Chunk::default() };
+            let mut max = self.reader.chunk_size;
+            // A scan's first chunk becomes its buffer: where the input says how many points
+            // are left, they are read in one go into a buffer of that size (neither grown
+            // nor copied; a failed reservation only leaves the buffer to grow).
+            if scan.is_none()
+                && !self.reader.excluded
+                && let Some(n) = self.reader.backend.points_ahead()
+                && chunk.points.try_reserve_exact(n).is_ok()
+            {
+                max = max.max(n);
+            }
+            match self.reader.read_chunk_of(&mut chunk, max) {
                 Err(e) => {
                     self.done = true;
                     return Some(Err(e));
@@ -688,6 +711,7 @@ impl Iterator for ScanIter {
                     Some(s) if s.info.index == chunk.scan => {
                         s.points.append(&mut chunk.points);
                         s.skipped += chunk.skipped;
+                        self.spare = chunk.points;
                     }
                     Some(_) => {
                         self.pending = Some(chunk);
