@@ -72,7 +72,15 @@ impl KittiBackend {
             Input::Path(p) => std::fs::metadata(p).ok().map(|m| m.len()),
             Input::Stream(_) => None,
         };
-        let read = input.into_read(&ctx)?;
+        // Read in pieces no bigger than a buffered reader's buffer, a file needs none: a
+        // megabyte one was filled (and faulted in) only to be copied out again.
+        let read: Box<dyn BufRead + Send> = match input {
+            Input::Path(p) => Box::new(std::io::BufReader::with_capacity(
+                PIECE_RECORDS * layout.record_bytes(),
+                crate::reader::open(&p, &ctx)?,
+            )),
+            stream => stream.into_read(&ctx)?,
+        };
         let scans = vec![ScanInfo {
             index: 0,
             name: ctx.name.clone(),
