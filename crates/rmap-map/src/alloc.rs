@@ -205,6 +205,80 @@ mod big {
     }
 }
 
+/// Give glibc's main heap (the `brk` arena, where one thread's small allocations go)
+/// transparent huge pages from now on, for a program whose memory is many small buffers: the
+/// octree's bricks (a KITTI frame's one-thread octree took 15,400 page faults at 4 KiB, the
+/// 3DTK scans' 8,800; a fault costs 4.1 us on this project's VMs, a huge page 0.42 us per
+/// 4 KiB).
+///
+/// The heap then grows 16 MiB at a time (`M_TOP_PAD`) and each growth is advised as it comes,
+/// which is what glibc's own `glibc.malloc.hugetlb=1` tunable does, without having to be set
+/// in the environment before the program starts. It is a choice, not the default: the heap's
+/// partly used huge pages cost memory (a KITTI frame's hash map, 4.4 MB more peak RSS for
+/// 600 fewer faults). Other threads' heaps (glibc's arenas) keep base pages. It only acts
+/// when [`CountingAlloc`] is the global allocator, and only on Linux with glibc.
+pub fn prefer_huge_heap_pages() {
+    heap::set_up();
+}
+
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+mod heap {
+    use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
+
+    /// How far the heap has been advised (its end then); 0 until [`set_up`].
+    static ADVISED: AtomicUsize = AtomicUsize::new(0);
+    /// How much glibc grows the heap by beyond a request.
+    const TOP_PAD: i32 = 16 << 20;
+
+    /// After a small allocation: advise what the heap grew by since the last one.
+    #[inline]
+    pub(super) fn after_alloc() {
+        let advised = ADVISED.load(Relaxed);
+        if advised == 0 {
+            return;
+        }
+        // SAFETY: `sbrk(0)` only reads the current break.
+        let brk = unsafe { libc::sbrk(0) } as usize;
+        if brk != advised {
+            grew(advised, brk);
+        }
+    }
+
+    pub(super) fn set_up() {
+        if ADVISED.load(Relaxed) != 0 {
+            return;
+        }
+        // SAFETY: mallopt changes glibc's heap policy, never memory in use; `sbrk(0)` reads
+        // the break.
+        unsafe {
+            libc::mallopt(libc::M_TOP_PAD, TOP_PAD);
+            ADVISED.store(libc::sbrk(0) as usize, Relaxed);
+        }
+    }
+
+    #[cold]
+    fn grew(advised: usize, brk: usize) {
+        ADVISED.store(brk, Relaxed);
+        if brk > advised {
+            // SAFETY: `[advised, brk)` is the heap's growth, mapped (the break moves by whole
+            // pages); MADV_HUGEPAGE changes how the kernel backs pages, never their contents.
+            // A kernel without THP refuses it and nothing changes.
+            unsafe {
+                let start = advised & !(super::PAGE - 1);
+                libc::madvise(start as *mut libc::c_void, brk - start, libc::MADV_HUGEPAGE);
+            }
+        }
+    }
+}
+
+/// Where the main heap is not glibc's: nothing to advise.
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+mod heap {
+    #[inline]
+    pub(super) fn after_alloc() {}
+    pub(super) fn set_up() {}
+}
+
 // SAFETY: small allocations forward to `System` with the caller's arguments unchanged; big
 // ones (`is_big`, decided by size and alignment alone, so the same for a buffer's alloc,
 // realloc and dealloc) are page-aligned mappings of their own, at least as aligned as asked.
@@ -215,7 +289,9 @@ unsafe impl GlobalAlloc for CountingAlloc {
             big::alloc(layout.size())
         } else {
             // SAFETY: forwarded with the caller's guarantees.
-            unsafe { System.alloc(layout) }
+            let p = unsafe { System.alloc(layout) };
+            heap::after_alloc();
+            p
         };
         if !p.is_null() {
             Self::grew(layout.size());
@@ -229,7 +305,9 @@ unsafe impl GlobalAlloc for CountingAlloc {
             big::alloc(layout.size())
         } else {
             // SAFETY: forwarded with the caller's guarantees.
-            unsafe { System.alloc_zeroed(layout) }
+            let p = unsafe { System.alloc_zeroed(layout) };
+            heap::after_alloc();
+            p
         };
         if !p.is_null() {
             Self::grew(layout.size());
@@ -253,8 +331,12 @@ unsafe impl GlobalAlloc for CountingAlloc {
         let p = match (is_big(layout.size(), align), is_big(new_size, align)) {
             // SAFETY: a big buffer of the old size came from `big`.
             (true, true) => unsafe { big::realloc(ptr, layout.size(), new_size) },
-            // SAFETY: forwarded with the caller's guarantees.
-            (false, false) => unsafe { System.realloc(ptr, layout, new_size) },
+            (false, false) => {
+                // SAFETY: forwarded with the caller's guarantees.
+                let p = unsafe { System.realloc(ptr, layout, new_size) };
+                heap::after_alloc();
+                p
+            }
             // Across the line: a new buffer of the other kind, the bytes both hold copied.
             (was_big, _) => {
                 // SAFETY: `new_size` is non-zero with the caller's alignment (the caller's
@@ -348,6 +430,27 @@ mod tests {
             assert!(!w.is_null() && (w as usize).is_multiple_of(2 * PAGE));
             assert!(std::slice::from_raw_parts(w, big).iter().all(|&b| b == 0));
             a.dealloc(w, wide);
+        }
+    }
+
+    #[test]
+    fn small_buffers_keep_their_bytes_once_the_heap_prefers_huge_pages() {
+        prefer_huge_heap_pages();
+        prefer_huge_heap_pages(); // a second call changes nothing
+        let a = CountingAlloc;
+        let layout = Layout::from_size_align(24 << 10, 8).unwrap();
+        // SAFETY: non-zero layouts; each buffer is written and read within its size and
+        // freed once with its layout.
+        unsafe {
+            let bufs: Vec<*mut u8> = (0..400).map(|_| a.alloc(layout)).collect();
+            for (i, &p) in bufs.iter().enumerate() {
+                assert!(!p.is_null());
+                std::ptr::write_bytes(p, i as u8, layout.size());
+            }
+            for (i, &p) in bufs.iter().enumerate() {
+                assert!(std::slice::from_raw_parts(p, layout.size()).iter().all(|&b| b == i as u8));
+                a.dealloc(p, layout);
+            }
         }
     }
 

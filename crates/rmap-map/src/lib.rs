@@ -110,7 +110,7 @@ mod structure;
 pub mod testkit;
 mod tile;
 
-pub use alloc::CountingAlloc;
+pub use alloc::{CountingAlloc, prefer_huge_heap_pages};
 pub use error::{Error, Result};
 pub use hash::BlockHash;
 // One entry per cell: the baseline `benches/insert.rs` sets the blocked hash against. Not

@@ -58,7 +58,11 @@ impl Structure {
     /// An empty store of this structure for `params`.
     pub fn create(self, params: &MapParams) -> Result<Box<dyn OccupancyStore>> {
         Ok(match self {
-            Structure::Octree => Box::new(crate::octree::Octree::new()),
+            Structure::Octree => {
+                // Its bricks are many small buffers (see the function).
+                crate::alloc::prefer_huge_heap_pages();
+                Box::new(crate::octree::Octree::new())
+            }
             Structure::Hash => Box::new(crate::hash::BlockHash::new()),
             Structure::KdTree => Box::new(crate::kdtree::KdTreeStore::new()),
             Structure::RTree => Box::new(crate::rtree::RTreeStore::with_build(
