@@ -15,6 +15,8 @@
 # time alone, the cell counts, the scans and points read), then per configuration the medians
 # and the ratios against Bonxai's median insertion time. A tool that fails or prints anything
 # malformed stops the run with exit 1.
+# Each timed run of Bonxai and rmap follows an untimed run of the same command (WARMUP=0 turns
+# that off; why: vs_peers_lib.sh, `timed`).
 set -euo pipefail
 . "$(dirname "$0")/paths.sh"
 . "$(dirname "$0")/vs_peers_lib.sh"

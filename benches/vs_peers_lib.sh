@@ -10,7 +10,24 @@ peers_die() { echo "vs_peers: $*" >&2; exit 1; }
 # `timed OUT CMD...`: CMD's stdout into OUT; its wall seconds and peak RSS (KiB) into $work/time.
 # The wall is bash's microsecond clock around the whole run (time(1)'s own %e has 10 ms steps,
 # 5 % of a 0.2 s run); it includes time(1)'s fork and exec, so it errs against the tool.
+#
+# With WARMUP=1 (the default) CMD first runs once untimed. A fresh process's page faults cost
+# what ran before it: the VMs this project measures on hand memory the guest has freed back to
+# the host after about two seconds (virtio-balloon free page reporting), and touching it again
+# costs a host fault. rmap's one-thread KITTI insertion took 0.125 s right after OctoMap or a
+# 2 s CPU spin and 0.100 s right after another rmap run (medians of 6 to 8 rounds); in the
+# rounds below Bonxai always followed an rmap run and rmap's first row OctoMap. Each tool now
+# runs right after itself, as in a batch script. OctoMap (`timed_cold`) takes no warm-up run:
+# its seconds make the state it starts in a small part of its time.
 timed() {
+  if [ "${WARMUP:-1}" = 1 ]; then
+    "${@:2}" >/dev/null 2>&1 || true
+  fi
+  timed_cold "$@"
+}
+
+# `timed_cold OUT CMD...`: `timed` without the warm-up run.
+timed_cold() {
   local out=$1 t0 t1 rss
   shift
   t0=$EPOCHREALTIME
@@ -77,7 +94,7 @@ bonxai_row() {
 # `octomap_row ROWS INPUT RES`: the octomap_insert example on INPUT (a file or a scan folder).
 octomap_row() {
   local rows=$1 wall rss vals ins occ fre pts scans
-  timed "$work/out" "$target/release/examples/octomap_insert" "$2" "$3"
+  timed_cold "$work/out" "$target/release/examples/octomap_insert" "$2" "$3"
   read -r wall rss <"$work/time"
   vals=$(word_fields "$work/out" insert_s occupied free points scans) ||
     peers_die "malformed output of octomap_insert"

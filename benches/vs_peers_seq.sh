@@ -26,6 +26,8 @@
 # Prints the CSV rows of every run, then per input the medians and the ratios against
 # Bonxai's median insertion time. A tool that fails or prints anything malformed, or two
 # tools that read different scans or point counts, stop the run with exit 1.
+# Each timed run of Bonxai and rmap follows an untimed run of the same command (WARMUP=0 turns
+# that off; why: vs_peers_lib.sh, `timed`).
 set -euo pipefail
 . "$(dirname "$0")/paths.sh"
 . "$(dirname "$0")/vs_peers_lib.sh"
