@@ -208,8 +208,8 @@ mod big {
 /// Give glibc's main heap (the `brk` arena, where one thread's small allocations go)
 /// transparent huge pages from now on, for a program whose memory is many small buffers: the
 /// octree's bricks (a KITTI frame's one-thread octree took 15,400 page faults at 4 KiB, the
-/// 3DTK scans' 8,800; a fault costs 4.1 us on this project's VMs, a huge page 0.42 us per
-/// 4 KiB).
+/// 3DTK scans' 8,800; on this project's VMs a fault costs 2.5-4.1 us, a huge page 0.3-0.4 us
+/// per 4 KiB: the `fault_cost` example).
 ///
 /// The heap then grows 16 MiB at a time (`M_TOP_PAD`) and each growth is advised as it comes,
 /// which is what glibc's own `glibc.malloc.hugetlb=1` tunable does, without having to be set
