@@ -218,7 +218,10 @@ mod big {
 /// 600 fewer faults). Other threads' heaps (glibc's arenas) keep base pages. It only acts
 /// when [`CountingAlloc`] is the global allocator, and only on Linux with glibc.
 pub fn prefer_huge_heap_pages() {
-    heap::set_up();
+    // A program with an allocator of its own keeps glibc's policy as it set it.
+    if CountingAlloc::is_active() {
+        heap::set_up();
+    }
 }
 
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
@@ -435,8 +438,10 @@ mod tests {
 
     #[test]
     fn small_buffers_keep_their_bytes_once_the_heap_prefers_huge_pages() {
-        prefer_huge_heap_pages();
-        prefer_huge_heap_pages(); // a second call changes nothing
+        // Not the global allocator here, so `prefer_huge_heap_pages` would leave glibc alone:
+        // the policy itself is set up.
+        heap::set_up();
+        heap::set_up(); // a second call changes nothing
         let a = CountingAlloc;
         let layout = Layout::from_size_align(24 << 10, 8).unwrap();
         // SAFETY: non-zero layouts; each buffer is written and read within its size and
