@@ -78,9 +78,9 @@ fn is_big(size: usize, align: usize) -> bool {
     cfg!(target_os = "linux") && size >= HUGE_MIN && align <= PAGE
 }
 
-/// The mapping of a big allocation: `size` rounded up to whole base pages (rounded up to a
-/// whole huge page too, a KITTI frame's update and the hash table's values took 660 faults
-/// fewer and 0.7 MB more memory; memory is the closer target).
+/// The mapping of a big allocation: `size` rounded up to whole base pages. (Rounding up to a
+/// whole huge page as well took 660 faults off a KITTI frame's update list and values, and
+/// added 0.7 MB to the peak memory, the closer of the two targets: not done.)
 #[inline]
 fn mapped_len(size: usize) -> usize {
     size.next_multiple_of(PAGE)
