@@ -69,6 +69,7 @@ const HUGE_MIN: usize = 2 << 20;
 const PAGE: usize = 4 << 10;
 
 /// The huge page size on x86-64 and aarch64 with 4 KiB base pages.
+#[cfg_attr(not(target_os = "linux"), allow(dead_code))]
 const HUGE: usize = 2 << 20;
 
 /// Whether an allocation of `layout` is a mapping of its own, started on a huge page
@@ -81,6 +82,7 @@ fn is_big(size: usize, align: usize) -> bool {
 /// The mapping of a big allocation: `size` rounded up to whole base pages. (Rounding up to a
 /// whole huge page as well took 660 faults off a KITTI frame's update list and values, and
 /// added 0.7 MB to the peak memory, the closer of the two targets: not done.)
+#[cfg_attr(not(target_os = "linux"), allow(dead_code))]
 #[inline]
 fn mapped_len(size: usize) -> usize {
     size.next_multiple_of(PAGE)
