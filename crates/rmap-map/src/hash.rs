@@ -326,8 +326,12 @@ impl BlockHash {
                 room.moves.push((b.start, b.len as usize, start));
             }
             if b.cap > 0 {
-                // Given back only after the moves: a slot left now may be taken again below.
-                room.freed.push((b.start, b.cap));
+                // Free at once for the blocks after it in this scan: their moves into it come
+                // after its own move out of it (`Room::finish` moves in this order), and a new
+                // block's values are written after every move. Kept until the scan ended, the
+                // slots of a second KITTI frame's growing blocks went unused in it, and the
+                // buffer doubled.
+                values.give_back(b.start, b.cap);
             }
             (b.start, b.cap) = (start, cap);
         }
@@ -342,10 +346,8 @@ impl BlockHash {
 struct Room {
     /// The arena's length after the change.
     end: usize,
-    /// (from, len, to) of the values of blocks that move.
+    /// (from, len, to) of the values of blocks that move, in the order they are made.
     moves: Vec<(usize, usize, usize)>,
-    /// Slots left by blocks that moved.
-    freed: Vec<(usize, u32)>,
 }
 
 impl Room {
@@ -353,14 +355,12 @@ impl Room {
         Room { end: values.cells.len(), ..Room::default() }
     }
 
-    /// Extend the arena, move the values of the blocks that moved, keep the slots they left.
+    /// Extend the arena and move the values of the blocks that moved, in the order they
+    /// moved (a slot one left may be the one a later one moves into).
     fn finish(self, values: &mut Arena) {
         values.extend_to(self.end);
         for (from, len, to) in self.moves {
             values.cells.copy_within(from..from + len, to);
-        }
-        for (start, cap) in self.freed {
-            values.give_back(start, cap);
         }
     }
 }
