@@ -72,8 +72,8 @@ impl KittiBackend {
             Input::Path(p) => std::fs::metadata(p).ok().map(|m| m.len()),
             Input::Stream(_) => None,
         };
-        // Read in pieces no bigger than a buffered reader's buffer, a file needs none: a
-        // megabyte one was filled (and faulted in) only to be copied out again.
+        // A file is read in pieces of the buffer's own size: the megabyte buffer readers get
+        // elsewhere was filled (and faulted in) here only to be copied out again.
         let read: Box<dyn BufRead + Send> = match input {
             Input::Path(p) => Box::new(std::io::BufReader::with_capacity(
                 PIECE_RECORDS * layout.record_bytes(),
