@@ -74,13 +74,7 @@ impl KittiBackend {
         };
         // A file is read in pieces of the buffer's own size: the megabyte buffer readers get
         // elsewhere was filled (and faulted in) here only to be copied out again.
-        let read: Box<dyn BufRead + Send> = match input {
-            Input::Path(p) => Box::new(std::io::BufReader::with_capacity(
-                PIECE_RECORDS * layout.record_bytes(),
-                crate::reader::open(&p, &ctx)?,
-            )),
-            stream => stream.into_read(&ctx)?,
-        };
+        let read = input.into_read_buffered(&ctx, PIECE_RECORDS * layout.record_bytes())?;
         let scans = vec![ScanInfo {
             index: 0,
             name: ctx.name.clone(),

@@ -281,8 +281,17 @@ pub(crate) enum Input {
 impl Input {
     /// The input as a buffered byte stream.
     pub(crate) fn into_read(self, ctx: &Ctx) -> Result<Box<dyn BufRead + Send>> {
+        self.into_read_buffered(ctx, 1 << 20)
+    }
+
+    /// [`Input::into_read`] with a file's buffer of `capacity` bytes (a stream keeps its own).
+    pub(crate) fn into_read_buffered(
+        self,
+        ctx: &Ctx,
+        capacity: usize,
+    ) -> Result<Box<dyn BufRead + Send>> {
         match self {
-            Input::Path(p) => Ok(Box::new(BufReader::with_capacity(1 << 20, open(&p, ctx)?))),
+            Input::Path(p) => Ok(Box::new(BufReader::with_capacity(capacity, open(&p, ctx)?))),
             Input::Stream(s) => Ok(s),
         }
     }
