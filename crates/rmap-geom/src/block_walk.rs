@@ -188,61 +188,67 @@ mod avx2 {
         unsafe { _mm256_storeu_pd(a.as_mut_ptr(), v) }
     }
 
-    /// Blocks in flight: lanes write their current block's bits into a slot of this ring;
-    /// a lane that leaves its block moves on to the next slot and queues the old one for
-    /// the sink, without a branch. Slots are handed out in ring order, and a slot is free
-    /// again long before the ring comes round to it: a lane leaves its block within 22
-    /// steps (8 + 8 + 8 − 2 cells), so at most 4 · 22 slots are handed out meanwhile, and
-    /// the queue is emptied whenever it holds `FLUSH_AT` slots.
-    const RING: usize = 256;
-    const FLUSH_AT: usize = 128;
-    /// Queue length: a power of two above `FLUSH_AT + 2 · LANES`, so that an index masked
-    /// to it needs no bounds check.
-    const QUEUE: usize = 256;
-    /// The slot of parked lanes, outside the ring: their bits go nowhere. Slot indices are
-    /// masked to `2 · RING`, the masks array's length, for the same reason.
-    const JUNK: usize = RING;
+    /// Blocks in flight, a ring of slots per lane: a lane writes its cells' bits into its
+    /// current slot, and when it leaves the block (or its walk ends) it moves on to its
+    /// next slot, branch-free: slot `k` of a lane holds the bits of one block, and the
+    /// block is written beside it at every step. A lane's own ring needs no queue and no
+    /// shared slot counter: a step costs each lane a store, an add and the bit's OR (the
+    /// shared ring it replaces cost a queue entry, a slot select and a counter update).
+    /// Every `FLUSH_EVERY` steps the slots lanes have left go to the sink. A lane takes at
+    /// most one slot a step (it leaves its block, or its walk ends and the next one starts
+    /// in a new slot), so at most `FLUSH_EVERY + 1` of its slots are ever in use.
+    const SLOTS: usize = 64;
+    const FLUSH_EVERY: u32 = 48;
 
     thread_local! {
         static RING_KEPT: std::cell::Cell<Option<Ring>> = const { std::cell::Cell::new(None) };
     }
 
     struct Ring {
-        masks: Box<[BlockMask; 2 * RING]>,
-        /// Queued blocks: packed block and slot. Below `FLUSH_AT` at the top of each step,
-        /// which adds at most `2 · LANES` (a lane's end and its refill's first step).
-        queue: Box<[(u64, u32); QUEUE]>,
-        queued: usize,
-        next: usize,
+        /// Lane `l`'s slot `k`: `masks[l][k % SLOTS]`.
+        masks: Box<[[BlockMask; SLOTS]; LANES]>,
+        /// A cell of the block of each slot (`packed_cell`; the block is its high bits).
+        cells: Box<[[u64; SLOTS]; LANES]>,
+        /// Each lane's current slot (a count; the slot is this modulo `SLOTS`).
+        at: [usize; LANES],
+        /// Each lane's first slot not handed on yet.
+        flushed: [usize; LANES],
     }
 
     impl Ring {
+        fn new() -> Ring {
+            Ring {
+                masks: Box::new([[BlockMask::EMPTY; SLOTS]; LANES]),
+                cells: Box::new([[0; SLOTS]; LANES]),
+                at: [0; LANES],
+                flushed: [0; LANES],
+            }
+        }
+
+        /// Hand on the slots the lanes have left (all but each lane's current one).
         #[inline(always)]
         fn flush(&mut self, sink: &mut impl BlockSink) {
-            for &(block, slot) in &self.queue[..self.queued.min(QUEUE)] {
-                let m = &mut self.masks[slot as usize % (2 * RING)];
-                sink.merge(block, m);
-                *m = BlockMask::EMPTY;
+            for lane in 0..LANES {
+                for k in self.flushed[lane]..self.at[lane] {
+                    let m = &mut self.masks[lane][k % SLOTS];
+                    sink.merge(self.cells[lane][k % SLOTS] & PACKED_BLOCK_MASK, m);
+                    *m = BlockMask::EMPTY;
+                }
+                self.flushed[lane] = self.at[lane];
             }
-            self.queued = 0;
         }
 
+        /// Lane `lane` marks `cell` in its current slot.
         #[inline(always)]
-        fn take(&mut self) -> usize {
-            let s = self.next;
-            self.next = (s + 1) % RING;
-            s
+        fn set(&mut self, lane: usize, cell: u64) {
+            set_linear(&mut self.masks[lane][self.at[lane] % SLOTS], packed_linear(cell));
         }
 
+        /// Lane `lane`'s current slot is done: its block is `cell`'s.
         #[inline(always)]
-        fn queue(&mut self, block: u64, slot: usize) {
-            self.queue[self.queued % QUEUE] = (block, slot as u32);
-            self.queued += 1;
-        }
-
-        #[inline(always)]
-        fn set(&mut self, slot: usize, cell: u64) {
-            set_linear(&mut self.masks[slot % (2 * RING)], packed_linear(cell));
+        fn close(&mut self, lane: usize, cell: u64) {
+            self.cells[lane][self.at[lane] % SLOTS] = cell;
+            self.at[lane] += 1;
         }
     }
 
@@ -266,27 +272,20 @@ mod avx2 {
         });
         let mut s = State::parked();
         // A thread's ring, kept from call to call (as the AVX-512 walker's buffers): every
-        // call ends with all its slots flushed, so empty (the parked lanes' `JUNK` slot is
-        // never read).
-        let mut ring = RING_KEPT.take().unwrap_or_else(|| Ring {
-            masks: Box::new([BlockMask::EMPTY; 2 * RING]),
-            queue: Box::new([(0, 0); QUEUE]),
-            queued: 0,
-            next: 0,
-        });
-        let mut slot = [JUNK; LANES];
+        // call ends with all its slots handed on and cleared.
+        let mut ring = RING_KEPT.take().unwrap_or_else(Ring::new);
         let mut live = 0u32;
         for lane in 0..LANES {
             let Some(w) = walks.next() else { break };
             s.load(lane, &w);
-            slot[lane] = ring.take();
-            ring.set(slot[lane], s.current[lane]);
+            ring.set(lane, s.current[lane]);
             live |= 1 << lane;
         }
         let block_mask = _mm256_set1_epi64x(PACKED_BLOCK_MASK as i64);
         let ones = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
         let (low_x, low_y, low_z) =
             (_mm256_set1_epi64x(0o7), _mm256_set1_epi64x(0o70), _mm256_set1_epi64x(0o700));
+        let mut until_flush = FLUSH_EVERY;
         while live != 0 {
             let mut cur = ld_u(&s.current);
             let end = ld_u(&s.end);
@@ -295,6 +294,7 @@ mod avx2 {
                 (ld_d(&s.t_max[0]), ld_d(&s.t_max[1]), ld_d(&s.t_max[2]));
             let (dx, dy, dz) = (ld_d(&s.t_delta[0]), ld_d(&s.t_delta[1]), ld_d(&s.t_delta[2]));
             let length = ld_d(&s.length);
+            let mut at = ring.at;
             let (done, old) = loop {
                 // Which axis steps: x if tx < ty and min(tx, ty) < tz, y if not tx < ty and
                 // min < tz, z otherwise (RayWalk::advance's selects).
@@ -352,34 +352,30 @@ mod avx2 {
                 let mut o = [0u64; LANES];
                 st_u(&mut o, old);
                 for lane in 0..LANES {
-                    // Branch-free: the queue entry is always written, kept only on leaving.
-                    let e = (left >> lane & 1) as usize;
-                    ring.queue[ring.queued % QUEUE] =
-                        (o[lane] & PACKED_BLOCK_MASK, slot[lane] as u32);
-                    ring.queued += e;
-                    let fresh = ring.next;
-                    slot[lane] = if e == 1 { fresh } else { slot[lane] };
-                    ring.next = (fresh + e) % RING;
-                    set_linear(&mut ring.masks[slot[lane] % (2 * RING)], c[lane]);
+                    // Branch-free: the slot's cell is always written, the slot left only
+                    // on leaving the block.
+                    ring.cells[lane][at[lane] % SLOTS] = o[lane];
+                    at[lane] += (left >> lane & 1) as usize;
+                    set_linear(&mut ring.masks[lane][at[lane] % SLOTS], c[lane]);
                 }
-                if ring.queued >= FLUSH_AT {
+                until_flush -= 1;
+                if until_flush == 0 {
+                    ring.at = at;
                     ring.flush(sink);
+                    until_flush = FLUSH_EVERY;
                 }
             };
-            // Some walks ended: queue their last block and refill their lanes; the lanes that
-            // went on stepped into a new cell, which is marked as the loop would have.
+            ring.at = at;
+            // Some walks ended: close their last slot and refill their lanes; the lanes
+            // that went on stepped into a new cell, which is marked as the loop would have.
             for lane in 0..LANES {
                 let bit = 1 << lane;
                 if done & bit != 0 {
-                    ring.queue(old[lane] & PACKED_BLOCK_MASK, slot[lane]);
+                    ring.close(lane, old[lane]);
                     match walks.next() {
-                        Some(w) => {
-                            s.load(lane, &w);
-                            slot[lane] = ring.take();
-                        }
+                        Some(w) => s.load(lane, &w),
                         None => {
                             s.park(lane);
-                            slot[lane] = JUNK;
                             live &= !bit;
                             continue;
                         }
@@ -387,14 +383,19 @@ mod avx2 {
                 } else if live & bit == 0 {
                     continue;
                 } else if (s.current[lane] ^ old[lane]) & PACKED_BLOCK_MASK != 0 {
-                    ring.queue(old[lane] & PACKED_BLOCK_MASK, slot[lane]);
-                    slot[lane] = ring.take();
+                    ring.close(lane, old[lane]);
                 }
-                ring.set(slot[lane], s.current[lane]);
+                ring.set(lane, s.current[lane]);
             }
-            if ring.queued >= FLUSH_AT || live == 0 {
+            until_flush -= 1;
+            if until_flush == 0 || live == 0 {
                 ring.flush(sink);
+                until_flush = FLUSH_EVERY;
             }
+        }
+        // Parked lanes marked their cell in their current slot, which no walk uses.
+        for lane in 0..LANES {
+            ring.masks[lane][ring.at[lane] % SLOTS] = BlockMask::EMPTY;
         }
         drop(walks);
         RING_KEPT.set(Some(ring));
