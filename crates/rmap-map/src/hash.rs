@@ -204,8 +204,9 @@ impl Arena {
 /// Make the cells of `new` known in `values` (a block's slot, `new.count()` long), whose
 /// first `old.count()` cells hold the values of `old` (a subset of `new`); the cells new to
 /// it become NaN. The values move up in place, from the last word down (a cell's new
-/// position is never below its old one), and a word whose cells are all known already moves
-/// as one slice.
+/// position is never below its old one). Within a word the old cells between two new ones
+/// move together, as one run, from the highest run down; a word whose cells are all known
+/// already is one run.
 #[inline(always)]
 fn spread(values: &mut [f32], old: &BlockMask, new: &BlockMask) {
     let (mut src, mut dst) = (old.count(), values.len());
@@ -213,29 +214,44 @@ fn spread(values: &mut [f32], old: &BlockMask, new: &BlockMask) {
         let n_old = old.count_ones() as usize;
         src -= n_old;
         dst -= new.count_ones() as usize;
-        if old == new {
-            if src != dst {
-                values.copy_within(src..src + n_old, dst);
-            }
-            continue;
-        }
-        // Each old cell's value to its rank among the new cells, from the highest (a value
-        // moves up or stays, so none is overwritten before it moves), then NaN at the new
-        // cells: no branch on whether a cell is new (a walk over the new cells with one was
-        // 46 % of the update's samples on a 100-scan drive, mostly mispredictions).
-        let mut s = src + n_old;
-        let mut bits = old;
-        while bits != 0 {
-            let i = 63 - bits.leading_zeros();
-            bits &= !(1u64 << i);
-            s -= 1;
-            values[dst + (new & ((1u64 << i) - 1)).count_ones() as usize] = values[s];
-        }
+        // The word's old cells not moved yet: ranks `..top` among its old cells.
+        let mut top = n_old;
         let mut fresh = new & !old;
         while fresh != 0 {
-            let i = fresh.trailing_zeros();
-            fresh &= fresh - 1;
-            values[dst + (new & ((1u64 << i) - 1)).count_ones() as usize] = f32::NAN;
+            // The highest new cell; the old cells above it (up to the last run) move up by
+            // the new cells at or below it, `k` of them, and it lands just below them.
+            let i = 63 - fresh.leading_zeros();
+            let k = fresh.count_ones() as usize;
+            fresh &= !(1u64 << i);
+            let below = (old & ((1u64 << i) - 1)).count_ones() as usize;
+            move_up(values, src + below..src + top, dst + below + k);
+            if let Some(v) = values.get_mut(dst + below + k - 1) {
+                *v = f32::NAN;
+            }
+            top = below;
+        }
+        move_up(values, src..src + top, dst);
+    }
+}
+
+/// `values.copy_within(from, to)` for a move up (`to >= from.start`), without a call for
+/// the short runs most moves are.
+#[inline(always)]
+fn move_up(values: &mut [f32], from: std::ops::Range<usize>, to: usize) {
+    let n = from.len();
+    if to == from.start || n == 0 {
+        return;
+    }
+    if n > 16 {
+        values.copy_within(from, to);
+        return;
+    }
+    // From the top down: the ranges may overlap, and the target lies above.
+    for j in (0..n).rev() {
+        if let Some(&v) = values.get(from.start + j)
+            && let Some(d) = values.get_mut(to + j)
+        {
+            *d = v;
         }
     }
 }
@@ -407,7 +423,7 @@ fn apply_block(
             continue;
         }
         if touched == known && occupied == 0 {
-            values.iter_mut().for_each(|v| update_cell(v, miss, threshold, &mut change));
+            change += update_all(values, miss, threshold);
         } else if touched == known {
             // Every known cell touched: their values in order.
             let mut bits = known;
@@ -469,6 +485,29 @@ fn fill_new_block(
     // From unknown (counted nowhere) to these; NaN (no threshold) compares false.
     let (occupied, free) = (ub.occupied.count() as isize, ub.free.count() as isize);
     occupied * (h >= threshold) as isize + free * (m >= threshold) as isize
+}
+
+/// [`update_cell`] on every cell of `values`, written so that it compiles to vector
+/// instructions (selects, no branches, a 32-bit count): the cells of a word that a scan
+/// touches all with one update are most of a later scan's cells.
+#[inline(always)]
+fn update_all(values: &mut [f32], u: &Update, threshold: f32) -> isize {
+    let mut change = 0i32;
+    for v in values.iter_mut() {
+        let old = *v;
+        let from = if old.is_nan() { 0.0 } else { old };
+        let x = from + u.delta;
+        let new = if x < u.min {
+            u.min
+        } else if x > u.max {
+            u.max
+        } else {
+            x
+        };
+        change += (new >= threshold) as i32 - (old >= threshold) as i32;
+        *v = new;
+    }
+    change as isize
 }
 
 /// Update one cell's value (NaN: unknown) and the change in the cells at or above
