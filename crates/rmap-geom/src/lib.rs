@@ -34,7 +34,7 @@ pub use aabb::Aabb3;
 pub use block_walk::{BlockSink, walk_into_blocks, walk_one_by_one};
 pub use key::{CellKey, Grid, GridError, GridResult, KEY_BITS, KEY_MAX, KEY_MIN};
 pub use pose::{Pose, pose_from_matrix};
-pub use ray::{RayArith, RayWalk, for_each_ray_cell, ray_keys, try_for_each_ray_cell};
+pub use ray::{RayArith, RayOrigin, RayWalk, for_each_ray_cell, ray_keys, try_for_each_ray_cell};
 
 /// A point in metres.
 pub type Point3 = nalgebra::Point3<f64>;

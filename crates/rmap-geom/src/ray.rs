@@ -124,60 +124,7 @@ impl RayWalk {
         end: &Point3,
         arith: RayArith,
     ) -> GridResult<(CellKey, Option<RayWalk>)> {
-        let (o, e) = match arith {
-            RayArith::F64 => (*origin, *end),
-            RayArith::OctoMapF32 => (round_f32(origin), round_f32(end)),
-        };
-        let key_origin = grid.key(&o)?;
-        let key_end = grid.key(&e)?;
-        if key_origin == key_end {
-            return Ok((key_end, None));
-        }
-
-        let (dir, length) = match arith {
-            RayArith::F64 => {
-                let d = e - o;
-                let len = d.norm();
-                ([d.x / len, d.y / len, d.z / len], len)
-            }
-            RayArith::OctoMapF32 => {
-                // point3d direction = end - origin; float length = norm(); direction /= length;
-                let d = [e.x as f32 - o.x as f32, e.y as f32 - o.y as f32, e.z as f32 - o.z as f32];
-                let norm_sq = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-                let len = (norm_sq as f64).sqrt() as f32;
-                ([(d[0] / len) as f64, (d[1] / len) as f64, (d[2] / len) as f64], len as f64)
-            }
-        };
-
-        let size = grid.cell_size();
-        let o = [o.x, o.y, o.z];
-        let current = key_origin.to_array();
-        let mut step = [0i32; 3];
-        let mut t_max = [f64::MAX; 3];
-        let mut t_delta = [f64::MAX; 3];
-        for i in 0..3 {
-            step[i] = if dir[i] > 0.0 {
-                1
-            } else if dir[i] < 0.0 {
-                -1
-            } else {
-                0
-            };
-            if step[i] != 0 {
-                let half = step[i] as f64 * size[i] * 0.5;
-                let half = match arith {
-                    RayArith::F64 => half,
-                    RayArith::OctoMapF32 => half as f32 as f64,
-                };
-                let border = grid.index_to_coord(i, current[i]) + half;
-                t_max[i] = (border - o[i]) / dir[i];
-                t_delta[i] = size[i] / dir[i].abs();
-            }
-        }
-        Ok((
-            key_end,
-            Some(RayWalk { current, end: key_end.to_array(), step, t_max, t_delta, length }),
-        ))
+        RayOrigin::new(grid, origin, arith)?.walk_to(grid, end)
     }
 
     /// The cell the walk stands in.
@@ -232,6 +179,106 @@ impl RayWalk {
             return None;
         }
         Some(dim)
+    }
+}
+
+/// The start of many rays, prepared once: its coordinates as the arithmetic takes them
+/// (rounded to `f32` with [`RayArith::OctoMapF32`]) and its cell. A scan's rays all start
+/// at its sensor, so [`RayOrigin::walk_to`] keys only the end.
+///
+/// ```
+/// use rmap_geom::{CellKey, Grid, Point3, RayArith, RayOrigin, RayWalk};
+/// let g = Grid::cubic(1.0).unwrap();
+/// let (o, e) = (Point3::new(0.5, 0.5, 0.5), Point3::new(2.5, 0.5, 0.5));
+/// let from = RayOrigin::new(&g, &o, RayArith::OctoMapF32).unwrap();
+/// assert_eq!(from.key(), CellKey::new(0, 0, 0));
+/// assert_eq!(
+///     from.walk_to(&g, &e).unwrap(),
+///     RayWalk::with_end_key(&g, &o, &e, RayArith::OctoMapF32).unwrap()
+/// );
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RayOrigin {
+    at: Point3,
+    key: CellKey,
+    arith: RayArith,
+}
+
+impl RayOrigin {
+    /// The origin `origin`; errors when it lies outside the grid extent.
+    #[inline]
+    pub fn new(grid: &Grid, origin: &Point3, arith: RayArith) -> GridResult<RayOrigin> {
+        let at = match arith {
+            RayArith::F64 => *origin,
+            RayArith::OctoMapF32 => round_f32(origin),
+        };
+        Ok(RayOrigin { at, key: grid.key(&at)?, arith })
+    }
+
+    /// The origin's cell.
+    #[inline]
+    pub fn key(&self) -> CellKey {
+        self.key
+    }
+
+    /// [`RayWalk::with_end_key`] from this origin: the key of `end`'s cell and the walk to
+    /// it (`None` when it is the origin's cell). Errors when `end` lies outside the extent.
+    #[inline]
+    pub fn walk_to(&self, grid: &Grid, end: &Point3) -> GridResult<(CellKey, Option<RayWalk>)> {
+        let (arith, o, key_origin) = (self.arith, self.at, self.key);
+        let e = match arith {
+            RayArith::F64 => *end,
+            RayArith::OctoMapF32 => round_f32(end),
+        };
+        let key_end = grid.key(&e)?;
+        if key_origin == key_end {
+            return Ok((key_end, None));
+        }
+
+        let (dir, length) = match arith {
+            RayArith::F64 => {
+                let d = e - o;
+                let len = d.norm();
+                ([d.x / len, d.y / len, d.z / len], len)
+            }
+            RayArith::OctoMapF32 => {
+                // point3d direction = end - origin; float length = norm(); direction /= length;
+                let d = [e.x as f32 - o.x as f32, e.y as f32 - o.y as f32, e.z as f32 - o.z as f32];
+                let norm_sq = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                let len = (norm_sq as f64).sqrt() as f32;
+                ([(d[0] / len) as f64, (d[1] / len) as f64, (d[2] / len) as f64], len as f64)
+            }
+        };
+
+        let size = grid.cell_size();
+        let o = [o.x, o.y, o.z];
+        let current = key_origin.to_array();
+        let mut step = [0i32; 3];
+        let mut t_max = [f64::MAX; 3];
+        let mut t_delta = [f64::MAX; 3];
+        for i in 0..3 {
+            step[i] = if dir[i] > 0.0 {
+                1
+            } else if dir[i] < 0.0 {
+                -1
+            } else {
+                0
+            };
+            if step[i] != 0 {
+                let half = step[i] as f64 * size[i] * 0.5;
+                let half = match arith {
+                    RayArith::F64 => half,
+                    RayArith::OctoMapF32 => half as f32 as f64,
+                };
+                let border = grid.index_to_coord(i, current[i]) + half;
+                t_max[i] = (border - o[i]) / dir[i];
+                t_delta[i] = size[i] / dir[i].abs();
+            }
+        }
+        Ok((
+            key_end,
+            Some(RayWalk { current, end: key_end.to_array(), step, t_max, t_delta, length }),
+        ))
     }
 }
 

@@ -11,7 +11,7 @@
 use std::sync::{Mutex, PoisonError};
 
 use rayon::prelude::*;
-use rmap_geom::{BlockSink, CellKey, Grid, GridError, Point3, RayArith, RayWalk};
+use rmap_geom::{BlockSink, CellKey, Grid, GridError, Point3, RayArith, RayOrigin, RayWalk};
 
 use crate::hashing::U64Map;
 use crate::{Error, Result};
@@ -489,9 +489,14 @@ fn update_to(
         _ => *origin,
     };
     // Without rays the origin only measures `max_range` (in f64): it need not have a key.
-    if opts.rays {
-        grid.key(&o).map_err(|source| Error::OriginOutOfExtent { source })?;
-    }
+    let ray_origin = if opts.rays {
+        Some(
+            RayOrigin::new(grid, &o, opts.arith)
+                .map_err(|source| Error::OriginOutOfExtent { source })?,
+        )
+    } else {
+        None
+    };
     let threads = rayon::current_num_threads().max(1);
     let chunk = RAY_CHUNK;
     let per_thread = points.len().div_ceil(threads);
@@ -513,20 +518,20 @@ fn update_to(
             let (end, hit) = ray_end(origin, p, opts);
             let mut step = || -> std::result::Result<Option<RayWalk>, GridError> {
                 // A hit's ray ends at its point (`ray_end`): the walk keys the hit cell.
-                let (walk, hit_key) = match (opts.rays, hit) {
-                    (true, true) => {
-                        let (key, walk) = RayWalk::with_end_key(grid, &o, &end, opts.arith)?;
+                let (walk, hit_key) = match (ray_origin, hit) {
+                    (Some(start), true) => {
+                        let (key, walk) = start.walk_to(grid, &end)?;
                         (walk, Some(key))
                     }
-                    (true, false) => (RayWalk::new(grid, &o, &end, opts.arith)?, None),
-                    (false, true) => {
+                    (Some(start), false) => (start.walk_to(grid, &end)?.1, None),
+                    (None, true) => {
                         let q = match opts.arith {
                             RayArith::OctoMapF32 => round_f32(p),
                             _ => *p,
                         };
                         (None, Some(grid.key(&q)?))
                     }
-                    (false, false) => (None, None),
+                    (None, false) => (None, None),
                 };
                 if let Some(key) = hit_key {
                     let packed = packed_block(key);
