@@ -204,9 +204,10 @@ impl Arena {
 /// Make the cells of `new` known in `values` (a block's slot, `new.count()` long), whose
 /// first `old.count()` cells hold the values of `old` (a subset of `new`); the cells new to
 /// it become NaN. The values move up in place, from the last word down (a cell's new
-/// position is never below its old one). Within a word the old cells between two new ones
-/// move together, as one run, from the highest run down; a word whose cells are all known
-/// already is one run.
+/// position is never below its old one). Within a word with few new cells, the old cells
+/// between two new ones move together, as one run, from the highest run down (a word whose
+/// cells are all known already is one run); in a word with many, each old cell moves on its
+/// own.
 #[inline(always)]
 fn spread(values: &mut [f32], old: &BlockMask, new: &BlockMask) {
     let (mut src, mut dst) = (old.count(), values.len());
@@ -214,9 +215,35 @@ fn spread(values: &mut [f32], old: &BlockMask, new: &BlockMask) {
         let n_old = old.count_ones() as usize;
         src -= n_old;
         dst -= new.count_ones() as usize;
+        let mut fresh = new & !old;
+        if (fresh.count_ones() as usize) * 4 > n_old {
+            // Many new cells among few old ones (a scan reaching into a block's unknown
+            // part): each old value to its rank among the new cells, from the highest, then
+            // NaN at the new cells, with no branch on whether a cell is new.
+            let mut s = src + n_old;
+            let mut bits = old;
+            while bits != 0 {
+                let i = 63 - bits.leading_zeros();
+                bits &= !(1u64 << i);
+                s -= 1;
+                let to = dst + (new & ((1u64 << i) - 1)).count_ones() as usize;
+                if let (Some(&v), true) = (values.get(s), to < values.len()) {
+                    values[to] = v;
+                }
+            }
+            while fresh != 0 {
+                let i = fresh.trailing_zeros();
+                fresh &= fresh - 1;
+                if let Some(v) =
+                    values.get_mut(dst + (new & ((1u64 << i) - 1)).count_ones() as usize)
+                {
+                    *v = f32::NAN;
+                }
+            }
+            continue;
+        }
         // The word's old cells not moved yet: ranks `..top` among its old cells.
         let mut top = n_old;
-        let mut fresh = new & !old;
         while fresh != 0 {
             // The highest new cell; the old cells above it (up to the last run) move up by
             // the new cells at or below it, `k` of them, and it lands just below them.
