@@ -218,6 +218,9 @@ impl ScanUpdate {
     /// Sorting (code, set, block) entries and OR-ing each code's masks is parallel
     /// throughout, and the sort key makes the result independent of how work was split.
     fn from_sets(free: &[BlockSet], occupied: &[BlockSet]) -> Self {
+        if let ([free], [occupied]) = (free, occupied) {
+            return Self::from_set_pair(free, occupied);
+        }
         // (code, which set: bit 31 = occupied, block index in that set)
         let total = free.iter().chain(occupied).map(|s| s.codes.len()).sum();
         let mut entries: Vec<(u64, u32, u32)> = Vec::with_capacity(total);
@@ -260,6 +263,46 @@ impl ScanUpdate {
             .map(|b| (b.free.count(), b.occupied.count()))
             .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
         ScanUpdate { blocks, free, occupied, hits: None }
+    }
+
+    /// [`ScanUpdate::from_sets`] of one thread's pair of sets: each set's blocks sorted by
+    /// code (a set holds a code once) and the two lists merged, in one pass and without
+    /// the (code, set, block) entries (a fifth of a KITTI frame's one-thread time in sets).
+    fn from_set_pair(free: &BlockSet, occupied: &BlockSet) -> Self {
+        let by_code = |s: &BlockSet| {
+            let mut v: Vec<(u64, u32)> =
+                s.codes.iter().enumerate().map(|(i, &c)| (c, i as u32)).collect();
+            v.sort_unstable();
+            v
+        };
+        let (f, o) = (by_code(free), by_code(occupied));
+        let mask = |s: &BlockSet, i: u32| s.masks.get(i as usize).map_or(BlockMask::EMPTY, |m| m.0);
+        let mut blocks = Vec::with_capacity(f.len() + o.len());
+        let (mut fi, mut oi) = (f.iter().peekable(), o.iter().peekable());
+        let (mut n_free, mut n_occupied) = (0, 0);
+        loop {
+            let b = match (fi.peek(), oi.peek()) {
+                (Some(&&(fc, i)), Some(&&(oc, j))) if fc == oc => {
+                    fi.next();
+                    oi.next();
+                    let occupied = mask(occupied, j);
+                    UpdateBlock { code: fc, free: mask(free, i).and_not(&occupied), occupied }
+                }
+                (Some(&&(fc, i)), o) if o.is_none_or(|&&(oc, _)| fc < oc) => {
+                    fi.next();
+                    UpdateBlock { code: fc, free: mask(free, i), occupied: BlockMask::EMPTY }
+                }
+                (_, Some(&&(oc, j))) => {
+                    oi.next();
+                    UpdateBlock { code: oc, free: BlockMask::EMPTY, occupied: mask(occupied, j) }
+                }
+                (_, None) => break,
+            };
+            n_free += b.free.count();
+            n_occupied += b.occupied.count();
+            blocks.push(b);
+        }
+        ScanUpdate { blocks, free: n_free, occupied: n_occupied, hits: None }
     }
 }
 
