@@ -199,6 +199,7 @@ mod avx2 {
     /// in a new slot), so at most `FLUSH_EVERY + 1` of its slots are ever in use.
     const SLOTS: usize = 64;
     const FLUSH_EVERY: u32 = 48;
+    const _: () = assert!((FLUSH_EVERY as usize) < SLOTS);
 
     thread_local! {
         static RING_KEPT: std::cell::Cell<Option<Ring>> = const { std::cell::Cell::new(None) };

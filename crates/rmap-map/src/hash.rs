@@ -227,8 +227,10 @@ fn spread(values: &mut [f32], old: &BlockMask, new: &BlockMask) {
                 bits &= !(1u64 << i);
                 s -= 1;
                 let to = dst + (new & ((1u64 << i) - 1)).count_ones() as usize;
-                if let (Some(&v), true) = (values.get(s), to < values.len()) {
-                    values[to] = v;
+                if let Some(&v) = values.get(s)
+                    && let Some(d) = values.get_mut(to)
+                {
+                    *d = v;
                 }
             }
             while fresh != 0 {
@@ -522,15 +524,8 @@ fn update_all(values: &mut [f32], u: &Update, threshold: f32) -> isize {
     let mut change = 0i32;
     for v in values.iter_mut() {
         let old = *v;
-        let from = if old.is_nan() { 0.0 } else { old };
-        let x = from + u.delta;
-        let new = if x < u.min {
-            u.min
-        } else if x > u.max {
-            u.max
-        } else {
-            x
-        };
+        // An unknown cell starts at 0, as `Update::apply(None)` has it.
+        let new = u.apply(Some(if old.is_nan() { 0.0 } else { old }));
         change += (new >= threshold) as i32 - (old >= threshold) as i32;
         *v = new;
     }

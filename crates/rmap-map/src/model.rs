@@ -68,8 +68,8 @@ impl Update {
     pub fn apply(&self, old: Option<f32>) -> f32 {
         // OctoMap: addValue, then clamp (in f32). Two selects, the upper bound first: the
         // same value for every `v` (NaN included) as OctoMap's `if v < min .. else if v >
-        // max`, and no branch (a cell at a bound one scan is off it the next, so a branch
-        // on it was mispredicted).
+        // max`, written so that it compiles without a branch (whether a cell is at a bound
+        // changes from cell to cell).
         let v = old.unwrap_or(0.0) + self.delta;
         let v = if v > self.max { self.max } else { v };
         if v < self.min { self.min } else { v }
