@@ -127,10 +127,14 @@ impl<const N: usize> LaneState<N> {
 
 /// Whether a walk stays well inside the extent (see `EDGE`).
 #[cfg(target_arch = "x86_64")]
+#[inline]
 fn away_from_the_edge(w: &RayWalk) -> bool {
     use crate::{KEY_MAX, KEY_MIN};
-    let inside = |v: i32| (KEY_MIN + EDGE..=KEY_MAX - EDGE).contains(&v);
-    w.current.iter().chain(&w.end).all(|&v| inside(v))
+    // One unsigned comparison a coordinate, and no early exit: a walk is almost never
+    // near the edge.
+    let span = (KEY_MAX - KEY_MIN - 2 * EDGE) as u32;
+    let inside = |v: i32| (v.wrapping_sub(KEY_MIN + EDGE) as u32) <= span;
+    w.current.iter().chain(&w.end).fold(true, |all, &v| all & inside(v))
 }
 
 /// The one-by-one walker's sink for the lane walkers' walks near the extent's edge: their
@@ -989,6 +993,36 @@ mod tests {
             assert!(!one.0.is_empty());
             for (name, lanes) in lane_walkers(|| walks(&g, o, &pts, RayArith::F64).collect()) {
                 assert_eq!(lanes.0, one.0, "{name}");
+            }
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn walks_within_edge_cells_of_the_extent_are_kept_from_the_lanes() {
+        use crate::{KEY_MAX, KEY_MIN};
+        let walk = |v: i32, at_end: bool| {
+            let (mut current, mut end) = ([0, 5, -7], [3, 1, 2]);
+            if at_end {
+                end[2] = v
+            } else {
+                current[1] = v
+            }
+            RayWalk { current, end, step: [1; 3], t_max: [0.5; 3], t_delta: [1.0; 3], length: 9.0 }
+        };
+        for at_end in [false, true] {
+            for (v, inside) in [
+                (KEY_MIN, false),
+                (KEY_MIN + EDGE - 1, false),
+                (KEY_MIN + EDGE, true),
+                (0, true),
+                (KEY_MAX - EDGE, true),
+                (KEY_MAX - EDGE + 1, false),
+                (KEY_MAX, false),
+                (i32::MAX, false),
+                (i32::MIN, false),
+            ] {
+                assert_eq!(away_from_the_edge(&walk(v, at_end)), inside, "{v} (end: {at_end})");
             }
         }
     }
