@@ -460,7 +460,7 @@ fn apply_block(
                 let i = bits.trailing_zeros();
                 bits &= bits - 1;
                 let u = if occupied >> i & 1 == 1 { hit } else { miss };
-                update_cell(v, u, threshold, &mut change);
+                change += update_cell(v, u, threshold) as isize;
             }
         } else {
             // The touched cells, each at its rank among the known ones. (A walk over the
@@ -473,7 +473,7 @@ fn apply_block(
                 let u = if occupied >> i & 1 == 1 { hit } else { miss };
                 let r = (known & ((1u64 << i) - 1)).count_ones() as usize;
                 if let Some(v) = values.get_mut(r) {
-                    update_cell(v, u, threshold, &mut change);
+                    change += update_cell(v, u, threshold) as isize;
                 }
             }
         }
@@ -516,30 +516,23 @@ fn fill_new_block(
     occupied * (h >= threshold) as isize + free * (m >= threshold) as isize
 }
 
-/// [`update_cell`] on every cell of `values`, written so that it compiles to vector
-/// instructions (selects, no branches, a 32-bit count): the cells of a word that a scan
-/// touches all with one update are most of a later scan's cells.
+/// [`update_cell`] on every cell of `values`: with the count summed as `i32` the loop
+/// compiles to vector instructions. The cells of a word that a scan touches all with one
+/// update are most of a later scan's cells.
 #[inline(always)]
 fn update_all(values: &mut [f32], u: &Update, threshold: f32) -> isize {
-    let mut change = 0i32;
-    for v in values.iter_mut() {
-        let old = *v;
-        // An unknown cell starts at 0, as `Update::apply(None)` has it.
-        let new = u.apply(Some(if old.is_nan() { 0.0 } else { old }));
-        change += (new >= threshold) as i32 - (old >= threshold) as i32;
-        *v = new;
-    }
-    change as isize
+    values.iter_mut().map(|v| update_cell(v, u, threshold)).sum::<i32>() as isize
 }
 
-/// Update one cell's value (NaN: unknown) and the change in the cells at or above
-/// `threshold` (NaN compares false: an unknown cell, or no threshold, counts nowhere).
+/// Update one cell's value (NaN: unknown, which starts at 0 as `Update::apply(None)` has it)
+/// and return the change in the cells at or above `threshold` (NaN compares false: an unknown
+/// cell, or no threshold, counts nowhere).
 #[inline(always)]
-fn update_cell(v: &mut f32, u: &Update, threshold: f32, change: &mut isize) {
+fn update_cell(v: &mut f32, u: &Update, threshold: f32) -> i32 {
     let old = *v;
-    let new = u.apply((!old.is_nan()).then_some(old));
-    *change += (new >= threshold) as isize - (old >= threshold) as isize;
+    let new = u.apply(Some(if old.is_nan() { 0.0 } else { old }));
     *v = new;
+    (new >= threshold) as i32 - (old >= threshold) as i32
 }
 
 impl BlockHash {
