@@ -12,9 +12,9 @@ use rayon::prelude::*;
 
 use rmap_geom::block::BLOCK_WORDS;
 
-use super::arena::this_heap;
-use super::prune::{Summary, summarize};
-use super::{Arena, BRICK_DEPTH, BlockMask, Brick, NONE, Node, Octree, UNKNOWN};
+use super::brick::Unit;
+use super::prune::{Summary, summarize, summarize_leaves};
+use super::{BRICK_DEPTH, BlockMask, Brick, NONE, Node, Octree, UNKNOWN};
 use crate::store::CellBlock;
 
 /// Set bits of each byte: the default x86-64 target has no `popcnt`, and `count_ones`
@@ -51,20 +51,20 @@ const PENDING: u32 = u32::MAX;
 /// The 8 leaves (depth 21) below the depth-20 node `byte` of a block's mask: bit `k` set is a
 /// known leaf of `values[rank + its rank in byte]`.
 #[inline]
-fn leaves(byte: u64, values: &[f32], rank: usize) -> [Node; 8] {
+fn leaves(byte: u64, values: &[f32], rank: usize) -> [f32; 8] {
     if byte == 0xff
         && let Some(v) = values.get(rank..rank + 8)
     {
-        return std::array::from_fn(|k| Node { value: v[k], children: NONE });
+        return std::array::from_fn(|k| v[k]);
     }
-    let mut out = [Node::EMPTY; 8];
+    let mut out = [UNKNOWN; 8];
     let mut b = byte;
     let mut r = rank;
     while b != 0 {
         let k = b.trailing_zeros() as usize;
         b &= b - 1;
         // A missing value is an unknown leaf, as the change path sets it.
-        out[k].value = values.get(r).copied().unwrap_or(f32::NAN);
+        out[k] = values.get(r).copied().unwrap_or(UNKNOWN);
         r += 1;
     }
     out
@@ -183,7 +183,7 @@ fn build_brick_finite(known: &BlockMask, values: &[f32], threshold: f32) -> Buil
     }
     let at_least = values.iter().filter(|&&v| v >= threshold).count();
     finish_brick(&l, values.len(), at_least, |w, j| {
-        leaves((known_mask[w] >> (8 * j)) & 0xff, values, l.ranks[w][j] as usize)
+        Unit::from_values(leaves((known_mask[w] >> (8 * j)) & 0xff, values, l.ranks[w][j] as usize))
     })
 }
 
@@ -204,14 +204,12 @@ fn build_brick_nodes(mask: &BlockMask, values: &[f32], threshold: f32) -> BuiltB
             }
             l.ranks[w][j] = rank as u16;
             let kids = leaves(byte, values, rank);
-            for k in &kids {
-                if let Some(v) = k.known() {
-                    known += 1;
-                    at_least += (v >= threshold) as usize;
-                }
+            for v in kids.into_iter().filter(|v| !v.is_nan()) {
+                known += 1;
+                at_least += (v >= threshold) as usize;
             }
             rank += BYTE_ONES[byte as usize] as usize;
-            l.n20[w][j] = parent(summarize(&kids));
+            l.n20[w][j] = parent(summarize_leaves(kids));
             if l.n20[w][j].children != NONE {
                 l.inner20[w] |= 1 << j;
             }
@@ -219,7 +217,7 @@ fn build_brick_nodes(mask: &BlockMask, values: &[f32], threshold: f32) -> BuiltB
         l.n19[w] = parent(summarize(&l.n20[w]));
     }
     finish_brick(&l, known, at_least, |w, j| {
-        leaves((known_mask[w] >> (8 * j)) & 0xff, values, l.ranks[w][j] as usize)
+        Unit::from_values(leaves((known_mask[w] >> (8 * j)) & 0xff, values, l.ranks[w][j] as usize))
     })
 }
 
@@ -284,8 +282,7 @@ pub(super) fn build_fresh_scan(
         // Lane masks from a table, not branches (as above): 8 lanes the compiler vectorizes.
         let (o, f) = (&LANES[ob as usize], &LANES[fb as usize]);
         let (h, m, u) = (hit.to_bits(), miss.to_bits(), UNKNOWN.to_bits());
-        let bits: [u32; 8] = std::array::from_fn(|k| u ^ (o[k] & (h ^ u)) ^ (f[k] & (m ^ u)));
-        bits.map(|b| Node { value: f32::from_bits(b), children: NONE })
+        Unit(std::array::from_fn(|k| u ^ (o[k] & (h ^ u)) ^ (f[k] & (m ^ u))))
     }))
 }
 
@@ -296,7 +293,7 @@ fn finish_brick(
     l: &Levels,
     known: usize,
     at_least: usize,
-    leaves_of: impl Fn(usize, usize) -> [Node; 8],
+    leaves_of: impl Fn(usize, usize) -> Unit,
 ) -> BuiltBlock {
     let Levels { n19, n20, inner20, .. } = l;
     let summary = summarize(n19);
@@ -304,32 +301,32 @@ fn finish_brick(
         // Eight equal leaves at depth 19: the depth-18 node is a leaf, no brick.
         return BuiltBlock { summary, brick: None, known, at_least };
     }
-    let blocks = 1
+    let len = 2
         + (0..BLOCK_WORDS)
             .filter(|&w| n19[w].children != NONE)
-            .map(|w| 1 + inner20[w].count_ones() as usize)
+            .map(|w| 2 + inner20[w].count_ones() as usize)
             .sum::<usize>();
-    let mut nodes = Vec::with_capacity(8 * blocks);
-    nodes.extend_from_slice(n19);
-    // The layout the change path makes: a depth-19 node's children, then theirs.
+    let mut units = Vec::with_capacity(len);
+    let values = |nodes: &[Node; 8]| Unit(nodes.map(|n| n.value.to_bits()));
+    units.extend_from_slice(&[values(n19), Unit::CHILDLESS]);
+    // The layout the change path makes: a depth-19 node's children, then their leaves.
     for w in 0..BLOCK_WORDS {
         if n19[w].children == NONE {
             continue;
         }
-        let c19 = nodes.len();
-        nodes[w].children = c19 as u32;
-        nodes.extend_from_slice(&n20[w]);
+        let c19 = units.len();
+        units[1].0[w] = c19 as u32;
+        units.extend_from_slice(&[values(&n20[w]), Unit::CHILDLESS]);
         for j in 0..8 {
             if inner20[w] >> j & 1 == 0 {
                 continue;
             }
-            nodes[c19 + j].children = nodes.len() as u32;
-            nodes.extend_from_slice(&leaves_of(w, j));
+            units[c19 + 1].0[j] = units.len() as u32;
+            units.push(leaves_of(w, j));
         }
     }
-    debug_assert_eq!(nodes.len(), 8 * blocks);
-    let brick = Arena { nodes, free_blocks: Vec::new(), heap: this_heap() };
-    BuiltBlock { summary, brick: Some(brick), known, at_least }
+    debug_assert_eq!(units.len(), len);
+    BuiltBlock { summary, brick: Some(Brick::from_units(units)), known, at_least }
 }
 
 /// The digit of the depth-`d` node (1..=18) on the path to the depth-18 node `code`.
@@ -465,7 +462,7 @@ mod tests {
         assert_eq!(got.len(), want.len());
         assert_eq!(got.count_split(threshold), want.count_split(threshold));
         assert_eq!(got.count_split(threshold), got.count_walked(threshold));
-        let bytes: usize = got.bricks.iter().map(Arena::capacity_bytes).sum();
+        let bytes: usize = got.bricks.iter().map(Brick::capacity_bytes).sum();
         assert_eq!(got.brick_bytes, bytes);
         assert!(got.top.free_blocks.is_empty() && got.free_bricks.is_empty());
     }

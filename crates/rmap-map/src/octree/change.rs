@@ -1,7 +1,7 @@
 //! The three kinds of change a batch applies to a block: a scan's, a map file's, one cell's.
 
 use super::build::{BuiltBlock, build_cells, build_fresh_scan};
-use super::{BLOCK_CELLS, BlockMask, Node, UNKNOWN, Update, UpdateBlock};
+use super::{BLOCK_CELLS, BlockMask, UNKNOWN, Update, UpdateBlock};
 
 /// What one batch does to the cells of one 8³ block.
 pub(super) trait BlockChange: Sync {
@@ -29,7 +29,7 @@ pub(super) trait BlockChange: Sync {
         w: usize,
         j: usize,
         byte: u64,
-        leaves: &mut [Node; 8],
+        leaves: &mut [f32; 8],
         threshold: f32,
     ) -> Counts {
         update_leaves(byte, leaves, threshold, |k, old| {
@@ -43,7 +43,7 @@ pub(super) trait BlockChange: Sync {
 #[inline(always)]
 fn update_leaves(
     byte: u64,
-    leaves: &mut [Node; 8],
+    leaves: &mut [f32; 8],
     threshold: f32,
     new: impl Fn(usize, f32) -> f32,
 ) -> Counts {
@@ -52,9 +52,9 @@ fn update_leaves(
     while b != 0 {
         let k = b.trailing_zeros() as usize;
         b &= b - 1;
-        let old = leaves[k].value;
+        let old = leaves[k];
         let value = new(k, old);
-        leaves[k].value = value;
+        leaves[k] = value;
         counts.add(old, value, threshold);
     }
     counts
@@ -121,22 +121,30 @@ impl BlockChange for ScanChange<'_> {
         w: usize,
         j: usize,
         byte: u64,
-        leaves: &mut [Node; 8],
+        leaves: &mut [f32; 8],
         threshold: f32,
     ) -> Counts {
         let ob = (self.block.occupied.words()[w] >> (8 * j)) & 0xff;
         let (hit, miss) = (*self.hit, *self.miss);
-        update_leaves(byte, leaves, threshold, |k, old| {
-            // `Update::apply`, with the update picked by a select: which cells of a byte are
-            // occupied follows the scan, which no predictor learns.
-            let occupied = (ob >> k) & 1 != 0;
+        // All 8 leaves at once, as selects: which cells of a byte are touched, and which of
+        // them are occupied, follows the scan, which no predictor learns; 8 lanes of one
+        // fixed loop compile to vector instructions.
+        let mut counts = Counts::default();
+        for k in 0..8 {
+            let (touched, occupied) = ((byte >> k) & 1 != 0, (ob >> k) & 1 != 0);
             let update = Update {
                 delta: if occupied { hit.delta } else { miss.delta },
                 min: if occupied { hit.min } else { miss.min },
                 max: if occupied { hit.max } else { miss.max },
             };
-            clamped(if old.is_nan() { 0.0 } else { old } + update.delta, &update)
-        })
+            let old = leaves[k];
+            // `Update::apply`.
+            let new = clamped(if old.is_nan() { 0.0 } else { old } + update.delta, &update);
+            let value = if touched { new } else { old };
+            leaves[k] = value;
+            counts.add(old, value, threshold);
+        }
+        counts
     }
 
     fn build_fresh(&self, threshold: f32) -> BuiltBlock {

@@ -1,14 +1,16 @@
 //! The `octree` backend: a pointer-free octree over the whole key extent.
 //!
-//! Nodes are 8 bytes (a log-odds and the index of a block of 8 consecutive children) and
-//! live in arenas. Leaves are at depth 21, the finest level; an inner node holds the
+//! Inner nodes are 8 bytes (a log-odds and the index of a block of 8 consecutive children),
+//! leaves at the finest level 4 (a log-odds alone). Leaves are at depth 21, the finest level; an inner node holds the
 //! maximum log-odds of its known children (OctoMap's `updateInnerOccupancy`), and 8 known
 //! childless children with one value are pruned into their parent (OctoMap's `pruneNode`),
 //! which expands again when one of its cells changes.
 //!
 //! The tree is stored in two tiers, so that one scan's update runs on all cores:
 //! depths 0–18 in one arena, and below each depth-18 node (an 8³ block, the unit of a
-//! [`ScanUpdate`]) a *brick*: the node's three lower levels in an arena of their own.
+//! [`ScanUpdate`]) a *brick*: the node's three lower levels in a buffer of their own
+//! (`brick.rs`: blocks of 8 siblings as 32-byte units, one for 8 leaves, two for 8 inner
+//! nodes).
 //! A scan is applied in three passes:
 //!
 //! 1. in Morton order, the path to every touched depth-18 node is created (or a pruned
@@ -28,6 +30,7 @@
 //! inner node once, already summarized and pruned: the tree the passes above would build.
 
 mod arena;
+mod brick;
 mod build;
 mod change;
 mod prune;
@@ -46,7 +49,8 @@ use crate::scan::{
 };
 use crate::store::{BlockRuns, CellBlock, CoarseKey, OccupancyStore};
 
-use arena::{Arena, Brick};
+use arena::Arena;
+use brick::Brick;
 use change::{ScanChange, SetChange};
 use walk::ROOT;
 
@@ -114,7 +118,7 @@ impl Clone for Octree {
     fn clone(&self) -> Self {
         let bricks = self.bricks.clone();
         // A cloned `Vec` has its own capacity.
-        let brick_bytes = bricks.iter().map(Arena::capacity_bytes).sum();
+        let brick_bytes = bricks.iter().map(Brick::capacity_bytes).sum();
         Octree {
             top: self.top.clone(),
             bricks,
@@ -136,7 +140,7 @@ impl Octree {
     /// An empty tree (just an unknown root).
     pub fn new() -> Self {
         Octree {
-            top: Arena { nodes: vec![Node::EMPTY], free_blocks: Vec::new(), heap: None },
+            top: Arena { nodes: vec![Node::EMPTY], free_blocks: Vec::new() },
             bricks: Vec::new(),
             free_bricks: Vec::new(),
             len: 0,
@@ -302,7 +306,7 @@ impl OccupancyStore for Octree {
     }
 
     fn for_each_cell(&self, visit: &mut dyn FnMut(CellKey, f32)) {
-        self.cells_rec(&self.top.nodes, 0, 0, 0, visit);
+        self.cells_rec(ROOT, 0, 0, visit);
     }
 
     fn for_each_leaf(&self, visit: &mut dyn FnMut(CoarseKey, f32)) {
@@ -384,7 +388,7 @@ mod tests {
             assert_eq!(t.len(), t.count_walked(f32::MIN).0, "round {round}");
             let walked = t.count_walked(m.threshold_log());
             assert_eq!(t.count_split(m.threshold_log()), walked, "round {round}");
-            let bytes: usize = t.bricks.iter().map(Arena::capacity_bytes).sum();
+            let bytes: usize = t.bricks.iter().map(Brick::capacity_bytes).sum();
             assert_eq!(t.brick_bytes, bytes, "round {round}");
             released |= !t.free_bricks.is_empty();
         }
@@ -418,7 +422,7 @@ mod tests {
         t.update(CellKey::new(1, 1, 1), &Update { delta: -m.hit_log(), min: -10.0, max: 10.0 });
         assert_eq!(t.leaf_count(), 1);
         let slots =
-            |t: &Octree| t.top.nodes.len() + t.bricks.iter().map(|b| b.nodes.len()).sum::<usize>();
+            |t: &Octree| t.top.nodes.len() + t.bricks.iter().map(|b| b.units.len()).sum::<usize>();
         let cap = slots(&t);
         t.update(CellKey::new(0, 0, 0), &m.hit());
         assert_eq!(slots(&t), cap, "a released block is reused");

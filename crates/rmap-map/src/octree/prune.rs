@@ -12,20 +12,37 @@ pub(super) enum Summary {
     Max(f32),
 }
 
+/// What 8 nodes make of their parent.
 #[inline]
 pub(super) fn summarize(kids: &[Node]) -> Summary {
-    let first = kids[0];
+    summarize_block(
+        std::array::from_fn(|k| kids[k].value),
+        std::array::from_fn(|k| kids[k].children),
+    )
+}
+
+/// What a block of 8 leaves makes of its parent.
+#[inline]
+pub(super) fn summarize_leaves(values: [f32; 8]) -> Summary {
+    summarize_block(values, [NONE; 8])
+}
+
+/// What 8 siblings with `values` and `children` make of their parent.
+#[inline]
+pub(super) fn summarize_block(values: [f32; 8], children: [u32; 8]) -> Summary {
+    let first = values[0];
     // One pass of selects, not branches: which child breaks a prune or holds the maximum
     // follows the cells, which no predictor learns.
-    let mut pruned = first.known().is_some();
+    let mut pruned = !first.is_nan();
     let mut max = UNKNOWN;
-    for k in kids {
-        pruned &= (k.children == NONE) & (k.value == first.value);
+    for k in 0..8 {
+        let v = values[k];
+        pruned &= (children[k] == NONE) & (v == first);
         // NaN (unknown) never wins a comparison and is replaced by any known value.
-        let take = ((k.value > max) | max.is_nan()) & !k.value.is_nan();
-        max = if take { k.value } else { max };
+        let take = ((v > max) | max.is_nan()) & !v.is_nan();
+        max = if take { v } else { max };
     }
-    if pruned { Summary::Pruned(first.value) } else { Summary::Max(max) }
+    if pruned { Summary::Pruned(first) } else { Summary::Max(max) }
 }
 
 impl Arena {

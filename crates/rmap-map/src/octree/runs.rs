@@ -2,7 +2,7 @@
 //! one walk of the top arena lists where each block comes from, in code order, then each
 //! run of consecutive blocks is read from its bricks on its own.
 
-use super::{BLOCK_CELLS, BRICK_DEPTH, BlockMask, NONE, Node, Octree};
+use super::{BLOCK_CELLS, BRICK_DEPTH, BlockMask, Brick, NONE, Octree};
 use crate::store::BlockRuns;
 
 /// Blocks per run: about half a megabyte of map file at 0.05 m, and enough runs (hundreds)
@@ -100,7 +100,7 @@ impl BlockRuns for OctreeRuns<'_> {
         for piece in &self.pieces[self.starts[run]..self.starts[run + 1]] {
             match piece.source {
                 Source::Brick(b) => {
-                    let (known, n) = brick_block(&self.tree.bricks[b as usize].nodes, &mut values);
+                    let (known, n) = brick_block(&self.tree.bricks[b as usize], &mut values);
                     if n > 0 {
                         visit(piece.code, &known, &values[..n]);
                     }
@@ -118,41 +118,39 @@ impl BlockRuns for OctreeRuns<'_> {
 
 /// The known cells of one brick: their mask, and their count `n` with their values in
 /// `values[..n]`, in bit order.
-pub(super) fn brick_block(brick: &[Node], values: &mut [f32; BLOCK_CELLS]) -> (BlockMask, usize) {
+pub(super) fn brick_block(brick: &Brick, values: &mut [f32; BLOCK_CELLS]) -> (BlockMask, usize) {
     let mut words = [0u64; BLOCK_CELLS / 64];
     let mut n = 0;
-    for (w, word) in words.iter_mut().enumerate().take(brick.len().min(8)) {
-        let n19 = brick[w];
-        if n19.children == NONE {
-            if let Some(v) = n19.known() {
+    if brick.units.is_empty() {
+        return (BlockMask::EMPTY, 0);
+    }
+    let (v19, c19) = brick.nodes(0);
+    for (w, word) in words.iter_mut().enumerate() {
+        if c19[w] == NONE {
+            if !v19[w].is_nan() {
                 *word = u64::MAX;
-                values[n..n + 64].fill(v);
+                values[n..n + 64].fill(v19[w]);
                 n += 64;
             }
             continue;
         }
-        let Some(kids) = brick.get(n19.children as usize..n19.children as usize + 8) else {
-            continue;
-        };
-        for (j, n20) in kids.iter().enumerate() {
-            if n20.children == NONE {
-                if let Some(v) = n20.known() {
+        let (v20, c20) = brick.nodes(c19[w]);
+        for j in 0..8 {
+            if c20[j] == NONE {
+                if !v20[j].is_nan() {
                     *word |= 0xff << (8 * j);
-                    values[n..n + 8].fill(v);
+                    values[n..n + 8].fill(v20[j]);
                     n += 8;
                 }
                 continue;
             }
-            let Some(leaves) = brick.get(n20.children as usize..n20.children as usize + 8) else {
-                continue;
-            };
             // Branch-free: every leaf's value is stored, and kept (`n` moves on) if known.
             // `n` is below BLOCK_CELLS here (it counts cells before this one), so the mask
             // only spares the bounds check.
             let mut byte = 0u64;
-            for (k, leaf) in leaves.iter().enumerate() {
-                let known = !leaf.value.is_nan();
-                values[n & (BLOCK_CELLS - 1)] = leaf.value;
+            for (k, v) in brick.leaves(c20[j]).into_iter().enumerate() {
+                let known = !v.is_nan();
+                values[n & (BLOCK_CELLS - 1)] = v;
                 byte |= (known as u64) << k;
                 n += known as usize;
             }

@@ -2,9 +2,9 @@
 
 use rmap_geom::block::BLOCK_WORDS;
 
-use super::arena::this_heap;
+use super::brick::Unit;
 use super::change::{BlockChange, CellChange};
-use super::prune::{Summary, summarize};
+use super::prune::{Summary, summarize_block, summarize_leaves};
 use super::{
     BLOCK_LEVEL, BRICK_DEPTH, Brick, CellKey, DEPTH, NONE, Node, Octree, UNKNOWN, digit,
     for_each_disjoint,
@@ -26,9 +26,9 @@ pub(super) struct BrickUpdate {
     /// What its 8 top nodes make of the depth-18 node.
     pub(super) summary: Summary,
     pub(super) delta: BrickDelta,
-    /// The brick's nodes before it grew, freed in the sequential pass
+    /// The brick's units before it grew, freed in the sequential pass
     /// ([`Brick::grow`]).
-    pub(super) released: Vec<Node>,
+    pub(super) released: Vec<Unit>,
 }
 
 /// Apply `change` to one brick (`threshold` is the tracked one, NaN for none). Only
@@ -58,44 +58,59 @@ pub(super) fn apply_brick(
 }
 
 /// Stands in for the index of a block of 8 children not yet allocated: any value but `NONE`,
-/// so that [`summarize`] sees an inner node.
+/// so that a summary sees an inner node.
 const PENDING: u32 = u32::MAX;
 
-/// The blocks of 8 that one update appends to a brick, held until the end so that the brick
+/// Units of blocks that one update appends to a brick: a block of inner nodes for each of
+/// a brick's 8 depth-19 nodes, a block of leaves for each of their 8 children.
+const APPENDED_UNITS: usize = BLOCK_WORDS * (2 + 8);
+
+/// The blocks that one update appends to a brick, held until the end so that the brick
 /// grows once ([`Brick::grow`]).
 struct Appended {
-    /// The brick's length before the update: the first appended block's index.
+    /// The brick's length in units before the update: the first appended unit's index.
     base: usize,
-    /// At most a block of children for each of a brick's 8 depth-19 nodes and each of their
-    /// 8 children.
-    nodes: [Node; 8 * 9 * BLOCK_WORDS],
+    units: [Unit; APPENDED_UNITS],
     len: usize,
 }
 
 impl Appended {
     fn new(base: usize) -> Self {
-        Appended { base, nodes: [Node::EMPTY; 8 * 9 * BLOCK_WORDS], len: 0 }
+        Appended { base, units: [Unit::CHILDLESS; APPENDED_UNITS], len: 0 }
     }
 
-    /// A block holding `nodes`: a released one of `brick`, else the next appended one (the
-    /// order [`Arena::alloc_block`] gives).
+    /// A block of inner nodes: a released one of `brick`, else the next appended one.
     #[inline]
-    fn alloc(&mut self, brick: &mut Brick, nodes: &[Node; 8]) -> u32 {
-        if let Some(b) = brick.free_blocks.pop() {
-            brick.nodes[b as usize..b as usize + 8].copy_from_slice(nodes);
+    fn alloc_nodes(&mut self, brick: &mut Brick, values: [f32; 8], children: [u32; 8]) -> u32 {
+        if let Some(b) = brick.free_nodes.pop() {
+            brick.set_nodes(b, values, children);
             return b;
         }
         let b = self.base + self.len;
-        self.nodes[self.len..self.len + 8].copy_from_slice(nodes);
-        self.len += 8;
+        self.units[self.len] = Unit::from_values(values);
+        self.units[self.len + 1] = Unit(children);
+        self.len += 2;
+        b as u32
+    }
+
+    /// A block of leaves: a released one of `brick`, else the next appended one.
+    #[inline]
+    fn alloc_leaves(&mut self, brick: &mut Brick, values: [f32; 8]) -> u32 {
+        if let Some(b) = brick.free_leaves.pop() {
+            brick.set_leaves(b, values);
+            return b;
+        }
+        let b = self.base + self.len;
+        self.units[self.len] = Unit::from_values(values);
+        self.len += 1;
         b as u32
     }
 }
 
-/// [`apply_brick`] block by block: the touched cells below each depth-20 node updated
+/// [`apply_brick`] block by block: the touched leaves below each depth-20 node updated
 /// together ([`BlockChange::apply8`]), each depth-20 and depth-19 node summarized once as
-/// [`Arena::recompute`] would, and only the blocks of nodes that keep children allocated:
-/// the tree the cell-by-cell update makes, node for node.
+/// a recompute would, and only the blocks of nodes that keep children allocated: the tree
+/// the cell-by-cell update makes, node for node.
 fn update_blocks(
     brick: &mut Brick,
     change: &impl BlockChange,
@@ -106,84 +121,74 @@ fn update_blocks(
     let mut delta = BrickDelta::default();
     let touched = change.touched();
     if let Some(f) = fill {
-        brick.nodes = Vec::with_capacity(8);
-        brick.nodes.extend_from_slice(&[f; 8]);
-        brick.heap = this_heap();
+        *brick = Brick::filled(f.value, 2);
     }
-    let mut appended = Appended::new(brick.nodes.len());
+    let mut appended = Appended::new(brick.units.len());
+    // The depth-19 nodes, written back once at the end.
+    let (mut v19, mut c19) = brick.nodes(0);
     for (w, &t) in touched.words().iter().enumerate() {
         if t == 0 {
             continue;
         }
-        let old19 = brick.nodes[w];
-        let c19 = old19.children as usize;
-        let mut n20 = if old19.children != NONE {
-            std::array::from_fn(|j| brick.nodes[c19 + j])
-        } else {
-            [Node { value: old19.value, children: NONE }; 8]
-        };
+        let old19 = c19[w];
+        let (mut v20, mut c20) =
+            if old19 != NONE { brick.nodes(old19) } else { ([v19[w]; 8], [NONE; 8]) };
         // The leaves of depth-20 nodes that get children, placed once the blocks this node
         // releases are known (they are reused first).
-        let mut pending = [[Node::EMPTY; 8]; 8];
+        let mut pending = [[UNKNOWN; 8]; 8];
         for j in 0..8 {
             let byte = (t >> (8 * j)) & 0xff;
             if byte == 0 {
                 continue;
             }
-            let old20 = n20[j];
-            let c20 = old20.children as usize;
-            // The leaves are updated where they are (a scan touches one or two cells of a byte
-            // on average), or in `fresh` for a node without children.
-            let mut fresh = [Node { value: old20.value, children: NONE }; 8];
-            let leaves: &mut [Node; 8] = if old20.children != NONE {
-                (&mut brick.nodes[c20..c20 + 8]).try_into().expect("8 leaves")
-            } else {
-                &mut fresh
-            };
-            let counts = change.apply8(w, j, byte, leaves, threshold);
+            let old20 = c20[j];
+            let mut leaves = if old20 != NONE { brick.leaves(old20) } else { [v20[j]; 8] };
+            let counts = change.apply8(w, j, byte, &mut leaves, threshold);
             delta.known += counts.known;
             delta.at_least += counts.at_least;
-            match summarize(leaves) {
+            match summarize_leaves(leaves) {
                 Summary::Pruned(v) => {
-                    if old20.children != NONE {
-                        brick.free_blocks.push(old20.children);
+                    if old20 != NONE {
+                        brick.free_leaves.push(old20);
                     }
-                    n20[j] = Node { value: v, children: NONE };
+                    (v20[j], c20[j]) = (v, NONE);
                 }
-                Summary::Max(v) if old20.children != NONE => n20[j].value = v,
+                Summary::Max(v) if old20 != NONE => {
+                    brick.set_leaves(old20, leaves);
+                    v20[j] = v;
+                }
                 Summary::Max(v) => {
-                    pending[j] = fresh;
-                    n20[j] = Node { value: v, children: PENDING };
+                    pending[j] = leaves;
+                    (v20[j], c20[j]) = (v, PENDING);
                 }
             }
         }
-        let n19 = match summarize(&n20) {
+        match summarize_block(v20, c20) {
             Summary::Pruned(v) => {
-                if old19.children != NONE {
-                    brick.free_blocks.push(old19.children);
+                if old19 != NONE {
+                    brick.free_nodes.push(old19);
                 }
-                Node { value: v, children: NONE }
+                (v19[w], c19[w]) = (v, NONE);
             }
-            Summary::Max(v) if old19.children != NONE => Node { value: v, ..old19 },
-            Summary::Max(v) => Node { value: v, children: PENDING },
-        };
-        for j in 0..8 {
-            if n20[j].children == PENDING {
-                n20[j].children = appended.alloc(brick, &pending[j]);
+            Summary::Max(v) => {
+                v19[w] = v;
+                for j in 0..8 {
+                    if c20[j] == PENDING {
+                        c20[j] = appended.alloc_leaves(brick, pending[j]);
+                    }
+                }
+                if old19 != NONE {
+                    brick.set_nodes(old19, v20, c20);
+                } else {
+                    c19[w] = appended.alloc_nodes(brick, v20, c20);
+                }
             }
         }
-        brick.nodes[w] = match n19.children {
-            PENDING => Node { children: appended.alloc(brick, &n20), ..n19 },
-            NONE => n19,
-            c => {
-                brick.nodes[c as usize..c as usize + 8].copy_from_slice(&n20);
-                n19
-            }
-        };
     }
-    let released = brick.grow(&appended.nodes[..appended.len]);
+    brick.set_nodes(0, v19, c19);
+    let released = brick.grow(&appended.units[..appended.len]);
     delta.bytes = brick.capacity_bytes() as isize - bytes_before as isize;
-    BrickUpdate { summary: summarize(&brick.nodes[0..8]), delta, released }
+    BrickUpdate { summary: summarize_block(v19, c19), delta, released }
 }
 
 /// Pass 2's work on one brick.
@@ -353,32 +358,81 @@ mod tests {
     use crate::model::{SensorModel, Update};
     use crate::scan::{BlockMask, UpdateBlock};
 
-    /// The blocks of 8 that `touched` adds to a brick (released blocks count as room): for an
-    /// empty brick, one per touched depth-19 node and one per touched depth-20 node.
-    fn blocks_missing(brick: &Brick, touched: &BlockMask) -> usize {
-        let mut n = 0;
-        for (w, &t) in touched.words().iter().enumerate() {
-            if t == 0 {
-                continue;
-            }
-            let bytes = (0..8).filter(|j| (t >> (8 * j)) & 0xff != 0);
-            match brick.nodes.get(w) {
-                Some(node) if node.children != NONE => {
-                    let c = node.children as usize;
-                    n += bytes
-                        .filter(|&j| brick.nodes.get(c + j).is_some_and(|k| k.children == NONE))
-                        .count();
-                }
-                _ => n += 1 + bytes.count(),
-            }
-        }
-        n.saturating_sub(brick.free_blocks.len())
+    /// The units a fresh brick needs for `touched`: its top block, a block of inner nodes
+    /// per touched depth-19 node, a block of leaves per touched depth-20 node.
+    fn units_needed(touched: &BlockMask) -> usize {
+        let words = touched.words().iter().filter(|&&t| t != 0);
+        2 + words.map(|&t| 2 + (0..8).filter(|j| (t >> (8 * j)) & 0xff != 0).count()).sum::<usize>()
     }
 
     /// Whether `v` (a cell's value, `None` when unknown) counts at or above `threshold`.
     #[inline]
     fn at_least(v: Option<f32>, threshold: f32) -> isize {
         v.is_some_and(|v| v >= threshold) as isize
+    }
+
+    /// Give node `k` of the block of inner nodes at unit `b` children, unless it has them:
+    /// 8 unknown ones below an unknown node, 8 copies of a pruned node's value (the latter
+    /// only if `would_change(value)`); a block of leaves if `leaves`. Returns the children's
+    /// first unit, or `None` for a pruned node left as is (OctoMap's `expandNode`).
+    fn expand(
+        brick: &mut Brick,
+        b: u32,
+        k: usize,
+        leaves: bool,
+        would_change: impl Fn(f32) -> bool,
+    ) -> Option<u32> {
+        let (mut values, mut children) = brick.nodes(b);
+        if children[k] != NONE {
+            return Some(children[k]);
+        }
+        let v = values[k];
+        if !v.is_nan() && !would_change(v) {
+            return None;
+        }
+        let free = if leaves { &mut brick.free_leaves } else { &mut brick.free_nodes };
+        let c = match free.pop() {
+            Some(c) => c,
+            None => {
+                let c = brick.units.len() as u32;
+                brick.units.extend_from_slice(&[Unit::CHILDLESS; 2][..if leaves { 1 } else { 2 }]);
+                c
+            }
+        };
+        if leaves {
+            brick.set_leaves(c, [v; 8]);
+        } else {
+            brick.set_nodes(c, [v; 8], [NONE; 8]);
+        }
+        children[k] = c;
+        values[k] = v;
+        brick.set_nodes(b, values, children);
+        Some(c)
+    }
+
+    /// Recompute node `k` of the block of inner nodes at unit `b` from its children (a block
+    /// of leaves if `leaves`): prune 8 equal known childless ones, else take the maximum of
+    /// the known ones (OctoMap's `pruneNode` and `updateInnerOccupancy`).
+    fn recompute(brick: &mut Brick, b: u32, k: usize, leaves: bool) {
+        let (mut values, mut children) = brick.nodes(b);
+        let c = children[k];
+        if c == NONE {
+            return;
+        }
+        let summary = if leaves {
+            summarize_leaves(brick.leaves(c))
+        } else {
+            let (v, cc) = brick.nodes(c);
+            summarize_block(v, cc)
+        };
+        match summary {
+            Summary::Pruned(v) => {
+                (values[k], children[k]) = (v, NONE);
+                if leaves { brick.free_leaves.push(c) } else { brick.free_nodes.push(c) }
+            }
+            Summary::Max(v) => values[k] = v,
+        }
+        brick.set_nodes(b, values, children);
     }
 
     /// [`apply_brick`] cell by cell: each touched node's path expanded, each leaf updated, each
@@ -393,9 +447,8 @@ mod tests {
         let mut delta = BrickDelta::default();
         let touched = change.touched();
         if let Some(fill) = fill {
-            // A new brick: every block it may need, in one allocation.
-            brick.nodes = Vec::with_capacity(8 * (1 + blocks_missing(brick, &touched)));
-            brick.nodes.extend_from_slice(&[fill; 8]);
+            // A new brick: every unit it may need, in one allocation.
+            *brick = Brick::filled(fill.value, units_needed(&touched));
         }
         for (w, &t) in touched.words().iter().enumerate() {
             if t == 0 {
@@ -408,8 +461,7 @@ mod tests {
                 m.words_mut()[w] = bits;
                 m
             };
-            let Some(c19) = brick.children_for_update(w, |v| change.changes(&word_mask(t), v))
-            else {
+            let Some(c19) = expand(brick, 0, w, false, |v| change.changes(&word_mask(t), v)) else {
                 continue;
             };
             for j in 0..8usize {
@@ -417,10 +469,9 @@ mod tests {
                 if byte == 0 {
                     continue;
                 }
-                let n20 = c19 as usize + j;
                 let bits = byte << (8 * j);
                 let Some(c20) =
-                    brick.children_for_update(n20, |v| change.changes(&word_mask(bits), v))
+                    expand(brick, c19, j, true, |v| change.changes(&word_mask(bits), v))
                 else {
                     continue;
                 };
@@ -428,34 +479,43 @@ mod tests {
                 while b != 0 {
                     let k = b.trailing_zeros() as usize;
                     b &= b - 1;
-                    let leaf = &mut brick.nodes[c20 as usize + k];
-                    let old = leaf.known();
-                    leaf.value = change.value(w * 64 + j * 8 + k, old);
-                    let new = leaf.known();
+                    let mut leaves = brick.leaves(c20);
+                    let old = Some(leaves[k]).filter(|v| !v.is_nan());
+                    leaves[k] = change.value(w * 64 + j * 8 + k, old);
+                    let new = Some(leaves[k]).filter(|v| !v.is_nan());
+                    brick.set_leaves(c20, leaves);
                     delta.known += new.is_some() as isize - old.is_some() as isize;
                     delta.at_least += at_least(new, threshold) - at_least(old, threshold);
                 }
-                brick.recompute(n20);
+                recompute(brick, c19, j, true);
             }
-            brick.recompute(w);
+            recompute(brick, 0, w, false);
         }
         delta.bytes = brick.capacity_bytes() as isize - bytes_before as isize;
-        (summarize(&brick.nodes[0..8]), delta)
+        (brick.summary(), delta)
     }
 
     /// A brick's nodes depth first from its 8 top nodes: depth, value bits (`None` when
     /// unknown), whether it has children. Equal shapes are equal bricks but for indices.
     fn shape(brick: &Brick) -> Vec<(usize, Option<u32>, bool)> {
-        fn rec(b: &Brick, first: usize, depth: usize, out: &mut Vec<(usize, Option<u32>, bool)>) {
-            for n in &b.nodes[first..first + 8] {
-                out.push((depth, n.known().map(f32::to_bits), n.children != NONE));
-                if n.children != NONE {
-                    rec(b, n.children as usize, depth + 1, out);
+        fn rec(b: &Brick, first: u32, depth: usize, out: &mut Vec<(usize, Option<u32>, bool)>) {
+            if depth == 2 {
+                for v in b.leaves(first) {
+                    out.push((depth, Some(v).filter(|v| !v.is_nan()).map(f32::to_bits), false));
+                }
+                return;
+            }
+            let (values, children) = b.nodes(first);
+            for k in 0..8 {
+                let known = Some(values[k]).filter(|v| !v.is_nan()).map(f32::to_bits);
+                out.push((depth, known, children[k] != NONE));
+                if children[k] != NONE {
+                    rec(b, children[k], depth + 1, out);
                 }
             }
         }
         let mut out = Vec::new();
-        if !brick.nodes.is_empty() {
+        if !brick.units.is_empty() {
             rec(brick, 0, 0, &mut out);
         }
         out
@@ -496,18 +556,40 @@ mod tests {
             })
     }
 
-    /// The blocks of 8 reachable from a brick's top nodes.
-    fn reachable_blocks(brick: &Brick) -> Vec<u32> {
+    /// The blocks reachable from a brick's top nodes: `(first unit, units)`.
+    fn reachable_blocks(brick: &Brick) -> Vec<(u32, usize)> {
         let mut out = Vec::new();
-        let mut stack: Vec<usize> = (0..8).collect();
-        while let Some(i) = stack.pop() {
-            let c = brick.nodes[i].children;
-            if c != NONE {
-                out.push(c);
-                stack.extend(c as usize..c as usize + 8);
+        let mut stack = vec![(0u32, 0usize)];
+        while let Some((b, depth)) = stack.pop() {
+            let (_, children) = brick.nodes(b);
+            for c in children.into_iter().filter(|&c| c != NONE) {
+                if depth == 0 {
+                    out.push((c, 2));
+                    stack.push((c, 1));
+                } else {
+                    out.push((c, 1));
+                }
             }
         }
         out
+    }
+
+    /// Every unit of `brick` is in exactly one block: its top block, a reachable one or a
+    /// released one.
+    fn assert_units_accounted(brick: &Brick) -> Result<(), TestCaseError> {
+        let mut owner = vec![0u32; brick.units.len()];
+        let mut blocks = reachable_blocks(brick);
+        blocks.push((0, 2));
+        blocks.extend(brick.free_nodes.iter().map(|&b| (b, 2)));
+        blocks.extend(brick.free_leaves.iter().map(|&b| (b, 1)));
+        for (b, n) in blocks {
+            for u in b as usize..b as usize + n {
+                prop_assert!(u < owner.len(), "unit {u} out of the brick");
+                owner[u] += 1;
+            }
+        }
+        prop_assert!(owner.iter().all(|&o| o == 1), "a unit lost or in two blocks: {owner:?}");
+        Ok(())
     }
 
     /// The sensor models of the tests: OctoMap's, one whose miss clamps to the hit's value
@@ -561,13 +643,7 @@ mod tests {
             prop_assert_eq!((d1.known, d1.at_least), (d2.known, d2.at_least));
             prop_assert_eq!(shape(&by_blocks), shape(&by_cells));
             prop_assert_eq!(d1.bytes, by_blocks.capacity_bytes() as isize - capacity);
-            let mut used = reachable_blocks(&by_blocks);
-            used.extend(&by_blocks.free_blocks);
-            used.sort_unstable();
-            used.dedup();
-            let blocks = 1 + reachable_blocks(&by_blocks).len() + by_blocks.free_blocks.len();
-            prop_assert_eq!(used.len() + 1, blocks, "a block both used and released");
-            prop_assert_eq!(8 * blocks, by_blocks.nodes.len(), "a block lost");
+            assert_units_accounted(&by_blocks)?;
         }
 
         /// A new brick built bottom-up is the brick the cell-by-cell update makes from the
@@ -593,6 +669,7 @@ mod tests {
             if !matches!(s2, Summary::Pruned(_)) {
                 prop_assert_eq!(shape(&built), shape(&by_cells));
                 prop_assert_eq!(d1.bytes as usize, built.capacity_bytes());
+                assert_units_accounted(&built)?;
             }
         }
     }

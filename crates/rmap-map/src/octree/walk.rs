@@ -7,39 +7,46 @@ use super::{BRICK_DEPTH, Brick, CellKey, CoarseKey, DEPTH, NONE, Node, Octree};
 
 /// Counts of a brick's known finest cells, `(≥ threshold, below)`.
 pub(super) fn count_brick(brick: &Brick, threshold: f32) -> (usize, usize) {
-    pub(super) fn rec(
-        nodes: &[Node],
-        i: usize,
-        cells: usize,
-        threshold: f32,
-        out: &mut (usize, usize),
-    ) {
-        let Some(n) = nodes.get(i) else { return };
-        if n.children == NONE {
-            if let Some(v) = n.known() {
-                if v >= threshold { out.0 += cells } else { out.1 += cells }
-            }
-            return;
-        }
-        for c in 0..8 {
-            rec(nodes, n.children as usize + c, cells / 8, threshold, out);
-        }
-    }
     let mut out = (0, 0);
-    for i in 0..brick.nodes.len().min(8) {
-        rec(&brick.nodes, i, 64, threshold, &mut out);
+    let mut add = |v: f32, cells: usize| {
+        if v >= threshold {
+            out.0 += cells
+        } else if !v.is_nan() {
+            out.1 += cells
+        }
+    };
+    if brick.units.is_empty() {
+        return (0, 0);
+    }
+    let (v19, c19) = brick.nodes(0);
+    for w in 0..8 {
+        if c19[w] == NONE {
+            add(v19[w], 64);
+            continue;
+        }
+        let (v20, c20) = brick.nodes(c19[w]);
+        for j in 0..8 {
+            if c20[j] == NONE {
+                add(v20[j], 8);
+            } else {
+                brick.leaves(c20[j]).into_iter().for_each(|v| add(v, 1));
+            }
+        }
     }
     out
 }
 
-/// A node of either tier: `brick` is `None` for the top arena.
+/// A node of either tier: `brick` is `None` for the top arena. In a brick, `index` is
+/// 8 × the first unit of the node's block + its place in the block, and `leaf` says the
+/// block is one of leaves.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct NodeRef {
     pub(super) brick: Option<u32>,
     pub(super) index: u32,
+    pub(super) leaf: bool,
 }
 
-pub(super) const ROOT: NodeRef = NodeRef { brick: None, index: 0 };
+pub(super) const ROOT: NodeRef = NodeRef { brick: None, index: 0, leaf: false };
 
 impl Octree {
     /// `count_split` by a walk: the top arena down to depth 18, then every brick on its own
@@ -59,17 +66,24 @@ impl Octree {
     pub(super) fn node(&self, r: NodeRef) -> Node {
         match r.brick {
             None => self.top.nodes[r.index as usize],
-            Some(b) => self.bricks[b as usize].nodes[r.index as usize],
+            Some(b) => {
+                let units = &self.bricks[b as usize].units;
+                let (u, k) = ((r.index / 8) as usize, (r.index % 8) as usize);
+                let value = f32::from_bits(units[u].0[k]);
+                Node { value, children: if r.leaf { NONE } else { units[u + 1].0[k] } }
+            }
         }
     }
 
     /// Child `c` of node `n` (at `depth`, referred to by `r`); `n` has children.
     #[inline]
     pub(super) fn child(r: NodeRef, n: Node, depth: usize, c: u32) -> NodeRef {
-        if depth == BRICK_DEPTH {
-            NodeRef { brick: Some(n.children - 1), index: c }
-        } else {
-            NodeRef { brick: r.brick, index: n.children + c }
+        match r.brick {
+            _ if depth == BRICK_DEPTH => {
+                NodeRef { brick: Some(n.children - 1), index: c, leaf: false }
+            }
+            None => NodeRef { brick: None, index: n.children + c, leaf: false },
+            Some(_) => NodeRef { index: 8 * n.children + c, leaf: depth + 1 == DEPTH, ..r },
         }
     }
 
@@ -113,30 +127,23 @@ impl Octree {
         }
     }
 
-    /// Every known finest cell below node `i` of `nodes` (the top arena or a brick) at
-    /// `depth`, Morton prefix `p`; below depth 18 the walk goes on in the brick's slice.
+    /// Every known finest cell below node `r` at `depth`, Morton prefix `p`.
     pub(super) fn cells_rec(
         &self,
-        nodes: &[Node],
-        i: usize,
+        r: NodeRef,
         depth: usize,
         p: u64,
         visit: &mut dyn FnMut(CellKey, f32),
     ) {
-        let Some(&n) = nodes.get(i) else { return };
+        let n = self.node(r);
         if n.children == NONE {
             if let Some(v) = n.known() {
                 Self::emit_block(depth, p, v, visit);
             }
             return;
         }
-        let (below, first) = if depth == BRICK_DEPTH {
-            (self.bricks[(n.children - 1) as usize].nodes.as_slice(), 0)
-        } else {
-            (nodes, n.children as usize)
-        };
         for c in 0..8 {
-            self.cells_rec(below, first + c, depth + 1, p << 3 | c as u64, visit);
+            self.cells_rec(Self::child(r, n, depth, c), depth + 1, p << 3 | c as u64, visit);
         }
     }
 
