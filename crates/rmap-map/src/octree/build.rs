@@ -224,6 +224,7 @@ fn build_brick_nodes(mask: &BlockMask, values: &[f32], threshold: f32) -> BuiltB
 /// The brick of a scan's update of a block whose cells were all unknown: occupied cells
 /// become `hit`, free ones `miss`. Built from the two masks alone, without a value per cell;
 /// `None` when `hit` and `miss` are not two distinct finite values (then [`build_cells`]).
+#[inline(always)]
 pub(super) fn build_fresh_scan(
     free: &BlockMask,
     occupied: &BlockMask,
@@ -288,7 +289,7 @@ pub(super) fn build_fresh_scan(
 
 /// The block's brick from its summarized levels, unless its depth-18 node prunes.
 /// `leaves_of(w, j)` makes the 8 leaves below depth-20 node `j` of depth-19 node `w`.
-#[inline]
+#[inline(always)]
 fn finish_brick(
     l: &Levels,
     known: usize,

@@ -126,27 +126,21 @@ impl BlockChange for ScanChange<'_> {
     ) -> Counts {
         let ob = (self.block.occupied.words()[w] >> (8 * j)) & 0xff;
         let (hit, miss) = (*self.hit, *self.miss);
-        // All 8 leaves at once, as selects: which cells of a byte are touched, and which of
-        // them are occupied, follows the scan, which no predictor learns; 8 lanes of one
-        // fixed loop compile to vector instructions.
-        let mut counts = Counts::default();
-        for k in 0..8 {
-            let (touched, occupied) = ((byte >> k) & 1 != 0, (ob >> k) & 1 != 0);
+        update_leaves(byte, leaves, threshold, |k, old| {
+            // `Update::apply`, with the update picked by a select: which cells of a byte are
+            // occupied follows the scan, which no predictor learns. (All 8 leaves at once, as
+            // selects, took as long: 3DTK scans 0.0758 s against 0.0756 s, 9 rounds.)
+            let occupied = (ob >> k) & 1 != 0;
             let update = Update {
                 delta: if occupied { hit.delta } else { miss.delta },
                 min: if occupied { hit.min } else { miss.min },
                 max: if occupied { hit.max } else { miss.max },
             };
-            let old = leaves[k];
-            // `Update::apply`.
-            let new = clamped(if old.is_nan() { 0.0 } else { old } + update.delta, &update);
-            let value = if touched { new } else { old };
-            leaves[k] = value;
-            counts.add(old, value, threshold);
-        }
-        counts
+            clamped(if old.is_nan() { 0.0 } else { old } + update.delta, &update)
+        })
     }
 
+    #[inline(always)]
     fn build_fresh(&self, threshold: f32) -> BuiltBlock {
         // From unknown every occupied cell becomes one value and every free one another.
         let (hit, miss) = (self.hit.apply(None), self.miss.apply(None));

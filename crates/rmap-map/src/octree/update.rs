@@ -1,5 +1,7 @@
 //! The two-tier, three-pass update (see the module documentation).
 
+use std::cell::RefCell;
+
 use rmap_geom::block::BLOCK_WORDS;
 
 use super::brick::Unit;
@@ -33,8 +35,24 @@ pub(super) struct BrickUpdate {
 
 /// Apply `change` to one brick (`threshold` is the tracked one, NaN for none). Only
 /// finest-level leaves change value: expanding or pruning a node keeps the cells it stands
-/// for.
+/// for. Runs the compilation for AVX2, BMI1 and `popcnt` where the CPU has them
+/// ([`kernel`]).
 pub(super) fn apply_brick(
+    brick: &mut Brick,
+    change: &impl BlockChange,
+    fill: Option<Node>,
+    threshold: f32,
+) -> BrickUpdate {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(v3) = kernel::V3::detect() {
+        return v3.apply_brick(brick, change, fill, threshold);
+    }
+    apply_brick_portable(brick, change, fill, threshold)
+}
+
+/// [`apply_brick`] in whatever compilation its caller has.
+#[inline(always)]
+fn apply_brick_portable(
     brick: &mut Brick,
     change: &impl BlockChange,
     fill: Option<Node>,
@@ -61,22 +79,37 @@ pub(super) fn apply_brick(
 /// so that a summary sees an inner node.
 const PENDING: u32 = u32::MAX;
 
-/// Units of blocks that one update appends to a brick: a block of inner nodes for each of
-/// a brick's 8 depth-19 nodes, a block of leaves for each of their 8 children.
+/// Units of blocks that one update appends to a brick, at most: a block of inner nodes for
+/// each of a brick's 8 depth-19 nodes, a block of leaves for each of their 8 children.
 const APPENDED_UNITS: usize = BLOCK_WORDS * (2 + 8);
+
+thread_local! {
+    /// Each thread's buffer for [`Appended`], kept from brick to brick: made for each, its
+    /// 2.5 KB were written over before one unit was appended.
+    static APPENDED: RefCell<Vec<Unit>> = const { RefCell::new(Vec::new()) };
+}
 
 /// The blocks that one update appends to a brick, held until the end so that the brick
 /// grows once ([`Brick::grow`]).
 struct Appended {
     /// The brick's length in units before the update: the first appended unit's index.
     base: usize,
-    units: [Unit; APPENDED_UNITS],
-    len: usize,
+    units: Vec<Unit>,
 }
 
 impl Appended {
     fn new(base: usize) -> Self {
-        Appended { base, units: [Unit::CHILDLESS; APPENDED_UNITS], len: 0 }
+        let mut units = APPENDED.with_borrow_mut(std::mem::take);
+        units.clear();
+        units.reserve(APPENDED_UNITS);
+        Appended { base, units }
+    }
+
+    /// Append the blocks to `brick` ([`Brick::grow`]); returns its units before, if it moved.
+    fn append_to(self, brick: &mut Brick) -> Vec<Unit> {
+        let released = brick.grow(&self.units);
+        APPENDED.with_borrow_mut(|units| *units = self.units);
+        released
     }
 
     /// A block of inner nodes: a released one of `brick`, else the next appended one.
@@ -86,10 +119,8 @@ impl Appended {
             brick.set_nodes(b, values, children);
             return b;
         }
-        let b = self.base + self.len;
-        self.units[self.len] = Unit::from_values(values);
-        self.units[self.len + 1] = Unit(children);
-        self.len += 2;
+        let b = self.base + self.units.len();
+        self.units.extend_from_slice(&[Unit::from_values(values), Unit(children)]);
         b as u32
     }
 
@@ -100,9 +131,8 @@ impl Appended {
             brick.set_leaves(b, values);
             return b;
         }
-        let b = self.base + self.len;
-        self.units[self.len] = Unit::from_values(values);
-        self.len += 1;
+        let b = self.base + self.units.len();
+        self.units.push(Unit::from_values(values));
         b as u32
     }
 }
@@ -111,6 +141,7 @@ impl Appended {
 /// together ([`BlockChange::apply8`]), each depth-20 and depth-19 node summarized once as
 /// a recompute would, and only the blocks of nodes that keep children allocated: the tree
 /// the cell-by-cell update makes, node for node.
+#[inline(always)]
 fn update_blocks(
     brick: &mut Brick,
     change: &impl BlockChange,
@@ -186,9 +217,55 @@ fn update_blocks(
         }
     }
     brick.set_nodes(0, v19, c19);
-    let released = brick.grow(&appended.units[..appended.len]);
+    let released = appended.append_to(brick);
     delta.bytes = brick.capacity_bytes() as isize - bytes_before as isize;
     BrickUpdate { summary: summarize_block(v19, c19), delta, released }
+}
+
+/// The brick update compiled for x86-64-v3's AVX2, BMI1 and `popcnt`: a block's masks are
+/// walked with `tzcnt` and counted with `popcnt`, and its 8 values are one vector.
+#[cfg(target_arch = "x86_64")]
+mod kernel {
+    #![allow(unsafe_code)] // calling a `#[target_feature]` function once the features are detected
+
+    use super::{BlockChange, Brick, BrickUpdate, Node, apply_brick_portable};
+
+    /// Proof that the CPU has the features: only [`V3::detect`] makes one.
+    #[derive(Debug, Clone, Copy)]
+    pub(super) struct V3(());
+
+    impl V3 {
+        /// `Some` where the CPU has the features (std caches the query: an atomic load).
+        #[inline]
+        pub(super) fn detect() -> Option<V3> {
+            let v3 = std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("bmi1")
+                && std::arch::is_x86_feature_detected!("popcnt");
+            v3.then_some(V3(()))
+        }
+
+        #[inline]
+        pub(super) fn apply_brick(
+            self,
+            brick: &mut Brick,
+            change: &impl BlockChange,
+            fill: Option<Node>,
+            threshold: f32,
+        ) -> BrickUpdate {
+            // SAFETY: a `V3` exists only where `detect` found the features.
+            unsafe { apply_brick_v3(brick, change, fill, threshold) }
+        }
+    }
+
+    #[target_feature(enable = "avx2,bmi1,popcnt")]
+    fn apply_brick_v3(
+        brick: &mut Brick,
+        change: &impl BlockChange,
+        fill: Option<Node>,
+        threshold: f32,
+    ) -> BrickUpdate {
+        apply_brick_portable(brick, change, fill, threshold)
+    }
 }
 
 /// Pass 2's work on one brick.
@@ -634,11 +711,21 @@ mod tests {
             }
             let block = UpdateBlock { code: 5, free, occupied };
             let change = ScanChange { block: &block, hit: &hit, miss: &miss };
-            let (mut by_blocks, mut by_cells) = (before.clone(), before);
+            let (mut by_blocks, mut by_kernel, mut by_cells) =
+                (before.clone(), before.clone(), before);
             let capacity = by_blocks.capacity_bytes() as isize;
             let BrickUpdate { summary: s1, delta: d1, .. } =
                 update_blocks(&mut by_blocks, &change, first, threshold);
             let (s2, d2) = update_cells(&mut by_cells, &change, first, threshold);
+            // The CPU's compilation (x86-64-v3 where it has the features) is the portable
+            // one, unit for unit (but where a new brick below an unknown node is built).
+            if first.is_none_or(|f| f.known().is_some()) {
+                let BrickUpdate { summary: s3, delta: d3, .. } =
+                    apply_brick(&mut by_kernel, &change, first, threshold);
+                prop_assert_eq!(summary_bits(s1), summary_bits(s3));
+                prop_assert_eq!((d1.known, d1.at_least, d1.bytes), (d3.known, d3.at_least, d3.bytes));
+                prop_assert_eq!(&by_blocks.units, &by_kernel.units);
+            }
             prop_assert_eq!(summary_bits(s1), summary_bits(s2));
             prop_assert_eq!((d1.known, d1.at_least), (d2.known, d2.at_least));
             prop_assert_eq!(shape(&by_blocks), shape(&by_cells));
