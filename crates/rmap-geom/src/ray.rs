@@ -223,7 +223,8 @@ impl RayOrigin {
 
     /// [`RayWalk::with_end_key`] from this origin: the key of `end`'s cell and the walk to
     /// it (`None` when it is the origin's cell). Errors when `end` lies outside the extent.
-    #[inline]
+    /// Always inlined: a scan makes its walks in a compilation for AVX2 where it can.
+    #[inline(always)]
     pub fn walk_to(&self, grid: &Grid, end: &Point3) -> GridResult<(CellKey, Option<RayWalk>)> {
         let (arith, o, key_origin) = (self.arith, self.at, self.key);
         let e = match arith {

@@ -598,7 +598,7 @@ fn update_to(
         // The chunk's walks are made first, then walked: the setup's divisions overlap
         // from ray to ray, and the walker refills a lane with a copy.
         let mut made = Vec::with_capacity(pts.len());
-        made.extend(walks.flatten());
+        made_walks::collect(&mut made, walks);
         rmap_geom::walk_into_blocks(made.into_iter(), free);
     };
     // A ray of a scan crosses a block or two of its own beyond the ones it shares; hits
@@ -633,6 +633,33 @@ fn update_to(
     let (free, occupied): (Vec<BlockSet>, Vec<BlockSet>) =
         acc.into_iter().map(|a| (a.free, a.occupied)).unzip();
     Ok(ScanUpdate::from_sets(&free, &occupied))
+}
+
+/// The making of a chunk's walks, compiled for AVX2 where the CPU has it (with the ray's
+/// setup, `RayOrigin::walk_to`, inlined): 1-2 % fewer instructions of insertion than the
+/// baseline compilation (callgrind, `*insert_scan_local*`: the 3DTK scans 619.4 M -> 608.3 M,
+/// the KITTI frame 942.0 M -> 936.6 M); the walker itself has its own AVX2 compilation.
+mod made_walks {
+    #![allow(unsafe_code)] // calling a `#[target_feature]` function once the feature is detected
+
+    use rmap_geom::RayWalk;
+
+    /// `out.extend(walks.flatten())`.
+    #[inline]
+    pub(super) fn collect(out: &mut Vec<RayWalk>, walks: impl Iterator<Item = Option<RayWalk>>) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            return unsafe { collect_avx2(out, walks) };
+        }
+        out.extend(walks.flatten());
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn collect_avx2(out: &mut Vec<RayWalk>, walks: impl Iterator<Item = Option<RayWalk>>) {
+        out.extend(walks.flatten());
+    }
 }
 
 #[cfg(test)]
