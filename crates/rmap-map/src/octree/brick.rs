@@ -4,8 +4,8 @@
 //! is two units, the 8 values and then the 8 child indices; a block of leaves (depth 21)
 //! is one unit, the 8 values alone. Leaves are most of a brick (8 below every depth-20 node
 //! that has children), and a leaf never has children: the index an 8-byte node kept beside
-//! each leaf's value doubled a brick's leaves for nothing. A unit is also the width of a
-//! vector register, so a block's values load, update and summarize as one.
+//! each leaf's value doubled a brick's leaves for nothing. A unit is also the width of an
+//! AVX2 register (the brick update has a compilation for AVX2: `update.rs`).
 //!
 //! Units 0 and 1 are the brick's 8 depth-19 nodes. A child index is the first unit of the
 //! children's block: never 0, so [`NONE`] marks a childless node.
