@@ -109,13 +109,19 @@ impl Levels {
     };
 }
 
-/// Build one block's brick (`threshold` is the tracked one, NaN for none).
+/// Build one block's brick (`threshold` is the tracked one, NaN for none), in the compilation
+/// for AVX2, BMI1 and `popcnt` where the CPU has them.
 fn build_brick(block: &CellBlock, threshold: f32) -> BuiltBlock {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(v3) = super::kernel::V3::detect() {
+        return v3.build_cells(&block.known, &block.values, threshold);
+    }
     build_cells(&block.known, &block.values, threshold)
 }
 
 /// Build the brick of the cells `known` with `values` (in local Morton order; a missing or
 /// NaN value is an unknown cell): also a scan's update of a block no brick held yet.
+#[inline(always)]
 pub(super) fn build_cells(known: &BlockMask, values: &[f32], threshold: f32) -> BuiltBlock {
     // A map file's blocks have one finite value per known cell (the parse checks it); the
     // leaves are then summarized from the mask and the values alone.
@@ -158,6 +164,7 @@ fn node20(byte: u64, vals: &[f32]) -> Node {
 }
 
 /// [`build_brick`] of a block whose values are finite, one per known cell.
+#[inline(always)]
 fn build_brick_finite(known: &BlockMask, values: &[f32], threshold: f32) -> BuiltBlock {
     let known_mask = known.words();
     let mut l = Levels::EMPTY;
@@ -564,6 +571,27 @@ mod tests {
                 cells.iter().filter_map(|(c, cells)| cell_block(base + c, cells)).collect();
             let want = by_changes(&blocks, 0.0);
             assert_same_tree(&loaded(blocks, 0.0), &want, 0.0);
+        }
+
+        /// The CPU's compilation of a block's build (x86-64-v3 where it has the features) is
+        /// the portable one, unit for unit, for finite values and for NaN ones.
+        #[test]
+        fn the_builds_compilations_agree(cells in block(), nan_at in prop::option::of(0usize..BLOCK_CELLS)) {
+            let Some(mut b) = cell_block(3, &cells) else { return Ok(()) };
+            if let Some(at) = nan_at {
+                let i = at % b.values.len();
+                b.values[i] = f32::NAN;
+            }
+            let portable = build_cells(&b.known, &b.values, 0.5);
+            let fast = build_brick(&b, 0.5);
+            let units = |x: &BuiltBlock| x.brick.as_ref().map(|b| b.units.clone());
+            prop_assert_eq!(units(&portable), units(&fast));
+            prop_assert_eq!((portable.known, portable.at_least), (fast.known, fast.at_least));
+            let bits = |s: Summary| match s {
+                Summary::Pruned(v) => (true, v.to_bits()),
+                Summary::Max(v) => (false, v.to_bits()),
+            };
+            prop_assert_eq!(bits(portable.summary), bits(fast.summary));
         }
 
         /// Blocks that no map file holds (a value NaN, or values missing: unknown cells, as

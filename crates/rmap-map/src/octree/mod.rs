@@ -33,6 +33,7 @@ mod arena;
 mod brick;
 mod build;
 mod change;
+mod kernel;
 mod prune;
 mod runs;
 mod update;

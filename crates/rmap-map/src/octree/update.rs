@@ -6,6 +6,8 @@ use rmap_geom::block::BLOCK_WORDS;
 
 use super::brick::Unit;
 use super::change::{BlockChange, CellChange};
+#[cfg(target_arch = "x86_64")]
+use super::kernel::V3;
 use super::prune::{Summary, summarize_block, summarize_leaves};
 use super::{
     BLOCK_LEVEL, BRICK_DEPTH, Brick, CellKey, DEPTH, NONE, Node, Octree, UNKNOWN, digit,
@@ -35,8 +37,7 @@ pub(super) struct BrickUpdate {
 
 /// Apply `change` to one brick (`threshold` is the tracked one, NaN for none). Only
 /// finest-level leaves change value: expanding or pruning a node keeps the cells it stands
-/// for. Runs the compilation for AVX2, BMI1 and `popcnt` where the CPU has them
-/// ([`kernel`]).
+/// for. Runs the compilation for AVX2, BMI1 and `popcnt` where the CPU has them ([`V3`]).
 pub(super) fn apply_brick(
     brick: &mut Brick,
     change: &impl BlockChange,
@@ -44,7 +45,7 @@ pub(super) fn apply_brick(
     threshold: f32,
 ) -> BrickUpdate {
     #[cfg(target_arch = "x86_64")]
-    if let Some(v3) = kernel::V3::detect() {
+    if let Some(v3) = V3::detect() {
         return v3.apply_brick(brick, change, fill, threshold);
     }
     apply_brick_portable(brick, change, fill, threshold)
@@ -52,7 +53,7 @@ pub(super) fn apply_brick(
 
 /// [`apply_brick`] in whatever compilation its caller has.
 #[inline(always)]
-fn apply_brick_portable(
+pub(super) fn apply_brick_portable(
     brick: &mut Brick,
     change: &impl BlockChange,
     fill: Option<Node>,
@@ -220,52 +221,6 @@ fn update_blocks(
     let released = appended.append_to(brick);
     delta.bytes = brick.capacity_bytes() as isize - bytes_before as isize;
     BrickUpdate { summary: summarize_block(v19, c19), delta, released }
-}
-
-/// The brick update compiled for x86-64-v3's AVX2, BMI1 and `popcnt`: a block's masks are
-/// walked with `tzcnt` and counted with `popcnt`, and its 8 values are one vector.
-#[cfg(target_arch = "x86_64")]
-mod kernel {
-    #![allow(unsafe_code)] // calling a `#[target_feature]` function once the features are detected
-
-    use super::{BlockChange, Brick, BrickUpdate, Node, apply_brick_portable};
-
-    /// Proof that the CPU has the features: only [`V3::detect`] makes one.
-    #[derive(Debug, Clone, Copy)]
-    pub(super) struct V3(());
-
-    impl V3 {
-        /// `Some` where the CPU has the features (std caches the query: an atomic load).
-        #[inline]
-        pub(super) fn detect() -> Option<V3> {
-            let v3 = std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("bmi1")
-                && std::arch::is_x86_feature_detected!("popcnt");
-            v3.then_some(V3(()))
-        }
-
-        #[inline]
-        pub(super) fn apply_brick(
-            self,
-            brick: &mut Brick,
-            change: &impl BlockChange,
-            fill: Option<Node>,
-            threshold: f32,
-        ) -> BrickUpdate {
-            // SAFETY: a `V3` exists only where `detect` found the features.
-            unsafe { apply_brick_v3(brick, change, fill, threshold) }
-        }
-    }
-
-    #[target_feature(enable = "avx2,bmi1,popcnt")]
-    fn apply_brick_v3(
-        brick: &mut Brick,
-        change: &impl BlockChange,
-        fill: Option<Node>,
-        threshold: f32,
-    ) -> BrickUpdate {
-        apply_brick_portable(brick, change, fill, threshold)
-    }
 }
 
 /// Pass 2's work on one brick.
