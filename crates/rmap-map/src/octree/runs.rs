@@ -35,7 +35,7 @@ pub(super) struct OctreeRuns<'a> {
 }
 
 impl Octree {
-    /// The tree's blocks in runs (see [`OccupancyStore::block_runs`]).
+    /// The tree's blocks in runs (see [`crate::store::OccupancyStore::block_runs`]).
     pub(super) fn runs(&self) -> OctreeRuns<'_> {
         self.runs_of(RUN_BLOCKS)
     }
