@@ -43,23 +43,22 @@ impl Unit {
 #[derive(Debug, Default)]
 pub(super) struct Brick {
     pub(super) units: Vec<Unit>,
-    /// First units of released blocks of inner nodes (two units each).
-    pub(super) free_nodes: Vec<u32>,
-    /// Units of released blocks of leaves.
-    pub(super) free_leaves: Vec<u32>,
+    /// The first released block of inner nodes and of leaves ([`NONE`] for none): each holds
+    /// the next one's first unit in its first word. (Two `Vec`s of them made a brick 80
+    /// bytes instead of 40, 4 % of an octree map.)
+    pub(super) free: [u32; 2],
     /// The rayon worker that allocated `units`, if one did: glibc gives each thread a heap of
     /// its own, and `realloc` in another thread's heap waits for that thread ([`Brick::grow`]).
     pub(super) heap: Option<u16>,
 }
 
+/// [`Brick::free`]'s lists.
+const NODES: usize = 0;
+const LEAVES: usize = 1;
+
 impl Clone for Brick {
     fn clone(&self) -> Self {
-        Brick {
-            units: self.units.clone(),
-            free_nodes: self.free_nodes.clone(),
-            free_leaves: self.free_leaves.clone(),
-            heap: this_heap(),
-        }
+        Brick { units: self.units.clone(), free: self.free, heap: this_heap() }
     }
 }
 
@@ -68,12 +67,12 @@ impl Brick {
     pub(super) fn filled(fill: f32, units: usize) -> Brick {
         let mut b = Vec::with_capacity(units.max(2));
         b.extend_from_slice(&[Unit::from_values([fill; 8]), Unit::CHILDLESS]);
-        Brick { units: b, free_nodes: Vec::new(), free_leaves: Vec::new(), heap: this_heap() }
+        Brick { units: b, free: [NONE; 2], heap: this_heap() }
     }
 
     /// A brick of laid-out `units` (its top block first), nothing released.
     pub(super) fn from_units(units: Vec<Unit>) -> Brick {
-        Brick { units, free_nodes: Vec::new(), free_leaves: Vec::new(), heap: this_heap() }
+        Brick { units, free: [NONE; 2], heap: this_heap() }
     }
 
     /// The values and child indices of the block of inner nodes at unit `b`.
@@ -127,9 +126,61 @@ impl Brick {
         std::mem::replace(&mut self.units, grown)
     }
 
+    /// Take a released block of inner nodes (two units), if there is one.
+    #[inline]
+    pub(super) fn take_nodes(&mut self) -> Option<u32> {
+        self.take(NODES)
+    }
+
+    /// Take a released block of leaves (one unit), if there is one.
+    #[inline]
+    pub(super) fn take_leaves(&mut self) -> Option<u32> {
+        self.take(LEAVES)
+    }
+
+    #[inline]
+    fn take(&mut self, list: usize) -> Option<u32> {
+        let b = self.free[list];
+        if b == NONE {
+            return None;
+        }
+        self.free[list] = self.units[b as usize].0[0];
+        Some(b)
+    }
+
+    /// Release the block of inner nodes at unit `b`.
+    #[inline]
+    pub(super) fn release_nodes(&mut self, b: u32) {
+        self.release(NODES, b);
+    }
+
+    /// Release the block of leaves at unit `b`.
+    #[inline]
+    pub(super) fn release_leaves(&mut self, b: u32) {
+        self.release(LEAVES, b);
+    }
+
+    #[inline]
+    fn release(&mut self, list: usize, b: u32) {
+        self.units[b as usize].0[0] = self.free[list];
+        self.free[list] = b;
+    }
+
+    /// The released blocks: `(first unit, units)`.
+    #[cfg(test)]
+    pub(super) fn released(&self) -> Vec<(u32, usize)> {
+        let mut out = Vec::new();
+        for (list, len) in [(NODES, 2), (LEAVES, 1)] {
+            let mut b = self.free[list];
+            while b != NONE {
+                out.push((b, len));
+                b = self.units[b as usize].0[0];
+            }
+        }
+        out
+    }
+
     pub(super) fn capacity_bytes(&self) -> usize {
         self.units.capacity() * std::mem::size_of::<Unit>()
-            + (self.free_nodes.capacity() + self.free_leaves.capacity())
-                * std::mem::size_of::<u32>()
     }
 }

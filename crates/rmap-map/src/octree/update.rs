@@ -116,7 +116,7 @@ impl Appended {
     /// A block of inner nodes: a released one of `brick`, else the next appended one.
     #[inline]
     fn alloc_nodes(&mut self, brick: &mut Brick, values: [f32; 8], children: [u32; 8]) -> u32 {
-        if let Some(b) = brick.free_nodes.pop() {
+        if let Some(b) = brick.take_nodes() {
             brick.set_nodes(b, values, children);
             return b;
         }
@@ -128,7 +128,7 @@ impl Appended {
     /// A block of leaves: a released one of `brick`, else the next appended one.
     #[inline]
     fn alloc_leaves(&mut self, brick: &mut Brick, values: [f32; 8]) -> u32 {
-        if let Some(b) = brick.free_leaves.pop() {
+        if let Some(b) = brick.take_leaves() {
             brick.set_leaves(b, values);
             return b;
         }
@@ -181,7 +181,7 @@ fn update_blocks(
             match summarize_leaves(leaves) {
                 Summary::Pruned(v) => {
                     if old20 != NONE {
-                        brick.free_leaves.push(old20);
+                        brick.release_leaves(old20);
                     }
                     (v20[j], c20[j]) = (v, NONE);
                 }
@@ -198,7 +198,7 @@ fn update_blocks(
         match summarize_block(v20, c20) {
             Summary::Pruned(v) => {
                 if old19 != NONE {
-                    brick.free_nodes.push(old19);
+                    brick.release_nodes(old19);
                 }
                 (v19[w], c19[w]) = (v, NONE);
             }
@@ -422,8 +422,8 @@ mod tests {
         if !v.is_nan() && !would_change(v) {
             return None;
         }
-        let free = if leaves { &mut brick.free_leaves } else { &mut brick.free_nodes };
-        let c = match free.pop() {
+        let free = if leaves { brick.take_leaves() } else { brick.take_nodes() };
+        let c = match free {
             Some(c) => c,
             None => {
                 let c = brick.units.len() as u32;
@@ -460,7 +460,7 @@ mod tests {
         match summary {
             Summary::Pruned(v) => {
                 (values[k], children[k]) = (v, NONE);
-                if leaves { brick.free_leaves.push(c) } else { brick.free_nodes.push(c) }
+                if leaves { brick.release_leaves(c) } else { brick.release_nodes(c) }
             }
             Summary::Max(v) => values[k] = v,
         }
@@ -612,8 +612,7 @@ mod tests {
         let mut owner = vec![0u32; brick.units.len()];
         let mut blocks = reachable_blocks(brick);
         blocks.push((0, 2));
-        blocks.extend(brick.free_nodes.iter().map(|&b| (b, 2)));
-        blocks.extend(brick.free_leaves.iter().map(|&b| (b, 1)));
+        blocks.extend(brick.released());
         for (b, n) in blocks {
             for u in b as usize..b as usize + n {
                 prop_assert!(u < owner.len(), "unit {u} out of the brick");
@@ -679,7 +678,7 @@ mod tests {
                     apply_brick(&mut by_kernel, &change, first, threshold);
                 prop_assert_eq!(summary_bits(s1), summary_bits(s3));
                 prop_assert_eq!((d1.known, d1.at_least, d1.bytes), (d3.known, d3.at_least, d3.bytes));
-                prop_assert_eq!(&by_blocks.units, &by_kernel.units);
+                prop_assert_eq!((&by_blocks.units, by_blocks.free), (&by_kernel.units, by_kernel.free));
             }
             prop_assert_eq!(summary_bits(s1), summary_bits(s2));
             prop_assert_eq!((d1.known, d1.at_least), (d2.known, d2.at_least));
