@@ -127,16 +127,17 @@ impl BlockChange for ScanChange<'_> {
         let ob = (self.block.occupied.words()[w] >> (8 * j)) & 0xff;
         let (hit, miss) = (*self.hit, *self.miss);
         update_leaves(byte, leaves, threshold, |k, old| {
-            // `Update::apply`, with the update picked by a select: which cells of a byte are
-            // occupied follows the scan, which no predictor learns. (All 8 leaves at once, as
-            // selects, took as long: 3DTK scans 0.0758 s against 0.0756 s, 9 rounds.)
+            // The update picked by a select: which cells of a byte are occupied follows the
+            // scan, which no predictor learns (`Update::apply` clamps with selects too). (All
+            // 8 leaves at once, as selects, took as long: 3DTK scans 0.0758 s against
+            // 0.0756 s, 9 rounds.)
             let occupied = (ob >> k) & 1 != 0;
             let update = Update {
                 delta: if occupied { hit.delta } else { miss.delta },
                 min: if occupied { hit.min } else { miss.min },
                 max: if occupied { hit.max } else { miss.max },
             };
-            clamped(if old.is_nan() { 0.0 } else { old } + update.delta, &update)
+            update.apply((!old.is_nan()).then_some(old))
         })
     }
 
@@ -148,13 +149,6 @@ impl BlockChange for ScanChange<'_> {
         build_fresh_scan(free, occupied, hit, miss, threshold)
             .unwrap_or_else(|| build_from_unknown(self, threshold))
     }
-}
-
-/// `Update::apply`'s clamp of `v`, the sum of a value and the update's delta, as selects.
-#[inline(always)]
-fn clamped(v: f32, update: &Update) -> f32 {
-    let upper = if v > update.max { update.max } else { v };
-    if v < update.min { update.min } else { upper }
 }
 
 /// Cells of one block set to given values (`values` in local Morton order).

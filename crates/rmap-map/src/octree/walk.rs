@@ -3,37 +3,16 @@
 
 use rayon::prelude::*;
 
-use super::{BRICK_DEPTH, Brick, CellKey, CoarseKey, DEPTH, NONE, Node, Octree};
+use super::runs::brick_block;
+use super::{BLOCK_CELLS, BRICK_DEPTH, Brick, CellKey, CoarseKey, DEPTH, NONE, Node, Octree};
 
-/// Counts of a brick's known finest cells, `(≥ threshold, below)`.
+/// Counts of a brick's known finest cells, `(≥ threshold, below)`: over its cells as a map
+/// file's save gathers them ([`brick_block`]).
 pub(super) fn count_brick(brick: &Brick, threshold: f32) -> (usize, usize) {
-    let mut out = (0, 0);
-    let mut add = |v: f32, cells: usize| {
-        if v >= threshold {
-            out.0 += cells
-        } else if !v.is_nan() {
-            out.1 += cells
-        }
-    };
-    if brick.units.is_empty() {
-        return (0, 0);
-    }
-    let (v19, c19) = brick.nodes(0);
-    for w in 0..8 {
-        if c19[w] == NONE {
-            add(v19[w], 64);
-            continue;
-        }
-        let (v20, c20) = brick.nodes(c19[w]);
-        for j in 0..8 {
-            if c20[j] == NONE {
-                add(v20[j], 8);
-            } else {
-                brick.leaves(c20[j]).into_iter().for_each(|v| add(v, 1));
-            }
-        }
-    }
-    out
+    let mut values = [0f32; BLOCK_CELLS];
+    let (_, n) = brick_block(brick, &mut values);
+    let at_least: usize = values[..n].iter().map(|&v| (v >= threshold) as usize).sum();
+    (at_least, n - at_least)
 }
 
 /// A node of either tier: `brick` is `None` for the top arena. In a brick, `index` is
