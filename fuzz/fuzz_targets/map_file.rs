@@ -2,15 +2,15 @@
 //!
 //! Byte 0 picks how much of the file's own bookkeeping to repair first, so the fuzzer
 //! gets past the checks a random file never passes: bit 0 sets the counts to what the
-//! bytes hold (version 2: the cell count at 120; version 3: the trailer's block and cell
-//! counts over the whole blocks that fit), bit 1 rewrites the CRC-32. A version-3 map that
-//! loads must write back the same bytes (the tile bytes 15 and 120–127 are checked too); an older
-//! one must write a version-3 file that loads as the same map.
+//! bytes hold (version 2: the cell count at 120; versions 3 and 4: the trailer's block and
+//! cell counts over the whole blocks that fit), bit 1 rewrites the CRC-32. A map that loads
+//! must write a version-4 file that loads as the same map (the tile bytes 15 and 120–127 are
+//! checked too) and writes back its own bytes.
 #![no_main]
 
 use std::path::Path;
 
-// Versions 2 and 3 start their cells at byte 128 (see crates/rmap-map/src/file.rs).
+// Versions 2 to 4 start their cells at byte 128 (see crates/rmap-map/src/file/mod.rs).
 const HEADER: usize = 128;
 const BLOCK_HEAD: usize = 72;
 const TRAILER: usize = 20;
@@ -28,7 +28,8 @@ fn fix_crc(b: &mut [u8]) {
 libfuzzer_sys::fuzz_target!(|data: &[u8]| {
     let Some((&fix, body)) = data.split_first() else { return };
     let mut b = body.to_vec();
-    if fix & 1 == 1 && version(&b) == Some(3) && b.len() >= HEADER + TRAILER {
+    let v = version(&b);
+    if fix & 1 == 1 && matches!(v, Some(3 | 4)) && b.len() >= HEADER + TRAILER {
         let end = b.len() - TRAILER;
         let (mut at, mut blocks, mut cells) = (HEADER, 0u64, 0u64);
         while at + BLOCK_HEAD <= end {
@@ -36,10 +37,18 @@ libfuzzer_sys::fuzz_target!(|data: &[u8]| {
                 .map(|w| u64::from_le_bytes(b[at + 8 + 8 * w..][..8].try_into().unwrap()))
                 .map(|w| w.count_ones() as usize)
                 .sum();
-            if at + BLOCK_HEAD + 4 * k > end {
+            // Version 4's code word names the values' form in its top two bits.
+            let word = u64::from_le_bytes(b[at..at + 8].try_into().unwrap());
+            let len = match if v == Some(3) { 0 } else { word >> 62 } {
+                0 => 4 * k,
+                1 => 4,
+                2 if at + BLOCK_HEAD < end => 1 + 4 * (b[at + BLOCK_HEAD] as usize + 1) + k,
+                _ => break,
+            };
+            if at + BLOCK_HEAD + len > end {
                 break;
             }
-            at += BLOCK_HEAD + 4 * k;
+            at += BLOCK_HEAD + len;
             blocks += 1;
             cells += k as u64;
         }
@@ -56,13 +65,13 @@ libfuzzer_sys::fuzz_target!(|data: &[u8]| {
         fix_crc(&mut b);
     }
     match rmap_map::OccupancyMap::from_bytes(&b, Path::new(rmap_fuzz::NAME)) {
-        Ok(map) if version(&b) == Some(3) => {
-            assert!(map.to_bytes() == b, "a loaded map does not write back its own bytes");
-        }
         Ok(map) => {
-            let back = rmap_map::OccupancyMap::from_bytes(&map.to_bytes(), Path::new("v3.rmap"))
-                .expect("a version-3 file written from a loaded map loads");
+            let written = map.to_bytes();
+            let back = rmap_map::OccupancyMap::from_bytes(&written, Path::new("v4.rmap"))
+                .expect("a version-4 file written from a loaded map loads");
             assert!(back.cells_sorted() == map.cells_sorted(), "the cells changed");
+            assert!(back.tile() == map.tile(), "the tile changed");
+            assert!(back.to_bytes() == written, "a written map does not write back its bytes");
         }
         Err(e) => rmap_fuzz::check_error(&e),
     }

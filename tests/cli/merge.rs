@@ -19,7 +19,7 @@ fn wall(dir: &TestDir, name: &str, shift: f64) -> String {
     dir.create(name, text).to_string_lossy().into_owned()
 }
 
-/// The cell count a map file's trailer gives (version 3: the u64 before the CRC-32).
+/// The cell count a map file's trailer gives (versions 3 and 4: the u64 before the CRC-32).
 fn file_cells(map: &[u8]) -> u64 {
     u64::from_le_bytes(map[map.len() - 12..map.len() - 4].try_into().unwrap())
 }

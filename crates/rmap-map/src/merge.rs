@@ -1,7 +1,7 @@
 //! Merging maps of one grid (`rmap merge`): cell by cell under a policy, in argument
 //! order, so the same inputs give the same map.
 //!
-//! Map files of version 3 merge block by block ([`StreamingMerge`]): the inputs' blocks
+//! Map files of versions 3 and 4 merge block by block ([`StreamingMerge`]): the inputs' blocks
 //! come sorted, so what is held is one block per input, whatever the maps' size. Other
 //! maps are added one at a time ([`Merger::add`]): what is held is the merged cells so far
 //! plus one input. Tile maps (`rmap insert --tile`) merge only with tiles of the same split,
@@ -271,7 +271,7 @@ impl Merger {
     }
 }
 
-/// Version-3 map files merged block by block into a map file: the inputs' blocks come in
+/// Map files of version 3 or 4 merged block by block into a map file: the inputs' blocks come in
 /// one order (increasing code), so a k-way merge holds one block per input and writes
 /// each merged block as it is complete. Memory is a read buffer and a block per input,
 /// whatever the maps' size. The bytes are [`Merger`]'s map saved ([`OccupancyMap::save`]):
@@ -304,7 +304,7 @@ fn too_many_open(e: Error, inputs: usize) -> Error {
 
 impl StreamingMerge {
     /// Open every input and check the headers as [`Merger::add`] does, in order. `None`
-    /// when an input is not a version-3 map file (an older one: merge through [`Merger`]).
+    /// when an input is a map file of version 1 or 2 (an older one: merge through [`Merger`]).
     pub fn open(policy: MergePolicy, paths: &[PathBuf]) -> Result<Option<Self>> {
         if paths.is_empty() {
             return Ok(None);
@@ -337,7 +337,7 @@ impl StreamingMerge {
         } else {
             let (policy, paths) = (self.policy, self.paths.clone());
             self.merge_into(structure, std::io::sink(), out)?;
-            // The first pass read version-3 files; one replaced meanwhile is an error, not a
+            // The first pass read block files; one replaced meanwhile is an error, not a
             // fallback, since the output has begun.
             Self::open(policy, &paths)?.ok_or_else(|| Error::Merge {
                 path: paths.first().cloned().unwrap_or_default(),
@@ -500,9 +500,11 @@ mod tests {
             let (streamed, in_memory) =
                 both_ways(MergePolicy::Sum, std::slice::from_ref(&m), Some(structure));
             assert_eq!(streamed, in_memory, "{structure}: streamed against in memory");
-            // One block: its eight values end just before the trailer (two counts, a CRC).
-            let values = &streamed[streamed.len() - 20 - 32..streamed.len() - 20];
-            assert_eq!(values, [0; 32], "{structure}: the values are not all 0.0");
+            // One block, of eight values 0.0.
+            let blocks = crate::file::testing::listed_blocks(&streamed);
+            let bits: Vec<u32> =
+                blocks.iter().flat_map(|b| &b.values).map(|v| v.to_bits()).collect();
+            assert_eq!(bits, [0; 8], "{structure}: the values are not all 0.0");
         }
     }
 
@@ -707,16 +709,15 @@ mod tests {
         let mut flipped = bytes.clone();
         flipped[cut] ^= 4;
         assert!(run(&flipped).contains("checksum mismatch"));
-        // A lying block with a right checksum: the block's own error and offset.
-        let mut lying = bytes.clone();
-        let nan = f32::NAN.to_le_bytes();
-        let first_value = 128 + 8 + 64;
-        lying[first_value..first_value + 4].copy_from_slice(&nan);
-        let n = lying.len() - 4;
-        let crc = crc32fast::hash(&lying[..n]);
-        lying[n..].copy_from_slice(&crc.to_le_bytes());
-        let e = run(&lying);
-        assert!(e.contains(&format!("byte {first_value}")) && e.contains("not finite"), "{e}");
+        // A lying block with a right checksum: the block's own error and offset, in every
+        // form the input has.
+        let lying = crate::file::testing::lying_values(&bytes);
+        assert!(!lying.is_empty());
+        for (bad, at, says) in &lying {
+            let e = run(bad);
+            assert!(e.contains(&format!("byte {at}:")) && e.contains(says), "{e}");
+        }
+        std::fs::write(dir.path().join("bad.rmap"), &lying[0].0).unwrap();
         // To a device, written as it goes, the inputs are checked in a first pass.
         let device = dir.path().join("null.rmap");
         std::os::unix::fs::symlink("/dev/null", &device).unwrap();

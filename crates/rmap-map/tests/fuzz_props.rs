@@ -1,7 +1,7 @@
 //! The map file reader (`OccupancyMap::from_bytes`) on arbitrary and mutated bytes: never
-//! a panic; an error names the file and a byte; a version-3 file that loads writes back the
-//! same bytes (its tile bytes 15 and 120–127 are checked too), an older one writes a version-3
-//! file of the same map. The mutated cases repair the counts and CRC-32 so the checks behind them
+//! a panic; an error names the file and a byte; a file that loads writes a version-4 file
+//! of the same map (its tile bytes 15 and 120–127 are checked too), which writes back its own
+//! bytes, and a version-4 file rmap wrote is written back byte for byte. The mutated cases repair the counts and CRC-32 so the checks behind them
 //! are reached (the `map_file` fuzz target does the same, see fuzz/README.md).
 
 use std::path::Path;
@@ -10,9 +10,12 @@ use proptest::prelude::*;
 use rmap_geom::{Grid, Point3};
 use rmap_map::{BlockMask, InsertOptions, MapParams, OccupancyMap, Structure};
 
-// Versions 2 and 3 start their cells at byte 128. Version 2: the cell count is the u64 at
-// byte 120, cells 16 bytes each. Version 3: blocks of a code (u64), a mask (8 × u64) and a
-// log-odds per set bit, then the block count, the cell count (u64 each) and the CRC-32.
+// Versions 2 to 4 start their cells at byte 128. Version 2: the cell count is the u64 at
+// byte 120, cells 16 bytes each. Versions 3 and 4: blocks of a code word (u64), a mask
+// (8 × u64) and the log-odds of the set bits, then the block count, the cell count (u64
+// each) and the CRC-32. Version 3's log-odds are 4 bytes each; version 4's take the form
+// the code word's top two bits name: 4 per cell (0), 4 (1), or 1 + 4p + 1 per cell for
+// a palette of p, whose first byte is p − 1 (2).
 const HEADER: usize = 128;
 const BLOCK_HEAD: usize = 72;
 const TRAILER: usize = 20;
@@ -37,10 +40,22 @@ fn fix_crc(b: &mut [u8]) {
     b[end..].copy_from_slice(&crc.to_le_bytes());
 }
 
-/// Make the counts and the checksum agree with the bytes: for version 3 the whole blocks
-/// that fit are kept and counted.
+/// The bytes the values of block `at` (of version `v`, with `k` known cells) take, if its
+/// form is known and its palette's size lies before `end`.
+fn values_len(b: &[u8], v: u32, at: usize, k: usize, end: usize) -> Option<usize> {
+    let word = u64::from_le_bytes(b[at..at + 8].try_into().unwrap());
+    match if v == 3 { 0 } else { word >> 62 } {
+        0 => Some(4 * k),
+        1 => Some(4),
+        2 if at + BLOCK_HEAD < end => Some(1 + 4 * (b[at + BLOCK_HEAD] as usize + 1) + k),
+        _ => None,
+    }
+}
+
+/// Make the counts and the checksum agree with the bytes: for versions 3 and 4 the whole
+/// blocks that fit are kept and counted.
 fn repair(b: &mut Vec<u8>) {
-    if version(b) == Some(3) {
+    if let Some(v @ (3 | 4)) = version(b) {
         if b.len() < HEADER + TRAILER {
             return;
         }
@@ -49,10 +64,11 @@ fn repair(b: &mut Vec<u8>) {
         while at + BLOCK_HEAD <= end {
             let word = |w: usize| u64::from_le_bytes(b[at + 8 + 8 * w..][..8].try_into().unwrap());
             let k = BlockMask::from_words(std::array::from_fn(word)).count();
-            if at + BLOCK_HEAD + 4 * k > end {
+            let Some(len) = values_len(b, v, at, k, end) else { break };
+            if at + BLOCK_HEAD + len > end {
                 break;
             }
-            at += BLOCK_HEAD + 4 * k;
+            at += BLOCK_HEAD + len;
             blocks += 1;
             cells += k as u64;
         }
@@ -74,13 +90,14 @@ fn repair(b: &mut Vec<u8>) {
 
 fn check(b: &[u8]) {
     match OccupancyMap::from_bytes(b, Path::new("fuzz.rmap")) {
-        Ok(map) if version(b) == Some(3) => {
-            assert!(map.to_bytes() == b, "a loaded map does not write back its bytes");
-        }
         Ok(map) => {
-            // An older version is written as version 3, which loads as the same map.
-            let back = OccupancyMap::from_bytes(&map.to_bytes(), Path::new("v3.rmap")).unwrap();
+            // Written as version 4 (a file of another writer may have chosen other forms),
+            // which loads as the same map and writes back its own bytes.
+            let written = map.to_bytes();
+            let back = OccupancyMap::from_bytes(&written, Path::new("v4.rmap")).unwrap();
             assert!(back.cells_sorted() == map.cells_sorted() && back.params() == map.params());
+            assert!(back.tile() == map.tile());
+            assert!(back.to_bytes() == written, "a written map does not write back its bytes");
         }
         Err(e) => {
             let msg = e.to_string();
@@ -96,7 +113,7 @@ proptest! {
     fn arbitrary_bytes(mut b in prop::collection::vec(any::<u8>(), 0..400), magic in any::<bool>()) {
         if magic && b.len() >= 12 {
             b[..8].copy_from_slice(b"RMAPOCC\0");
-            let v = if b.len() % 2 == 0 { 2u32 } else { 3 };
+            let v = 2 + (b.len() % 3) as u32;
             b[8..12].copy_from_slice(&v.to_le_bytes());
             repair(&mut b);
         }
@@ -136,7 +153,8 @@ fn samples_load() {
         let b = sample(s);
         assert!(b.len() > HEADER + BLOCK_HEAD + TRAILER, "{s}: an empty sample tests nothing");
         check(&b);
-        OccupancyMap::from_bytes(&b, Path::new("m.rmap")).unwrap();
+        let map = OccupancyMap::from_bytes(&b, Path::new("m.rmap")).unwrap();
+        assert!(map.to_bytes() == b, "{s}: a loaded map does not write back its bytes");
         // `repair` must know the layout: a repaired sample is the sample.
         let mut r = b.clone();
         repair(&mut r);

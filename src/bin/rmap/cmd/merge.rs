@@ -39,7 +39,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if out_format.is_none() && !is_rmap {
         usage!("--out {}: the output must end in .rmap, .bt or .ot", args.out.display());
     }
-    // Map files of version 3 into a map file stream block by block: memory is a block per
+    // Map files of version 3 or 4 into a map file stream block by block: memory is a block per
     // input, not the map. Other inputs (OctoMap files, older map files) are read whole.
     if is_rmap
         && !args.inputs.iter().any(|p| OctomapFormat::is_octomap_file(p))

@@ -4,7 +4,7 @@
 //! ```text
 //! offset  size  field
 //!      0     8  magic "RMAPOCC\0"
-//!      8     4  version (u32) = 3
+//!      8     4  version (u32) = 4
 //!     12     1  structure code (1 octree, 2 hash, 3 kdtree, 4 rtree)
 //!     13     1  R-tree anchor (0 grid, 1 point)
 //!     14     1  free-space model (0 full, 1 dynamic: `rmap insert --free-space`)
@@ -18,9 +18,11 @@
 //!               plus this (`rmap insert --offset`)
 //!    120     8  tile index (u64; 0 for a whole map)
 //!    128     …  blocks of 8³ cells in increasing code order, each:
-//!                 code (u64): the block's cells' Morton codes shifted right by 9
+//!                 code word (u64): bits 0–53 the block's code (its cells' Morton codes
+//!                   shifted right by 9), bits 54–61 zero, bits 62–63 the values' form
 //!                 known (8 × u64): bit i of word w = the cell of local Morton index 64w + i
-//!                 log-odds (f32) of the known cells, in index order
+//!                 the known cells' log-odds in that form ([`values`]: each as f32, one
+//!                   f32 for all, or a palette and an index per cell)
 //!    end−20  8  block count m (u64)
 //!    end−12  8  cell count n (u64)
 //!    end−4   4  CRC-32 (IEEE) of all preceding bytes
@@ -28,16 +30,19 @@
 //!
 //! The blocks are the hash table's own blocks and the octree's bricks, so writing streams
 //! them (the checksum computed on the way) and loading hands them over whole; the counts
-//! come last because they are known only once the blocks are written. The order depends
-//! only on the cells: every structure writes the same bytes for the same cells.
+//! come last because they are known only once the blocks are written. The order and the
+//! forms depend only on the cells: every structure writes the same bytes for the same cells.
 //!
 //! A tile's map holds only cells of its tile, and loading checks that every block lies in it.
 //!
-//! Version 2 (the cell count at 120, then the cells sorted by key (z, y, x) as x, y, z
-//! (i32) and log-odds (f32), 16 bytes each, from 128; byte 15 reserved, 0) and version 1 (no
-//! offset: the count at 96, the cells at 104) still load, with offset 0 for version 1. The byte layout
+//! Older versions still load. Version 3 is version 4 with every block's values each as f32
+//! (its code word is the code). Version 2: the cell count at 120, then the cells sorted by key
+//! (z, y, x) as x, y, z (i32) and log-odds (f32), 16 bytes each, from 128; byte 15 reserved, 0.
+//! Version 1: no offset, the count at 96, the cells at 104, offset 0. The byte layout
 //! ([`OccupancyMap::write_to`], [`OccupancyMap::from_bytes`]) is kept apart from the file
 //! I/O ([`OccupancyMap::save`], [`OccupancyMap::load`]).
+
+mod values;
 
 use std::fs::File;
 use std::io::{BufRead, BufReader, Read, Seek, SeekFrom, Write};
@@ -53,17 +58,20 @@ use crate::store::{BlockRuns, CellBlock, block_cells};
 use crate::structure::{FreeSpace, MapParams, RTreeAnchor, Structure};
 use crate::tile::Tile;
 use crate::{Error, Result};
+use values::{BadValue, Kind};
 
 const MAGIC: &[u8; 8] = b"RMAPOCC\0";
-const VERSION: u32 = 3;
-/// Header bytes of versions 3 and 2, and of version 1 (read only).
+const VERSION: u32 = 4;
+/// The first version whose cells are blocks (and that has a tile).
+const BLOCKS_SINCE: u32 = 3;
+/// Header bytes of versions 4 to 2, and of version 1 (read only).
 const HEADER: usize = 128;
 const HEADER_V1: usize = 104;
 /// A version-1/2 cell.
 const CELL: usize = 16;
-/// A version-3 block without its values: code and mask.
+/// A block without its values: code word and mask.
 const BLOCK_HEAD: usize = 8 + BLOCK_CELLS / 8;
-/// Version 3's trailer: block count, cell count, CRC-32.
+/// The trailer of versions 3 and 4: block count, cell count, CRC-32.
 const TRAILER: usize = 20;
 /// Block codes hold 3 × 21 − 9 bits.
 const CODE_LIMIT: u64 = 1 << 54;
@@ -140,25 +148,22 @@ impl<W: Write> CrcWriter<W> {
     }
 }
 
-/// The most bytes a block takes.
+/// The most bytes a block takes (its values each as f32: the largest form).
 const BLOCK_MAX: usize = BLOCK_HEAD + 4 * BLOCK_CELLS;
 
-/// Append one block's bytes to `out`: code, mask, then the values (at most
-/// [`BLOCK_CELLS`]).
+/// Append one block's bytes to `out`: code word, mask, then the values (at most
+/// [`BLOCK_CELLS`]) in the smallest form ([`values::encode`]), which the code word names.
 #[inline]
 fn encode_block(out: &mut Vec<u8>, code: u64, known: &BlockMask, values: &[f32]) {
     let mut head = [0u8; BLOCK_HEAD];
-    head[..8].copy_from_slice(&code.to_le_bytes());
     for (i, word) in known.words().iter().enumerate() {
         head[8 + 8 * i..16 + 8 * i].copy_from_slice(&word.to_le_bytes());
     }
-    out.extend_from_slice(&head);
-    let values = &values[..values.len().min(BLOCK_CELLS)];
     let at = out.len();
-    out.resize(at + 4 * values.len(), 0);
-    for (c, v) in out[at..].chunks_exact_mut(4).zip(values) {
-        c.copy_from_slice(&v.to_le_bytes());
-    }
+    out.extend_from_slice(&head);
+    let kind = values::encode(out, &values[..values.len().min(BLOCK_CELLS)]);
+    let word = code | kind.bits() << values::KIND_SHIFT;
+    out[at..at + 8].copy_from_slice(&word.to_le_bytes());
 }
 
 /// One run of blocks encoded: its bytes, their checksum, its block and cell counts.
@@ -319,7 +324,7 @@ impl OccupancyMap {
         let bad = bad_in(path);
         let version = check_start(b, b.len(), &bad)?;
         let header = if version == 1 { HEADER_V1 } else { HEADER };
-        if version < VERSION {
+        if version < BLOCKS_SINCE {
             let count_at = if version == 1 { 96 } else { 120 };
             let n = u64_at(b, count_at);
             let want = (n as u128) * CELL as u128 + header as u128 + 4;
@@ -340,9 +345,9 @@ impl OccupancyMap {
             return Err(checksum_mismatch(stored, crc, version, body, &bad));
         }
         let map = parse_header(b, version, &bad)?;
-        let cells = if version == VERSION && store && map.params().structure == Structure::Hash {
-            let (heads, values) = parse_blocks_into_one(b, &bad)?;
-            check_tile(&map, heads.iter().map(|h| (h.0, h.1.count())), &bad)?;
+        let cells = if version >= BLOCKS_SINCE && store && map.params().structure == Structure::Hash
+        {
+            let (heads, values) = parse_blocks_into_one(b, version, map.tile(), &bad)?;
             let threshold = map.params().model.threshold_log();
             let table = crate::hash::BlockHash::from_file_blocks(&heads, values, threshold);
             let (params, offset) = (*map.params(), map.offset());
@@ -356,9 +361,8 @@ impl OccupancyMap {
             );
             stored.set_loaded_tile(tile);
             return Ok((stored, FileCells::Stored));
-        } else if version == VERSION {
-            let blocks = parse_blocks(b, &bad)?;
-            check_tile(&map, blocks.iter().map(|blk| (blk.code, blk.values.len())), &bad)?;
+        } else if version >= BLOCKS_SINCE {
+            let blocks = parse_blocks(b, version, map.tile(), &bad)?;
             FileCells::Blocks(blocks)
         } else {
             FileCells::Sorted(parse_cells(&b[header..body], header, &bad)?)
@@ -367,19 +371,17 @@ impl OccupancyMap {
     }
 }
 
-/// Every block (code, values) lies in the map's tile, if it has one.
+/// Every block lies in the map's tile, if it has one.
 fn check_tile(
-    map: &OccupancyMap,
-    blocks: impl Iterator<Item = (u64, usize)>,
+    tile: Option<Tile>,
+    heads: &[FileHead],
     bad: &dyn Fn(usize, String) -> Error,
 ) -> Result<()> {
-    if let Some(t) = map.tile() {
-        let mut at = HEADER;
-        for (i, (code, n)) in blocks.enumerate() {
-            if !t.contains_block(code) {
-                return Err(bad(at, format!("block {i}: lies outside the map's tile {t}")));
+    if let Some(t) = tile {
+        for (i, h) in heads.iter().enumerate() {
+            if !t.contains_block(h.code) {
+                return Err(bad(h.at, format!("block {i}: lies outside the map's tile {t}")));
             }
-            at += BLOCK_HEAD + 4 * n;
         }
     }
     Ok(())
@@ -411,7 +413,7 @@ fn check_start(b: &[u8], len: usize, bad: &dyn Fn(usize, String) -> Error) -> Re
     let (header, tail) = match version {
         1 => (HEADER_V1, 4),
         2 => (HEADER, 4),
-        VERSION => (HEADER, TRAILER),
+        BLOCKS_SINCE..=VERSION => (HEADER, TRAILER),
         _ => {
             return Err(bad(
                 8,
@@ -437,10 +439,10 @@ fn checksum_mismatch(
 ) -> Error {
     bad(
         body,
-        // Version 3's counts come last, so a cut file is told only by its checksum.
+        // The block versions' counts come last, so a cut file is told only by its checksum.
         format!(
             "checksum mismatch (stored {stored:08x}, computed {computed:08x}): {} file",
-            if version == VERSION { "truncated or corrupt" } else { "corrupt" }
+            if version >= BLOCKS_SINCE { "truncated or corrupt" } else { "corrupt" }
         ),
     )
 }
@@ -488,14 +490,14 @@ fn parse_header(
     };
     // Byte 15 was reserved (written 0) before version 3 named a tile's split there.
     let tile = match (version, b[15]) {
-        (_, 0) if version < VERSION || u64_at(b, 120) == 0 => None,
-        (VERSION, code) => {
+        (_, 0) if version < BLOCKS_SINCE || u64_at(b, 120) == 0 => None,
+        (BLOCKS_SINCE.., code) => {
             Some(Tile::from_code(code, u64_at(b, 120)).map_err(|e| bad(15, format!("tile: {e}")))?)
         }
         (_, c) => {
             return Err(bad(
                 15,
-                format!("reserved byte is {c}, not 0 (a tile needs version {VERSION})"),
+                format!("reserved byte is {c}, not 0 (a tile needs version {BLOCKS_SINCE})"),
             ));
         }
     };
@@ -506,7 +508,8 @@ fn parse_header(
     Ok(map)
 }
 
-/// A file's cells as stored: version 3's blocks, or older versions' cells sorted by key.
+/// A file's cells as stored: the blocks of versions 3 and 4, or older versions' cells
+/// sorted by key.
 enum FileCells {
     Blocks(Vec<CellBlock>),
     Sorted(Vec<(CellKey, f32)>),
@@ -514,67 +517,85 @@ enum FileCells {
     Stored,
 }
 
-/// Version 3's blocks (the bytes from [`HEADER`] to the trailer), checked.
+/// A block's head as read and checked: its code, mask and values' form, where it starts in
+/// the file and how many bytes its values take.
+#[derive(Clone, Copy, Debug)]
+struct FileHead {
+    code: u64,
+    known: BlockMask,
+    kind: Kind,
+    at: usize,
+    len: usize,
+}
+
+impl FileHead {
+    /// The offset of its values.
+    fn from(&self) -> usize {
+        self.at + BLOCK_HEAD
+    }
+}
+
+/// The blocks (the bytes from [`HEADER`] to the trailer), checked.
 ///
 /// The heads are checked in one pass (each gives the next block's offset), then the values
 /// are decoded in parallel. The error is the one a block-by-block check meets first: a bad
 /// value in a block before the first bad head, else that head's.
-fn parse_blocks(b: &[u8], bad: &dyn Fn(usize, String) -> Error) -> Result<Vec<CellBlock>> {
-    let Heads { heads, list, error: head_error } = parse_heads(b, bad)?;
-    let decoded: Vec<std::result::Result<CellBlock, (usize, f32)>> = heads
-        .into_par_iter()
-        .map(|(code, known, from)| {
-            let mut values = Vec::with_capacity(known.count());
-            decode_values(&b[from..from + 4 * known.count()], &mut values)
-                .map_err(|j| (from + 4 * j, values[j]))?;
-            Ok(CellBlock { code, known, values })
+fn parse_blocks(
+    b: &[u8],
+    version: u32,
+    tile: Option<Tile>,
+    bad: &dyn Fn(usize, String) -> Error,
+) -> Result<Vec<CellBlock>> {
+    let Heads { heads, list, error: head_error } = parse_heads(b, version, bad)?;
+    let decoded: Vec<std::result::Result<CellBlock, BadValue>> = heads
+        .par_iter()
+        .map(|h| {
+            let mut values = vec![0.0; h.known.count()];
+            values::decode(h.kind, &b[h.from()..h.from() + h.len], &mut values)?;
+            Ok(CellBlock { code: h.code, known: h.known, values })
         })
         .collect();
     let mut blocks = Vec::with_capacity(decoded.len());
     for (i, d) in decoded.into_iter().enumerate() {
         match d {
             Ok(block) => blocks.push(block),
-            Err((at, v)) => return Err(bad(at, not_finite(i as u64, v))),
+            Err(e) => return Err(value_error(i as u64, heads[i].from(), e, bad)),
         }
     }
     if let Some(e) = head_error {
         return Err(e);
     }
     list.finish(bad)?;
+    check_tile(tile, &heads, bad)?;
     Ok(blocks)
 }
 
-/// A block's code, its mask of known cells, and where its values start (in the file, or in
-/// a buffer of values).
-type BlockHead = (u64, BlockMask, usize);
-
-/// Version 3's block heads, read up to the first bad one.
+/// The blocks' heads, read up to the first bad one.
 struct Heads {
-    /// The good heads, values offsets in the file.
-    heads: Vec<BlockHead>,
+    heads: Vec<FileHead>,
     /// The list after them, to finish once the values are checked.
     list: BlockList,
     /// The first bad head's error, reported after a bad value before it.
     error: Option<Error>,
 }
 
-/// Version 3's block heads, checked one after the other: per block its code, mask and the
-/// offset of its values (whose count the mask gives), up to the first bad head (returned
-/// beside them, so that a bad value before it is reported first); and the list, to finish.
-fn parse_heads(b: &[u8], bad: &dyn Fn(usize, String) -> Error) -> Result<Heads> {
+/// The blocks' heads, checked one after the other, up to the first bad head (returned beside
+/// them, so that a bad value before it is reported first); and the list, to finish.
+fn parse_heads(b: &[u8], version: u32, bad: &dyn Fn(usize, String) -> Error) -> Result<Heads> {
     let end = b.len() - TRAILER;
-    let mut list = BlockList::new(b.len(), u64_at(b, end), u64_at(b, end + 8), bad)?;
-    let mut heads: Vec<BlockHead> = Vec::with_capacity(list.blocks as usize);
+    let mut list = BlockList::new(version, b.len(), u64_at(b, end), u64_at(b, end + 8), bad)?;
+    let mut heads: Vec<FileHead> = Vec::with_capacity(list.blocks as usize);
     let mut head_error = None;
     while list.more() {
         let checked = list.room_for_head(bad).and_then(|()| {
             let head = b[list.at..list.at + BLOCK_HEAD].try_into().expect("a block head");
-            list.head(head, bad)
+            // `head` reads the first value byte only once it knows that it is in the list.
+            list.head(head, || Ok(b[list.at + BLOCK_HEAD]), bad)
         });
         match checked {
-            Ok((code, known, k)) => {
-                heads.push((code, known, list.at + BLOCK_HEAD));
-                list.skip_values(k);
+            Ok(h) => {
+                heads.push(h);
+                list.skip_values(&h);
             }
             Err(e) => {
                 head_error = Some(e);
@@ -586,24 +607,26 @@ fn parse_heads(b: &[u8], bad: &dyn Fn(usize, String) -> Error) -> Result<Heads> 
 }
 
 /// [`parse_blocks`] into one buffer of values, a hash table's (see
-/// [`crate::hash::BlockHash::from_file_blocks`]): the heads (code, mask, start of its values
-/// in the buffer), and the buffer. One buffer, decoded in parallel into its blocks' parts,
-/// rather than a `Vec` per block copied into the table's buffer after: a 0.05 m frame's
-/// load held both (226 MB against 189 MB before the table kept its values in one buffer).
+/// [`crate::hash::BlockHash::from_file_blocks`]): per block its code, mask and the start of
+/// its values in the buffer, and the buffer. One buffer, decoded in parallel into its blocks'
+/// parts, rather than a `Vec` per block copied into the table's buffer after: a 0.05 m
+/// frame's load held both (226 MB against 189 MB before the table kept its values in one
+/// buffer).
 fn parse_blocks_into_one(
     b: &[u8],
+    version: u32,
+    tile: Option<Tile>,
     bad: &dyn Fn(usize, String) -> Error,
-) -> Result<(Vec<BlockHead>, Vec<f32>)> {
-    let Heads { mut heads, list, error: head_error } = parse_heads(b, bad)?;
-    // (offset in the file, start in the buffer, count) per block.
+) -> Result<(Vec<(u64, BlockMask, usize)>, Vec<f32>)> {
+    let Heads { heads, list, error: head_error } = parse_heads(b, version, bad)?;
+    // Per block: its head and the start of its values in the buffer.
     let mut total = 0;
-    let parts: Vec<(usize, usize, usize)> = heads
-        .iter_mut()
+    let parts: Vec<(&FileHead, usize)> = heads
+        .iter()
         .map(|h| {
-            let (from, k) = (h.2, h.1.count());
-            h.2 = total;
-            total += k;
-            (from, h.2, k)
+            let start = total;
+            total += h.known.count();
+            (h, start)
         })
         .collect();
     // Zeroed by the allocator (fresh pages): each is first written by the thread decoding it.
@@ -611,59 +634,40 @@ fn parse_blocks_into_one(
     let decoded = crate::par::for_each_disjoint_slice(
         &mut values,
         &parts,
-        &|&(_, start, k)| start..start + k,
-        &|out, &(from, _, k)| {
-            decode_into(&b[from..from + 4 * k], out).map_err(|j| (from + 4 * j, out[j]))
-        },
+        &|&(h, start)| start..start + h.known.count(),
+        &|out, &(h, _)| values::decode(h.kind, &b[h.from()..h.from() + h.len], out),
     );
-    if let Some((i, &(at, v))) =
-        decoded.iter().enumerate().find_map(|(i, d)| d.as_ref().err().map(|e| (i, e)))
+    if let Some((i, e)) = decoded.into_iter().enumerate().find_map(|(i, d)| d.err().map(|e| (i, e)))
     {
-        return Err(bad(at, not_finite(i as u64, v)));
+        return Err(value_error(i as u64, heads[i].from(), e, bad));
     }
     if let Some(e) = head_error {
         return Err(e);
     }
     list.finish(bad)?;
-    Ok((heads, values))
+    check_tile(tile, &heads, bad)?;
+    Ok((parts.iter().map(|&(h, start)| (h.code, h.known, start)).collect(), values))
 }
 
-/// [`decode_values`] into `out` (as many values as `bytes` holds).
-fn decode_into(bytes: &[u8], out: &mut [f32]) -> std::result::Result<(), usize> {
-    for (v, c) in out.iter_mut().zip(bytes.chunks_exact(4)) {
-        *v = crate::model::read_log_odds(f32::from_le_bytes([c[0], c[1], c[2], c[3]]));
+/// Block `i`'s bad value as the file's error (`from`: the offset of the block's values).
+fn value_error(i: u64, from: usize, e: BadValue, bad: &dyn Fn(usize, String) -> Error) -> Error {
+    match e {
+        BadValue::NotFinite { at, value } => {
+            bad(from + at, format!("block {i}: log-odds {value} is not finite"))
+        }
+        BadValue::Index { at, index, palette } => bad(
+            from + at,
+            format!("block {i}: value index {index} past its palette of {palette} values"),
+        ),
     }
-    if out.iter().fold(true, |all, v| all & v.is_finite()) {
-        return Ok(());
-    }
-    out.iter().position(|v| !v.is_finite()).map_or(Ok(()), Err)
 }
 
-/// Decode little-endian log-odds into `values` (cleared first; -0.0 read as 0.0, see
-/// `model::read_log_odds`); `Err(j)` if value `j` is not finite (the first such).
-fn decode_values(bytes: &[u8], values: &mut Vec<f32>) -> std::result::Result<(), usize> {
-    values.clear();
-    values.extend(
-        bytes
-            .chunks_exact(4)
-            .map(|c| crate::model::read_log_odds(f32::from_le_bytes([c[0], c[1], c[2], c[3]]))),
-    );
-    // One branch-free pass (vectorized) for the common case of all finite.
-    if values.iter().fold(true, |all, v| all & v.is_finite()) {
-        return Ok(());
-    }
-    values.iter().position(|v| !v.is_finite()).map_or(Ok(()), Err)
-}
-
-fn not_finite(block: u64, v: f32) -> String {
-    format!("block {block}: log-odds {v} is not finite")
-}
-
-/// Version 3's block list checked one block at a time, by the whole-file parse and the
-/// streaming reader alike: `room_for_head`, `head`, `values` per block while `more`, then
-/// `finish`.
+/// The block list of a version-3 or -4 file checked one block at a time, by the whole-file
+/// parse and the streaming reader alike: `room_for_head`, `head`, then `values` or
+/// `skip_values` per block while `more`, then `finish`.
 #[derive(Debug)]
 struct BlockList {
+    version: u32,
     /// Blocks and cells the trailer gives.
     blocks: u64,
     cells: u64,
@@ -679,6 +683,7 @@ struct BlockList {
 
 impl BlockList {
     fn new(
+        version: u32,
         len: usize,
         blocks: u64,
         cells: u64,
@@ -689,7 +694,7 @@ impl BlockList {
         if blocks > ((end - HEADER) / (BLOCK_HEAD + 4)) as u64 {
             return Err(bad(end, format!("{blocks} blocks do not fit in the file's {len} bytes")));
         }
-        Ok(BlockList { blocks, cells, len, end, at: HEADER, next: 0, seen: 0, prev: None })
+        Ok(BlockList { version, blocks, cells, len, end, at: HEADER, next: 0, seen: 0, prev: None })
     }
 
     fn more(&self) -> bool {
@@ -704,52 +709,79 @@ impl BlockList {
         Ok(())
     }
 
-    /// The block head at `at`, checked: code, mask and known cells, whose values fit.
+    /// The block head at `at`, checked: code, form, mask and known cells, whose values fit
+    /// (`first` reads their first byte, a palette's size, when it lies in the list).
     fn head(
-        &mut self,
+        &self,
         head: &[u8; BLOCK_HEAD],
+        first: impl FnOnce() -> Result<u8>,
         bad: &dyn Fn(usize, String) -> Error,
-    ) -> Result<(u64, BlockMask, usize)> {
+    ) -> Result<FileHead> {
         let (i, at) = (self.next, self.at);
-        let code = u64_at(head, 0);
+        let word = u64_at(head, 0);
+        // Version 3's code word is the code; version 4's top two bits name the form.
+        let (code, kind) = if self.version >= 4 {
+            let bits = word >> values::KIND_SHIFT;
+            let kind = Kind::from_bits(bits)
+                .ok_or_else(|| bad(at + 7, format!("block {i}: unknown values' form {bits}")))?;
+            (word & ((1 << values::KIND_SHIFT) - 1), kind)
+        } else {
+            (word, Kind::Each)
+        };
         if code >= CODE_LIMIT {
             return Err(bad(at, format!("block {i}: code {code} outside the key range")));
         }
         if self.prev.is_some_and(|p| p >= code) {
             return Err(bad(at, format!("block {i}: codes not strictly increasing")));
         }
-        self.prev = Some(code);
         let known = BlockMask::from_words(std::array::from_fn(|w| u64_at(head, 8 + 8 * w)));
         let k = known.count();
         if k == 0 {
             return Err(bad(at + 8, format!("block {i}: no known cell")));
         }
         let from = at + BLOCK_HEAD;
-        if from + 4 * k > self.end {
-            return Err(bad(from, format!("block {i}: {k} values run past the block list")));
+        let past = || bad(from, format!("block {i}: {k} values run past the block list"));
+        if from >= self.end {
+            return Err(past());
         }
-        Ok((code, known, k))
+        let mut first_err = None;
+        let len = kind.len(k, || {
+            first().unwrap_or_else(|e| {
+                first_err = Some(e);
+                0
+            })
+        });
+        if let Some(e) = first_err {
+            return Err(e);
+        }
+        if from + len > self.end {
+            return Err(past());
+        }
+        Ok(FileHead { code, known, kind, at, len })
     }
 
-    /// The values after the head, checked into `values`; the list moves to the next block.
+    /// Block `h`'s values (its `len` bytes), checked into `values`; the list moves to the
+    /// next block.
     fn values(
         &mut self,
+        h: &FileHead,
         bytes: &[u8],
         values: &mut Vec<f32>,
         bad: &dyn Fn(usize, String) -> Error,
     ) -> Result<()> {
-        let (i, from) = (self.next, self.at + BLOCK_HEAD);
-        if let Err(j) = decode_values(bytes, values) {
-            return Err(bad(from + 4 * j, not_finite(i, values[j])));
-        }
-        self.skip_values(values.len());
+        values.clear();
+        values.resize(h.known.count(), 0.0);
+        values::decode(h.kind, bytes, values)
+            .map_err(|e| value_error(self.next, h.from(), e, bad))?;
+        self.skip_values(h);
         Ok(())
     }
 
-    /// Move past the `k` values after the head (checked by the caller).
-    fn skip_values(&mut self, k: usize) {
-        self.seen += k as u64;
-        self.at += BLOCK_HEAD + 4 * k;
+    /// Move past block `h` (its values checked by the caller).
+    fn skip_values(&mut self, h: &FileHead) {
+        self.prev = Some(h.code);
+        self.seen += h.known.count() as u64;
+        self.at += BLOCK_HEAD + h.len;
         self.next += 1;
     }
 
@@ -767,10 +799,10 @@ impl BlockList {
     }
 }
 
-/// A version-3 map file read block by block with the checks of [`OccupancyMap::load`], for
-/// a merge that holds one block per input (`rmap merge`). The checksum is verified when
-/// the last block has been read; an error met before is reported as the checksum's when
-/// the file's checksum is wrong, as the whole-file parse would.
+/// A version-3 or -4 map file read block by block with the checks of
+/// [`OccupancyMap::load`], for a merge that holds one block per input (`rmap merge`). The
+/// checksum is verified when the last block has been read; an error met before is reported
+/// as the checksum's when the file's checksum is wrong, as the whole-file parse would.
 #[derive(Debug)]
 pub(crate) struct MapFileBlocks {
     path: PathBuf,
@@ -796,7 +828,7 @@ impl MapFileBlocks {
         let mut head = vec![0u8; len.min(HEADER)];
         file.read_exact(&mut head).map_err(io_err(path))?;
         let version = check_start(&head, len, &bad)?;
-        if version != VERSION {
+        if version < BLOCKS_SINCE {
             return Ok(None);
         }
         let mut tail = [0u8; TRAILER];
@@ -805,7 +837,7 @@ impl MapFileBlocks {
             .map_err(io_err(path))?;
         let stored_crc = u32::from_le_bytes(tail[16..].try_into().expect("4 bytes"));
         let opened = parse_header(&head, version, &bad).and_then(|map| {
-            let list = BlockList::new(len, u64_at(&tail, 0), u64_at(&tail, 8), &bad)?;
+            let list = BlockList::new(version, len, u64_at(&tail, 0), u64_at(&tail, 8), &bad)?;
             Ok((map, list))
         });
         let (map, list) = match opened {
@@ -847,7 +879,7 @@ impl MapFileBlocks {
         if !self.list.more() {
             self.list.finish(&bad)?;
             let mut counts = [0u8; 16];
-            self.read(16, &mut counts)?;
+            self.read(&mut counts)?;
             let computed = self.crc.clone().finalize();
             if computed != self.stored_crc {
                 let body = self.list.len - 4;
@@ -857,33 +889,55 @@ impl MapFileBlocks {
         }
         self.list.room_for_head(&bad)?;
         let mut head = [0u8; BLOCK_HEAD];
-        self.read(BLOCK_HEAD, &mut head)?;
-        let at = self.list.at;
-        let (code, known, k) = self.list.head(&head, &bad)?;
+        self.read(&mut head)?;
         let mut bytes = std::mem::take(&mut self.bytes);
-        bytes.resize(4 * k, 0);
-        let read = self.read(4 * k, &mut bytes);
-        let checked = read.and_then(|()| self.list.values(&bytes, &mut block.values, &bad));
+        bytes.clear();
+        let h = self.list.head(
+            &head,
+            || {
+                let mut one = [0u8];
+                read_into(&mut self.input, &mut self.crc, &path, &mut one)?;
+                bytes.push(one[0]);
+                Ok(one[0])
+            },
+            &bad,
+        );
+        let checked = h.and_then(|h| {
+            let got = bytes.len();
+            bytes.resize(h.len, 0);
+            self.read(&mut bytes[got..])?;
+            self.list.values(&h, &bytes, &mut block.values, &bad)?;
+            Ok(h)
+        });
         self.bytes = bytes;
-        checked?;
+        let h = checked?;
         if let Some(t) = self.tile
-            && !t.contains_block(code)
+            && !t.contains_block(h.code)
         {
             let i = self.list.next - 1;
-            return Err(bad(at, format!("block {i}: lies outside the map's tile {t}")));
+            return Err(bad(h.at, format!("block {i}: lies outside the map's tile {t}")));
         }
-        block.code = code;
-        block.known = known;
+        block.code = h.code;
+        block.known = h.known;
         Ok(true)
     }
 
-    /// Read `n` bytes into `into`, into the checksum too.
-    fn read(&mut self, n: usize, into: &mut [u8]) -> Result<()> {
-        let into = &mut into[..n];
-        self.input.read_exact(into).map_err(io_err(&self.path))?;
-        self.crc.update(into);
-        Ok(())
+    /// Fill `into` from the file, into the checksum too.
+    fn read(&mut self, into: &mut [u8]) -> Result<()> {
+        read_into(&mut self.input, &mut self.crc, &self.path, into)
     }
+}
+
+/// Fill `into` from `input` (the file `path`), into the checksum `crc` too.
+fn read_into(
+    input: &mut BufReader<File>,
+    crc: &mut crc32fast::Hasher,
+    path: &Path,
+    into: &mut [u8],
+) -> Result<()> {
+    input.read_exact(into).map_err(io_err(path))?;
+    crc.update(into);
+    Ok(())
 }
 
 /// `e` (an error met in `path` before its checksum was verified), or the checksum's error
@@ -1002,8 +1056,91 @@ fn parse_cells(
     Ok(out)
 }
 
+/// Version-4 files read and edited apart from this module's reader, for tests here and in
+/// the merge.
+#[cfg(test)]
+pub(crate) mod testing {
+    use super::{BLOCK_HEAD, HEADER, TRAILER, u64_at};
+    use crate::scan::BlockMask;
+
+    /// A block of a version-4 file as the layout above gives it, read without this
+    /// module's reader: its offset, code, form bits, mask and values.
+    pub(crate) struct ListedBlock {
+        pub(crate) at: usize,
+        pub(crate) code: u64,
+        pub(crate) form: u64,
+        pub(crate) known: BlockMask,
+        pub(crate) values: Vec<f32>,
+    }
+
+    pub(crate) fn listed_blocks(b: &[u8]) -> Vec<ListedBlock> {
+        let f32_at = |o: usize| f32::from_le_bytes(b[o..o + 4].try_into().unwrap());
+        let (mut at, end, mut out) = (HEADER, b.len() - TRAILER, Vec::new());
+        while at < end {
+            let word = u64_at(b, at);
+            let known = BlockMask::from_words(std::array::from_fn(|w| u64_at(b, at + 8 + 8 * w)));
+            let (k, from) = (known.count(), at + BLOCK_HEAD);
+            let (values, len): (Vec<f32>, usize) = match word >> 62 {
+                0 => ((0..k).map(|j| f32_at(from + 4 * j)).collect(), 4 * k),
+                1 => (vec![f32_at(from); k], 4),
+                2 => {
+                    let p = b[from] as usize + 1;
+                    let index = &b[from + 1 + 4 * p..from + 1 + 4 * p + k];
+                    (
+                        index.iter().map(|&i| f32_at(from + 1 + 4 * i as usize)).collect(),
+                        1 + 4 * p + k,
+                    )
+                }
+                f => panic!("form {f}"),
+            };
+            out.push(ListedBlock {
+                at,
+                code: word & ((1 << 54) - 1),
+                form: word >> 62,
+                known,
+                values,
+            });
+            at = from + len;
+        }
+        assert_eq!(at, end);
+        out
+    }
+
+    /// Copies of the file `b` (checksummed again), each with one bad value in the first
+    /// block of a form, its offset and what the error says: a log-odds that is not finite
+    /// (each form) and an index past its palette.
+    pub(crate) fn lying_values(b: &[u8]) -> Vec<(Vec<u8>, usize, &'static str)> {
+        let blocks = listed_blocks(b);
+        let first = |form| blocks.iter().find(|blk| blk.form == form);
+        let mut edits = Vec::new();
+        let nan = f32::NAN.to_le_bytes();
+        let mut edit = |at: usize, bytes: &[u8], says| {
+            let mut c = b.to_vec();
+            c[at..at + bytes.len()].copy_from_slice(bytes);
+            let n = c.len() - 4;
+            let crc = crc32fast::hash(&c[..n]);
+            c[n..].copy_from_slice(&crc.to_le_bytes());
+            edits.push((c, at, says));
+        };
+        if let Some(blk) = first(0) {
+            edit(blk.at + BLOCK_HEAD + 4 * (blk.values.len() - 1), &nan, "not finite");
+        }
+        if let Some(blk) = first(1) {
+            edit(blk.at + BLOCK_HEAD, &nan, "not finite");
+        }
+        if let Some(blk) = first(2) {
+            let from = blk.at + BLOCK_HEAD;
+            let p = b[from] as usize + 1;
+            edit(from + 1 + 4 * (p - 1), &nan, "not finite");
+            edit(from + 1 + 4 * p, &[p as u8], "past its palette");
+        }
+        edits
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    use super::testing::{listed_blocks, lying_values};
     use super::*;
     use crate::scan::InsertOptions;
     use rmap_geom::Point3;
@@ -1016,6 +1153,21 @@ mod tests {
             .collect();
         m.insert_scan(&Point3::new(0.0, 0.0, 1.0), &pts, &InsertOptions::default()).unwrap();
         m.insert_scan(&Point3::new(-1.0, 0.5, 0.0), &pts, &InsertOptions::default()).unwrap();
+        m
+    }
+
+    /// A map whose blocks take each form: one value, two, and twenty distinct values.
+    fn forms_sample(s: Structure) -> OccupancyMap {
+        let mut m = sample(s);
+        let mut cells = m.cells_sorted();
+        for i in 0..64 {
+            let (x, y, z) = (40 + i % 4, 40 + i / 4 % 4, 40 + i / 16);
+            cells.push((CellKey::new(x, y, z), 0.25));
+            cells.push((CellKey::new(x + 8, y, z), if i % 3 == 0 { 1.5 } else { -0.5 }));
+            cells.push((CellKey::new(x + 16, y, z), (i % 20) as f32 * 0.1));
+        }
+        cells.sort_unstable_by_key(|c| c.0);
+        m.store_mut().set_cells(&cells);
         m
     }
 
@@ -1158,7 +1310,9 @@ mod tests {
             })
             .collect();
         assert!(files.windows(2).all(|w| w[0] == w[1]));
-        assert_eq!(files[0].len(), (8 + 1 + 1 + 1) * BLOCK_HEAD + 4 * cells.len() + 16);
+        // Eleven blocks; the ten of one value each store it once, the two single cells' block
+        // each of its two values.
+        assert_eq!(files[0].len(), 11 * BLOCK_HEAD + 10 * 4 + 2 * 4 + 16);
     }
 
     #[test]
@@ -1173,10 +1327,10 @@ mod tests {
         flipped[HEADER + 20] ^= 0x10;
         let e = OccupancyMap::from_bytes(&flipped, p).unwrap_err().to_string();
         assert!(e.contains("checksum mismatch") && e.contains("m.rmap"), "{e}");
-        let mut v4 = b.clone();
-        v4[8] = 4;
-        let e = OccupancyMap::from_bytes(&v4, p).unwrap_err().to_string();
-        assert!(e.contains("byte 8") && e.contains("version 4"), "{e}");
+        let mut v5 = b.clone();
+        v5[8] = 5;
+        let e = OccupancyMap::from_bytes(&v5, p).unwrap_err().to_string();
+        assert!(e.contains("byte 8") && e.contains("version 5"), "{e}");
         let e = OccupancyMap::from_bytes(b"PLY\n not a map", p).unwrap_err().to_string();
         assert!(e.contains("bad magic"), "{e}");
     }
@@ -1279,7 +1433,7 @@ mod tests {
     }
 
     #[test]
-    fn version_2_files_load_and_save_as_version_3() {
+    fn version_2_files_load_and_save_as_version_4() {
         for s in Structure::ALL {
             let m = sample(s);
             let v2 = as_v2(&m);
@@ -1289,7 +1443,7 @@ mod tests {
             assert_eq!(back.cells_sorted(), m.cells_sorted());
             assert_eq!((back.scans(), back.points()), (2, 400));
             assert_eq!(back.to_bytes(), m.to_bytes());
-            assert_eq!(u32::from_le_bytes(back.to_bytes()[8..12].try_into().unwrap()), 3);
+            assert_eq!(u32::from_le_bytes(back.to_bytes()[8..12].try_into().unwrap()), 4);
         }
         // Version 2's own checks still apply to version-2 files.
         let m = sample(Structure::Octree);
@@ -1300,32 +1454,79 @@ mod tests {
         assert!(e.contains("cell 1") && e.contains("not finite"), "{e}");
     }
 
+    /// A version-3 file of `m`: version 4's header and trailer, every block's values each.
+    fn as_v3(m: &OccupancyMap) -> Vec<u8> {
+        let mut b = m.header();
+        b[8..12].copy_from_slice(&3u32.to_le_bytes());
+        let (mut blocks, mut cells) = (0u64, 0u64);
+        m.store().for_each_block(&mut |code, known, values| {
+            b.extend_from_slice(&code.to_le_bytes());
+            known.words().iter().for_each(|w| b.extend_from_slice(&w.to_le_bytes()));
+            values.iter().for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
+            blocks += 1;
+            cells += values.len() as u64;
+        });
+        b.extend_from_slice(&blocks.to_le_bytes());
+        b.extend_from_slice(&cells.to_le_bytes());
+        let crc = crc32fast::hash(&b);
+        b.extend_from_slice(&crc.to_le_bytes());
+        b
+    }
+
     #[test]
-    fn version_3_is_blocks_with_their_values() {
-        let m = sample(Structure::Octree);
+    fn version_4_is_blocks_with_their_values_in_the_smallest_form() {
+        let m = forms_sample(Structure::Octree);
         let cells = m.cells_sorted();
-        let mut codes: Vec<u64> = cells.iter().map(|c| c.0.morton() >> 9).collect();
-        codes.sort_unstable();
-        codes.dedup();
         let b = m.to_bytes();
-        assert_eq!(b.len(), HEADER + codes.len() * BLOCK_HEAD + 4 * cells.len() + TRAILER);
-        let at = |o: usize| u64::from_le_bytes(b[o..o + 8].try_into().unwrap());
-        assert_eq!(at(HEADER), codes[0]);
-        assert_eq!(at(b.len() - 20), codes.len() as u64);
-        assert_eq!(at(b.len() - 12), cells.len() as u64);
-        // The first block's values are its cells' log-odds in Morton order.
-        let mut first: Vec<(u64, f32)> = cells
-            .iter()
-            .filter(|c| c.0.morton() >> 9 == codes[0])
-            .map(|c| (c.0.morton(), c.1))
-            .collect();
-        first.sort_unstable_by_key(|c| c.0);
-        let known = BlockMask::from_words(std::array::from_fn(|w| at(HEADER + 8 + 8 * w)));
-        assert_eq!(known.count(), first.len());
-        for (j, (_, v)) in first.iter().enumerate() {
-            let o = HEADER + BLOCK_HEAD + 4 * j;
-            assert_eq!(f32::from_le_bytes(b[o..o + 4].try_into().unwrap()), *v);
+        let blocks = listed_blocks(&b);
+        assert_eq!(u64_at(&b, b.len() - 20), blocks.len() as u64);
+        assert_eq!(u64_at(&b, b.len() - 12), cells.len() as u64);
+        // Every block's cells, in Morton order, are the map's.
+        let mut want: Vec<(u64, f32)> = cells.iter().map(|c| (c.0.morton(), c.1)).collect();
+        want.sort_unstable_by_key(|c| c.0);
+        let mut got = Vec::new();
+        for blk in &blocks {
+            assert!(blk.values.len() == blk.known.count() && blk.form < 3);
+            let idx = blk.known.iter();
+            got.extend(idx.zip(&blk.values).map(|(i, &v)| ((blk.code << 9) | i as u64, v)));
+            // The form is the smallest: one value once, else a palette when it is smaller.
+            let mut distinct: Vec<u32> = blk.values.iter().map(|v| v.to_bits()).collect();
+            distinct.sort_unstable();
+            distinct.dedup();
+            let (p, k) = (distinct.len(), blk.values.len());
+            let form = if p == 1 {
+                1
+            } else if p <= 16 && 1 + 4 * p + k < 4 * k {
+                2
+            } else {
+                0
+            };
+            assert_eq!(blk.form, form, "block at {}", blk.at);
         }
+        assert_eq!(got, want);
+        // The sample has blocks of each form.
+        for form in 0..3 {
+            assert!(blocks.iter().any(|blk| blk.form == form), "no block of form {form}");
+        }
+    }
+
+    #[test]
+    fn version_3_files_load_and_save_as_version_4() {
+        for s in Structure::ALL {
+            let m = forms_sample(s);
+            let v3 = as_v3(&m);
+            let back = OccupancyMap::from_bytes(&v3, Path::new("old.rmap")).unwrap();
+            assert_eq!(back.params(), m.params());
+            assert_eq!(back.cells_sorted(), m.cells_sorted());
+            assert_eq!(back.to_bytes(), m.to_bytes());
+            assert!(back.to_bytes().len() < v3.len());
+        }
+        // Version 3 has no form bits: a code word past the key range is an error.
+        let mut v3 = as_v3(&sample(Structure::Hash));
+        v3[HEADER + 7] |= 0x40;
+        recrc(&mut v3);
+        let e = OccupancyMap::from_bytes(&v3, Path::new("old.rmap")).unwrap_err().to_string();
+        assert!(e.contains("byte 128") && e.contains("key range"), "{e}");
     }
 
     #[test]
@@ -1347,17 +1548,21 @@ mod tests {
         check(&|c| c[HEADER + 8..HEADER + BLOCK_HEAD].fill(0), "no known cell");
         let m = u64::from_le_bytes(b[n - 20..n - 12].try_into().unwrap());
         check(&|c| c[n - 20..n - 12].copy_from_slice(&(m + 1).to_le_bytes()), "truncated");
-        let nan = f32::NAN.to_le_bytes();
-        check(
-            &|c| c[HEADER + BLOCK_HEAD..HEADER + BLOCK_HEAD + 4].copy_from_slice(&nan),
-            "not finite",
-        );
-        let second = {
-            let word =
-                |w: usize| u64::from_le_bytes(b[HEADER + 8 + 8 * w..][..8].try_into().unwrap());
-            HEADER + BLOCK_HEAD + 4 * BlockMask::from_words(std::array::from_fn(word)).count()
-        };
+        check(&|c| c[HEADER + 7] |= 0xc0, "unknown values' form 3");
+        check(&|c| c[HEADER + 6] |= 0x40, "key range");
+        let second = listed_blocks(&b)[1].at;
         check(&|c| c[second..second + 8].copy_from_slice(&b[HEADER..HEADER + 8]), "not strictly");
+    }
+
+    #[test]
+    fn lying_values_are_errors_with_offsets_in_every_form() {
+        let b = forms_sample(Structure::Hash).to_bytes();
+        let edits = lying_values(&b);
+        assert_eq!(edits.len(), 4, "the sample lacks a form");
+        for (c, at, says) in edits {
+            let e = OccupancyMap::from_bytes(&c, Path::new("m.rmap")).unwrap_err().to_string();
+            assert!(e.contains(&format!("m.rmap: byte {at}:")) && e.contains(says), "{e}");
+        }
     }
 
     #[test]
@@ -1369,7 +1574,7 @@ mod tests {
         assert_eq!(back.offset(), Vector3::zeros());
         assert_eq!(back.cells_sorted(), m.cells_sorted());
         assert_eq!((back.scans(), back.points()), (2, 400));
-        // Saved again it is a version-3 file with the same cells.
+        // Saved again it is a version-4 file with the same cells.
         assert_eq!(back.to_bytes(), m.to_bytes());
         let e = OccupancyMap::from_bytes(&v1[..HEADER_V1], Path::new("old.rmap")).unwrap_err();
         assert!(e.to_string().contains("truncated"), "{e}");
