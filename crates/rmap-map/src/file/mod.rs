@@ -54,7 +54,7 @@ use rmap_geom::{CellKey, Grid, Vector3};
 use crate::map::OccupancyMap;
 use crate::model::SensorModel;
 use crate::scan::{BLOCK_CELLS, BlockMask};
-use crate::store::{BlockRuns, CellBlock, block_cells};
+use crate::store::{BlockRuns, CellBlock, OccupancyStore, block_cells};
 use crate::structure::{FreeSpace, MapParams, RTreeAnchor, Structure};
 use crate::tile::Tile;
 use crate::{Error, Result};
@@ -361,6 +361,16 @@ impl OccupancyMap {
             );
             stored.set_loaded_tile(tile);
             return Ok((stored, FileCells::Stored));
+        } else if version >= BLOCKS_SINCE && store && map.params().structure == Structure::Octree {
+            let mut tree = crate::octree::Octree::new();
+            tree.track_threshold(map.params().model.threshold_log());
+            build_octree(&mut tree, b, version, map.tile(), &bad)?;
+            let (params, offset) = (*map.params(), map.offset());
+            let tile = map.tile();
+            let mut stored =
+                OccupancyMap::from_parts(params, Box::new(tree), map.scans(), map.points(), offset);
+            stored.set_loaded_tile(tile);
+            return Ok((stored, FileCells::Stored));
         } else if version >= BLOCKS_SINCE {
             let blocks = parse_blocks(b, version, map.tile(), &bad)?;
             FileCells::Blocks(blocks)
@@ -570,6 +580,46 @@ fn parse_blocks(
     Ok(blocks)
 }
 
+/// [`parse_blocks`] straight into the bare octree `tree`: each block decoded into a buffer
+/// of its building thread and built there (a block of one value from its mask and the
+/// value alone), with no `Vec` of values per block; the errors are [`parse_blocks`]'s.
+fn build_octree(
+    tree: &mut crate::octree::Octree,
+    b: &[u8],
+    version: u32,
+    tile: Option<Tile>,
+    bad: &dyn Fn(usize, String) -> Error,
+) -> Result<()> {
+    let Heads { heads, list, error: head_error } = parse_heads(b, version, bad)?;
+    let bytes = |h: &FileHead| &b[h.from()..h.from() + h.len];
+    let read = |i: usize, values: &mut Vec<f32>| {
+        let h = &heads[i];
+        if h.kind == Kind::One {
+            return Some((h.code, h.known, Some(values::one(bytes(h)).ok()?)));
+        }
+        values.clear();
+        values.resize(h.known.count(), 0.0);
+        values::decode(h.kind, bytes(h), values).ok()?;
+        Some((h.code, h.known, None))
+    };
+    if let Err(i) = tree.build_from_file(heads.len(), &read) {
+        // Decoded again for its error: the build keeps only which block failed.
+        let h = &heads[i];
+        let mut values = vec![0.0; h.known.count()];
+        let e = values::decode(h.kind, bytes(h), &mut values).expect_err("the block failed");
+        return Err(value_error(i as u64, h.from(), e, bad));
+    }
+    if let Some(e) = head_error {
+        return Err(e);
+    }
+    list.finish(bad)?;
+    check_tile(tile, &heads, bad)
+}
+
+/// A block's code, its mask of known cells, and where its values start in a buffer of
+/// values (a hash table's).
+type BlockHead = (u64, BlockMask, usize);
+
 /// The blocks' heads, read up to the first bad one.
 struct Heads {
     heads: Vec<FileHead>,
@@ -617,7 +667,7 @@ fn parse_blocks_into_one(
     version: u32,
     tile: Option<Tile>,
     bad: &dyn Fn(usize, String) -> Error,
-) -> Result<(Vec<(u64, BlockMask, usize)>, Vec<f32>)> {
+) -> Result<(Vec<BlockHead>, Vec<f32>)> {
     let Heads { heads, list, error: head_error } = parse_heads(b, version, bad)?;
     // Per block: its head and the start of its values in the buffer.
     let mut total = 0;
@@ -1531,8 +1581,14 @@ mod tests {
 
     #[test]
     fn lying_blocks_are_errors_with_offsets() {
+        for s in Structure::ALL {
+            lying_blocks_of(s);
+        }
+    }
+
+    fn lying_blocks_of(s: Structure) {
         let p = Path::new("m.rmap");
-        let b = sample(Structure::Hash).to_bytes();
+        let b = sample(s).to_bytes();
         let check = |edit: &dyn Fn(&mut Vec<u8>), want: &str| {
             let mut c = b.clone();
             edit(&mut c);
@@ -1556,12 +1612,16 @@ mod tests {
 
     #[test]
     fn lying_values_are_errors_with_offsets_in_every_form() {
-        let b = forms_sample(Structure::Hash).to_bytes();
-        let edits = lying_values(&b);
-        assert_eq!(edits.len(), 4, "the sample lacks a form");
-        for (c, at, says) in edits {
-            let e = OccupancyMap::from_bytes(&c, Path::new("m.rmap")).unwrap_err().to_string();
-            assert!(e.contains(&format!("m.rmap: byte {at}:")) && e.contains(says), "{e}");
+        // Each structure loads through its own path (the hash table into one buffer, the
+        // octree built from the file's blocks, the others from blocks): the same errors.
+        for s in Structure::ALL {
+            let b = forms_sample(s).to_bytes();
+            let edits = lying_values(&b);
+            assert_eq!(edits.len(), 4, "the sample lacks a form");
+            for (c, at, says) in edits {
+                let e = OccupancyMap::from_bytes(&c, Path::new("m.rmap")).unwrap_err().to_string();
+                assert!(e.contains(&format!("m.rmap: byte {at}:")) && e.contains(says), "{s}: {e}");
+            }
         }
     }
 

@@ -136,11 +136,7 @@ pub(super) fn decode(kind: Kind, bytes: &[u8], out: &mut [f32]) -> Result<(), Ba
                 .map_or(Ok(()), |j| Err(BadValue::NotFinite { at: 4 * j, value: out[j] }))
         }
         Kind::One => {
-            let value = f32_at(0);
-            if !value.is_finite() {
-                return Err(BadValue::NotFinite { at: 0, value });
-            }
-            out.fill(value);
+            out.fill(one(bytes)?);
             Ok(())
         }
         Kind::Palette => {
@@ -162,6 +158,16 @@ pub(super) fn decode(kind: Kind, bytes: &[u8], out: &mut [f32]) -> Result<(), Ba
             })
         }
     }
+}
+
+/// The value of a block of one (its 4 bytes), read as [`decode`] reads it.
+pub(super) fn one(bytes: &[u8]) -> Result<f32, BadValue> {
+    let value =
+        crate::model::read_log_odds(f32::from_le_bytes(bytes[..4].try_into().expect("4 bytes")));
+    if !value.is_finite() {
+        return Err(BadValue::NotFinite { at: 0, value });
+    }
+    Ok(value)
 }
 
 /// The first value that is not finite, after one branch-free pass for the common case.

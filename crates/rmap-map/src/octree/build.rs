@@ -111,12 +111,32 @@ impl Levels {
 
 /// Build one block's brick (`threshold` is the tracked one, NaN for none), in the compilation
 /// for AVX2, BMI1 and `popcnt` where the CPU has them.
-fn build_brick(block: &CellBlock, threshold: f32) -> BuiltBlock {
+fn build_brick(known: &BlockMask, values: LoadedValues, threshold: f32) -> BuiltBlock {
     #[cfg(target_arch = "x86_64")]
     if let Some(v3) = super::kernel::V3::detect() {
-        return v3.build_cells(&block.known, &block.values, threshold);
+        return v3.build(known, values, threshold);
     }
-    build_cells(&block.known, &block.values, threshold)
+    build_loaded(known, values, threshold)
+}
+
+/// A map file's block as its load reads it for [`Octree::build_from_file`]: its code, mask,
+/// and the one value that every known cell holds (`None`: its values are in the buffer).
+type ReadBlock = (u64, BlockMask, Option<f32>);
+
+/// A loaded block's values: each known cell's, or one that all of them hold.
+#[derive(Clone, Copy)]
+pub(super) enum LoadedValues<'a> {
+    Each(&'a [f32]),
+    One(f32),
+}
+
+/// [`build_cells`] or [`build_one`].
+#[inline(always)]
+pub(super) fn build_loaded(known: &BlockMask, values: LoadedValues, threshold: f32) -> BuiltBlock {
+    match values {
+        LoadedValues::Each(v) => build_cells(known, v, threshold),
+        LoadedValues::One(v) => build_one(known, v, threshold),
+    }
 }
 
 /// Build the brick of the cells `known` with `values` (in local Morton order; a missing or
@@ -126,9 +146,27 @@ pub(super) fn build_cells(known: &BlockMask, values: &[f32], threshold: f32) -> 
     // A map file's blocks have one finite value per known cell (the parse checks it); the
     // leaves are then summarized from the mask and the values alone.
     if values.len() == known.count() && values.iter().all(|v| v.is_finite()) {
+        if let Some(&v) = values.first()
+            && values.iter().fold(true, |one, &x| one & (x.to_bits() == v.to_bits()))
+        {
+            return build_one(known, v, threshold);
+        }
         build_brick_finite(known, values, threshold)
     } else {
         build_brick_nodes(known, values, threshold)
+    }
+}
+
+/// Build the brick of the cells `known` that all hold `value` (finite): most of a map file's
+/// blocks (see `file/values.rs`), built from the mask alone, as a fresh scan's block of free
+/// cells is.
+#[inline(always)]
+pub(super) fn build_one(known: &BlockMask, value: f32, threshold: f32) -> BuiltBlock {
+    // Any other finite value stands for the absent occupied cells.
+    let other = if value == 0.0 { 1.0 } else { 0.0 };
+    match build_fresh_scan(known, &BlockMask::EMPTY, other, value, threshold) {
+        Some(built) => built,
+        None => build_brick_nodes(known, &vec![value; known.count()], threshold),
     }
 }
 
@@ -355,15 +393,56 @@ impl Octree {
         debug_assert!(self.is_bare());
         let threshold = self.threshold();
         // Each block is dropped by the task that built it, not all by this thread after.
-        let (codes, built): (Vec<u64>, Vec<BuiltBlock>) =
-            blocks.into_par_iter().map(|b| (b.code, build_brick(&b, threshold))).unzip();
-        let with_brick = built.iter().filter(|b| b.brick.is_some()).count();
+        let built: Vec<(u64, BuiltBlock)> = blocks
+            .into_par_iter()
+            .map(|b| (b.code, build_brick(&b.known, LoadedValues::Each(&b.values), threshold)))
+            .collect();
+        let with_brick = built.iter().filter(|b| b.1.brick.is_some()).count();
+        self.place(built.into_iter(), with_brick);
+    }
+
+    /// [`Octree::build_from_blocks`] of a map file's `n` blocks read by `block(i, values)`:
+    /// block `i`'s code, mask, and one value that every known cell holds, or `None` with
+    /// the values decoded into `values` (a buffer per thread: no block's values outlive its
+    /// build, and a block of one value is never spread into one per cell). Codes strictly
+    /// increase and lie in the key range. `Err(i)`: block `i` is the first whose read
+    /// failed, and the tree is left bare.
+    pub(crate) fn build_from_file(
+        &mut self,
+        n: usize,
+        block: &(dyn Fn(usize, &mut Vec<f32>) -> Option<ReadBlock> + Sync),
+    ) -> Result<(), usize> {
+        debug_assert!(self.is_bare());
+        let threshold = self.threshold();
+        let built: Vec<Option<(u64, BuiltBlock)>> = (0..n)
+            .into_par_iter()
+            .map_init(Vec::new, |values, i| {
+                let (code, known, one) = block(i, values)?;
+                let loaded = match one {
+                    Some(v) => LoadedValues::One(v),
+                    None => LoadedValues::Each(values),
+                };
+                Some((code, build_brick(&known, loaded, threshold)))
+            })
+            .collect();
+        if let Some(i) = built.iter().position(Option::is_none) {
+            return Err(i);
+        }
+        let with_brick = built.iter().flatten().filter(|b| b.1.brick.is_some()).count();
+        self.place(built.into_iter().flatten(), with_brick);
+        Ok(())
+    }
+
+    /// Place the built blocks (strictly increasing codes; `with_brick` of them did not prune)
+    /// into the bare tree: the bricks,
+    /// and the top arena in one pass that closes a node's 8 children when the walk leaves it.
+    fn place(&mut self, built: impl Iterator<Item = (u64, BuiltBlock)>, with_brick: usize) {
         self.bricks.reserve_exact(with_brick);
         // The open group of 8 children at each depth 1..=18 (index 0 unused).
         let mut groups = [[Node::EMPTY; 8]; BRICK_DEPTH + 1];
         let (mut known, mut at_least) = (0usize, 0usize);
         let mut prev: Option<u64> = None;
-        for (code, b) in codes.into_iter().zip(built) {
+        for (code, b) in built {
             if let Some(p) = prev {
                 // Close every group whose parent the walk leaves (deeper than the depth the
                 // two blocks share).
@@ -463,6 +542,24 @@ mod tests {
         t
     }
 
+    /// The tree a map file's load builds from `blocks` ([`Octree::build_from_file`]): a
+    /// block of one value handed over as that value, the others' values decoded.
+    fn loaded_from_file(blocks: &[CellBlock], threshold: f32) -> Octree {
+        let mut t = Octree::new();
+        t.track_threshold(threshold);
+        let read = |i: usize, values: &mut Vec<f32>| {
+            let b: &CellBlock = &blocks[i];
+            if b.values.iter().all(|v| v.to_bits() == b.values[0].to_bits()) {
+                return Some((b.code, b.known, Some(b.values[0])));
+            }
+            values.clear();
+            values.extend_from_slice(&b.values);
+            Some((b.code, b.known, None))
+        };
+        t.build_from_file(blocks.len(), &read).unwrap();
+        t
+    }
+
     /// `got`, built bottom-up, is `want` node for node, with the same running totals, its
     /// byte count true, and no released block or brick (the change path's would show).
     fn assert_same_tree(got: &Octree, want: &Octree, threshold: f32) {
@@ -500,8 +597,9 @@ mod tests {
             assert!(inserted.leaf_count() < inserted.len(), "{rel}");
             whole_block |=
                 shape(&inserted).iter().any(|n| n.0 == BRICK_DEPTH && n.1.is_some() && !n.2);
-            let back = loaded(blocks_of(&inserted), threshold);
-            assert_same_tree(&back, &inserted, threshold);
+            let blocks = blocks_of(&inserted);
+            assert_same_tree(&loaded_from_file(&blocks, threshold), &inserted, threshold);
+            assert_same_tree(&loaded(blocks, threshold), &inserted, threshold);
         }
         assert!(whole_block, "a whole block pruned");
     }
@@ -526,11 +624,17 @@ mod tests {
         ]
     }
 
-    /// A block's 512 cells: all of one value, or 8 words.
+    /// A block's 512 cells: all of one value, or 8 words, of any values or of one (most of
+    /// a map file's blocks: the load builds them from the mask alone).
     fn block() -> impl Strategy<Value = Vec<Option<u8>>> {
         prop_oneof![
             (0..3u8).prop_map(|v| vec![Some(v); BLOCK_CELLS]),
             prop::collection::vec(word(), 8).prop_map(|w| w.concat()),
+            (0..3u8, prop::collection::vec(word(), 8)).prop_map(|(v, w)| w
+                .concat()
+                .into_iter()
+                .map(|c| c.map(|_| v))
+                .collect()),
         ]
     }
 
@@ -570,6 +674,7 @@ mod tests {
             let blocks: Vec<CellBlock> =
                 cells.iter().filter_map(|(c, cells)| cell_block(base + c, cells)).collect();
             let want = by_changes(&blocks, 0.0);
+            assert_same_tree(&loaded_from_file(&blocks, 0.0), &want, 0.0);
             assert_same_tree(&loaded(blocks, 0.0), &want, 0.0);
         }
 
@@ -583,7 +688,7 @@ mod tests {
                 b.values[i] = f32::NAN;
             }
             let portable = build_cells(&b.known, &b.values, 0.5);
-            let fast = build_brick(&b, 0.5);
+            let fast = build_brick(&b.known, LoadedValues::Each(&b.values), 0.5);
             let units = |x: &BuiltBlock| x.brick.as_ref().map(|b| b.units.clone());
             prop_assert_eq!(units(&portable), units(&fast));
             prop_assert_eq!((portable.known, portable.at_least), (fast.known, fast.at_least));

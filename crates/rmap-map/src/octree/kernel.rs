@@ -5,7 +5,7 @@
 #![cfg(target_arch = "x86_64")]
 #![allow(unsafe_code)] // calling a `#[target_feature]` function once the features are detected
 
-use super::build::{BuiltBlock, build_cells};
+use super::build::{BuiltBlock, LoadedValues, build_loaded};
 use super::change::BlockChange;
 use super::update::{BrickUpdate, apply_brick_portable};
 use super::{BlockMask, Brick, Node};
@@ -37,16 +37,16 @@ impl V3 {
         unsafe { apply_brick_v3(brick, change, fill, threshold) }
     }
 
-    /// [`build_cells`] in this compilation (a map file's load).
+    /// [`build_loaded`] in this compilation (a map file's load).
     #[inline]
-    pub(super) fn build_cells(
+    pub(super) fn build(
         self,
         known: &BlockMask,
-        values: &[f32],
+        values: LoadedValues,
         threshold: f32,
     ) -> BuiltBlock {
         // SAFETY: a `V3` exists only where `detect` found the features.
-        unsafe { build_cells_v3(known, values, threshold) }
+        unsafe { build_v3(known, values, threshold) }
     }
 }
 
@@ -61,6 +61,6 @@ fn apply_brick_v3(
 }
 
 #[target_feature(enable = "avx2,bmi1,popcnt")]
-fn build_cells_v3(known: &BlockMask, values: &[f32], threshold: f32) -> BuiltBlock {
-    build_cells(known, values, threshold)
+fn build_v3(known: &BlockMask, values: LoadedValues, threshold: f32) -> BuiltBlock {
+    build_loaded(known, values, threshold)
 }

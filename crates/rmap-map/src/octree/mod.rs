@@ -319,6 +319,9 @@ impl OccupancyStore for Octree {
     }
 
     fn track_threshold(&mut self, threshold: f32) {
+        if self.tracked.is_some_and(|t| t.threshold == threshold) {
+            return; // kept up to date all along
+        }
         let at_least = self.count_walked(threshold).0;
         self.tracked = Some(Tracked { threshold, at_least });
     }
