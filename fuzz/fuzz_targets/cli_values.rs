@@ -1,10 +1,10 @@
-//! The value parsers of the binary's flags (src/bin/rmap/cmd/common.rs, included by path:
-//! the binary is no library, and running it per input is too slow): `--scans A..B`,
+//! The value parsers of the binary's flags (src/bin/rmap/cmd/flag_values.rs, included by
+//! path: the binary is no library, and running it per input is too slow): `--scans A..B`,
 //! `--origin X,Y,Z` and friends. A parse that succeeds must give what the flag promises.
 #![no_main]
 
 #[allow(dead_code)]
-#[path = "../../src/bin/rmap/cmd/common.rs"]
+#[path = "../../src/bin/rmap/cmd/flag_values.rs"]
 mod common;
 
 libfuzzer_sys::fuzz_target!(|data: &[u8]| {

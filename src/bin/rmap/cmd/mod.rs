@@ -6,6 +6,7 @@ pub mod common;
 pub mod compare;
 pub mod convert;
 pub mod diff;
+pub mod flag_values;
 pub mod insert;
 pub mod merge;
 pub mod outputs;
