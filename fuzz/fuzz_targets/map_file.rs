@@ -42,7 +42,12 @@ libfuzzer_sys::fuzz_target!(|data: &[u8]| {
             let len = match if v == Some(3) { 0 } else { word >> 62 } {
                 0 => 4 * k,
                 1 => 4,
-                2 if at + BLOCK_HEAD < end => 1 + 4 * (b[at + BLOCK_HEAD] as usize + 1) + k,
+                2 if at + BLOCK_HEAD < end => {
+                    // A palette of p, then k indices of w bits (2^w ≥ p; w 1, 2, 4 or 8).
+                    let p = b[at + BLOCK_HEAD] as usize + 1;
+                    let w = [1, 2, 4, 8].into_iter().find(|&w| 1 << w >= p).unwrap();
+                    1 + 4 * p + (k * w).div_ceil(8)
+                }
                 _ => break,
             };
             if at + BLOCK_HEAD + len > end {

@@ -14,8 +14,8 @@ use rmap_map::{BlockMask, InsertOptions, MapParams, OccupancyMap, Structure};
 // byte 120, cells 16 bytes each. Versions 3 and 4: blocks of a code word (u64), a mask
 // (8 × u64) and the log-odds of the set bits, then the block count, the cell count (u64
 // each) and the CRC-32. Version 3's log-odds are 4 bytes each; version 4's take the form
-// the code word's top two bits name: 4 per cell (0), 4 (1), or 1 + 4p + 1 per cell for
-// a palette of p, whose first byte is p − 1 (2).
+// the code word's top two bits name: 4 per cell (0), 4 (1), or 1 + 4p + ⌈k·w / 8⌉ for a
+// palette of p, whose first byte is p − 1, and k indices of w bits (2^w ≥ p; w 1, 2, 4, 8).
 const HEADER: usize = 128;
 const BLOCK_HEAD: usize = 72;
 const TRAILER: usize = 20;
@@ -47,7 +47,11 @@ fn values_len(b: &[u8], v: u32, at: usize, k: usize, end: usize) -> Option<usize
     match if v == 3 { 0 } else { word >> 62 } {
         0 => Some(4 * k),
         1 => Some(4),
-        2 if at + BLOCK_HEAD < end => Some(1 + 4 * (b[at + BLOCK_HEAD] as usize + 1) + k),
+        2 if at + BLOCK_HEAD < end => {
+            let p = b[at + BLOCK_HEAD] as usize + 1;
+            let w = [1, 2, 4, 8].into_iter().find(|&w| 1 << w >= p).unwrap();
+            Some(1 + 4 * p + (k * w).div_ceil(8))
+        }
         _ => None,
     }
 }

@@ -1134,12 +1134,14 @@ pub(crate) mod testing {
                 0 => ((0..k).map(|j| f32_at(from + 4 * j)).collect(), 4 * k),
                 1 => (vec![f32_at(from); k], 4),
                 2 => {
+                    // p values, then k indices of w bits (2^w ≥ p), from bit 0 up.
                     let p = b[from] as usize + 1;
-                    let index = &b[from + 1 + 4 * p..from + 1 + 4 * p + k];
-                    (
-                        index.iter().map(|&i| f32_at(from + 1 + 4 * i as usize)).collect(),
-                        1 + 4 * p + k,
-                    )
+                    let w = [1, 2, 4, 8].into_iter().find(|&w| 1 << w >= p).unwrap();
+                    let at = from + 1 + 4 * p;
+                    let index =
+                        |i: usize| (b[at + i * w / 8] >> (i * w % 8)) as usize & ((1 << w) - 1);
+                    let values = (0..k).map(|i| f32_at(from + 1 + 4 * index(i))).collect();
+                    (values, 1 + 4 * p + (k * w).div_ceil(8))
                 }
                 f => panic!("form {f}"),
             };
@@ -1182,7 +1184,17 @@ pub(crate) mod testing {
             let from = blk.at + BLOCK_HEAD;
             let p = b[from] as usize + 1;
             edit(from + 1 + 4 * (p - 1), &nan, "not finite");
-            edit(from + 1 + 4 * p, &[p as u8], "past its palette");
+        }
+        // An index past the palette: of p values, where w bits (2^w ≥ p) tell more apart.
+        let palette =
+            |blk: &ListedBlock| (blk.form == 2).then(|| b[blk.at + BLOCK_HEAD] as usize + 1);
+        if let Some((blk, p)) = blocks
+            .iter()
+            .find_map(|blk| palette(blk).filter(|p| !p.is_power_of_two()).map(|p| (blk, p)))
+        {
+            let at = blk.at + BLOCK_HEAD + 1 + 4 * p;
+            let w = [1, 2, 4, 8].into_iter().find(|&w| 1 << w >= p).unwrap();
+            edit(at, &[b[at] & !((1u8 << w) - 1) | p as u8], "past its palette");
         }
         edits
     }
@@ -1206,7 +1218,7 @@ mod tests {
         m
     }
 
-    /// A map whose blocks take each form: one value, two, and twenty distinct values.
+    /// A map whose blocks take each form: one value, two, three, and twenty distinct values.
     fn forms_sample(s: Structure) -> OccupancyMap {
         let mut m = sample(s);
         let mut cells = m.cells_sorted();
@@ -1215,6 +1227,7 @@ mod tests {
             cells.push((CellKey::new(x, y, z), 0.25));
             cells.push((CellKey::new(x + 8, y, z), if i % 3 == 0 { 1.5 } else { -0.5 }));
             cells.push((CellKey::new(x + 16, y, z), (i % 20) as f32 * 0.1));
+            cells.push((CellKey::new(x + 24, y, z), (i % 3) as f32 - 1.0));
         }
         cells.sort_unstable_by_key(|c| c.0);
         m.store_mut().set_cells(&cells);

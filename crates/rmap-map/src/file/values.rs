@@ -2,18 +2,21 @@
 //! forms, named by the two top bits of the block's code word.
 //!
 //! ```text
-//! kind  form                                                         bytes (k known cells)
-//!    0  each: the k log-odds (f32), in index order                    4k
-//!    1  one: a log-odds (f32) that every known cell holds             4
-//!    2  palette: p − 1 (u8), p log-odds (f32), a u8 index per cell    1 + 4p + k
+//! kind  form                                                   bytes (k known cells)
+//!    0  each: the k log-odds (f32), in index order              4k
+//!    1  one: a log-odds (f32) that every known cell holds       4
+//!    2  palette: p − 1 (u8), p log-odds (f32), then an index    1 + 4p + ⌈k·w / 8⌉
+//!       per cell of w bits, w the least of 1, 2, 4, 8 with
+//!       2^w ≥ p, packed from bit 0 of the first byte up
 //! ```
 //!
 //! Maps hold few distinct values and blocks fewer: after the KITTI frame at 0.05 m the map
-//! holds two, and 143,008 of its 157,060 blocks one (92 % of the cells), so a block is
-//! mostly its mask and the file is a sixth of version 3's. The writer picks the form from
-//! the values alone (one when they are all equal, a palette in order of first appearance
-//! when it is smaller, else each), so the same cells give the same bytes; the reader takes
-//! any form of any size that decodes.
+//! holds two, and 143,008 of its 157,060 blocks one (92 % of the cells); after 20 scans of
+//! a simulated street the map holds 45, and 63 % of its blocks 2 to 5. So a block is mostly
+//! its mask, and the file is a sixth to a ninth of version 3's (docs/FORMATS.md). The
+//! writer picks the form from the values alone (one when they are all equal, a palette of at
+//! most 16 in order of first appearance when it is smaller, else each), so the same cells
+//! give the same bytes; the reader takes any form of any size that decodes.
 
 use rmap_geom::block::BLOCK_CELLS;
 
@@ -57,8 +60,21 @@ impl Kind {
         match self {
             Kind::Each => 4 * k,
             Kind::One => 4,
-            Kind::Palette => 1 + 4 * (usize::from(first()) + 1) + k,
+            Kind::Palette => {
+                let p = usize::from(first()) + 1;
+                1 + 4 * p + (k * index_bits(p)).div_ceil(8)
+            }
         }
+    }
+}
+
+/// The bits of a palette's indices: the least of 1, 2, 4, 8 that tell `p` values apart.
+fn index_bits(p: usize) -> usize {
+    match p {
+        0..=2 => 1,
+        3..=4 => 2,
+        5..=16 => 4,
+        _ => 8,
     }
 }
 
@@ -79,15 +95,21 @@ pub(super) fn encode(out: &mut Vec<u8>, values: &[f32]) -> Kind {
         out.extend_from_slice(&first.to_le_bytes());
         return Kind::One;
     }
-    if let Some((palette, index)) = palette(values)
-        && 1 + 4 * palette.len() + values.len() < 4 * values.len()
-    {
-        out.push((palette.len() - 1) as u8);
-        for v in &palette {
-            out.extend_from_slice(&v.to_le_bytes());
+    if let Some((palette, index)) = palette(values) {
+        let (p, k) = (palette.len(), values.len());
+        let w = index_bits(p);
+        if 1 + 4 * p + (k * w).div_ceil(8) < 4 * k {
+            out.push((p - 1) as u8);
+            for v in &palette {
+                out.extend_from_slice(&v.to_le_bytes());
+            }
+            let at = out.len();
+            out.resize(at + (k * w).div_ceil(8), 0);
+            for (i, &j) in index[..k].iter().enumerate() {
+                out[at + i * w / 8] |= j << (i * w % 8);
+            }
+            return Kind::Palette;
         }
-        out.extend_from_slice(&index[..values.len()]);
-        return Kind::Palette;
     }
     let at = out.len();
     out.resize(at + 4 * values.len(), 0);
@@ -149,12 +171,14 @@ pub(super) fn decode(kind: Kind, bytes: &[u8], out: &mut [f32]) -> Result<(), Ba
                     return Err(BadValue::NotFinite { at: 1 + 4 * j, value: *t });
                 }
             }
-            let index = &bytes[1 + 4 * p..];
-            for (v, &i) in out.iter_mut().zip(index) {
-                *v = table[usize::from(i)];
+            let (index, w) = (&bytes[1 + 4 * p..], index_bits(p));
+            let mask = (1u16 << w) - 1;
+            let index_of = |i: usize| ((u16::from(index[i * w / 8]) >> (i * w % 8)) & mask) as u8;
+            for (i, v) in out.iter_mut().enumerate() {
+                *v = table[usize::from(index_of(i))];
             }
             first_not_finite(out).map_or(Ok(()), |j| {
-                Err(BadValue::Index { at: 1 + 4 * p + j, index: index[j], palette: p })
+                Err(BadValue::Index { at: 1 + 4 * p + j * w / 8, index: index_of(j), palette: p })
             })
         }
     }
@@ -199,19 +223,21 @@ mod tests {
         assert_eq!(round_trip(&[0.4; 300]), (Kind::One, 4));
         assert_eq!(round_trip(&[-2.0]), (Kind::One, 4));
         let two: Vec<f32> = (0..100).map(|i| if i % 3 == 0 { 0.85 } else { -0.4 }).collect();
-        assert_eq!(round_trip(&two), (Kind::Palette, 1 + 8 + 100));
-        // Two cells of two values: a palette (11 bytes) is not smaller than each (8).
+        assert_eq!(round_trip(&two), (Kind::Palette, 1 + 8 + 13));
+        // Two cells of two values: a palette (10 bytes) is not smaller than each (8).
         assert_eq!(round_trip(&[1.0, 2.0]), (Kind::Each, 8));
         let many: Vec<f32> = (0..200).map(|i| (i % 17) as f32).collect();
         assert_eq!(round_trip(&many), (Kind::Each, 800));
         let sixteen: Vec<f32> = (0..200).map(|i| (i % 16) as f32).collect();
-        assert_eq!(round_trip(&sixteen), (Kind::Palette, 1 + 64 + 200));
+        assert_eq!(round_trip(&sixteen), (Kind::Palette, 1 + 64 + 100));
+        let five: Vec<f32> = (0..9).map(|i| (i % 5) as f32).collect();
+        assert_eq!(round_trip(&five), (Kind::Palette, 1 + 20 + 5));
     }
 
     #[test]
     fn a_palette_is_in_order_of_first_appearance() {
         let mut bytes = Vec::new();
-        // Three values of three cells: each (12 bytes) is smaller than a palette (16).
+        // Three values of three cells: each (12 bytes) is smaller than a palette (14).
         assert_eq!(encode(&mut bytes, &[3.0, -1.0, 0.5]), Kind::Each);
         let v: Vec<f32> = [3.0, 3.0, -1.0, 3.0, 0.5, -1.0].repeat(4);
         bytes.clear();
@@ -221,7 +247,8 @@ mod tests {
             .map(|j| f32::from_le_bytes(bytes[1 + 4 * j..][..4].try_into().unwrap()))
             .collect();
         assert_eq!(pal, [3.0, -1.0, 0.5]);
-        assert_eq!(&bytes[13..19], &[0, 0, 1, 0, 2, 1]);
+        // Two bits an index, from bit 0 up: 0, 0, 1, 0 | 2, 1, 0, 0 | 1, 0, 2, 1 | ...
+        assert_eq!(&bytes[13..], &[0x10, 0x06, 0x61, 0x10, 0x06, 0x61]);
     }
 
     #[test]
@@ -239,18 +266,19 @@ mod tests {
             decode(Kind::One, &each, &mut out),
             Err(BadValue::NotFinite { at: 0, .. })
         ));
-        // A palette of two, then indices 1, 0, 2: the third is past it.
-        let mut pal = vec![1u8];
-        pal.extend_from_slice(&0.5f32.to_le_bytes());
-        pal.extend_from_slice(&(-0.5f32).to_le_bytes());
-        pal.extend_from_slice(&[1, 0, 2]);
+        // A palette of three, then the 2-bit indices 1, 0, 3: the third is past it.
+        let mut pal = vec![2u8];
+        for v in [0.5f32, -0.5, 2.0] {
+            pal.extend_from_slice(&v.to_le_bytes());
+        }
+        pal.push(1 | 3 << 4);
         assert_eq!(
             decode(Kind::Palette, &pal, &mut out),
-            Err(BadValue::Index { at: 11, index: 2, palette: 2 })
+            Err(BadValue::Index { at: 13, index: 3, palette: 3 })
         );
-        pal[11] = 1;
+        pal[13] = 1 | 2 << 4;
         decode(Kind::Palette, &pal, &mut out).unwrap();
-        assert_eq!(out, [-0.5, 0.5, -0.5]);
+        assert_eq!(out, [-0.5, 0.5, 2.0]);
         pal[5..9].copy_from_slice(&f32::NEG_INFINITY.to_le_bytes());
         assert!(matches!(
             decode(Kind::Palette, &pal, &mut out),
