@@ -1402,22 +1402,10 @@ mod tests {
     /// count at 120, every cell sorted by key (z, y, x) from 128, the CRC-32.
     fn as_v2(m: &OccupancyMap) -> Vec<u8> {
         let cells = m.cells_sorted();
-        let p = m.params();
-        let mut b = MAGIC.to_vec();
-        b.extend_from_slice(&2u32.to_le_bytes());
-        b.extend_from_slice(&[p.structure.code(), 0, 0, 0]);
-        for v in p.grid.cell_size() {
-            b.extend_from_slice(&v.to_le_bytes());
-        }
-        let s = &p.model;
-        for v in [s.p_hit, s.p_miss, s.clamp_min, s.clamp_max, s.occupied_threshold] {
-            b.extend_from_slice(&v.to_le_bytes());
-        }
-        b.extend_from_slice(&m.scans().to_le_bytes());
-        b.extend_from_slice(&m.points().to_le_bytes());
-        for o in m.offset().iter() {
-            b.extend_from_slice(&o.to_le_bytes());
-        }
+        // Version 4's header up to the offset is version 2's (bytes 13–15 reserved, 0).
+        let mut b = m.header()[..120].to_vec();
+        b[8..12].copy_from_slice(&2u32.to_le_bytes());
+        b[13..16].fill(0);
         b.extend_from_slice(&(cells.len() as u64).to_le_bytes());
         for (k, v) in &cells {
             for c in k.to_array() {
