@@ -434,8 +434,8 @@ impl Octree {
     }
 
     /// Place the built blocks (strictly increasing codes; `with_brick` of them did not prune)
-    /// into the bare tree: the bricks,
-    /// and the top arena in one pass that closes a node's 8 children when the walk leaves it.
+    /// into the bare tree: the bricks, and the top arena in one pass that closes a node's 8
+    /// children when the walk leaves it.
     fn place(&mut self, built: impl Iterator<Item = (u64, BuiltBlock)>, with_brick: usize) {
         self.bricks.reserve_exact(with_brick);
         // The open group of 8 children at each depth 1..=18 (index 0 unused).
