@@ -117,8 +117,43 @@ impl BlockRuns for OctreeRuns<'_> {
 }
 
 /// The known cells of one brick: their mask, and their count `n` with their values in
-/// `values[..n]`, in bit order.
+/// `values[..n]`, in bit order; in the compilation for AVX2 where the CPU has it.
 pub(super) fn brick_block(brick: &Brick, values: &mut [f32; BLOCK_CELLS]) -> (BlockMask, usize) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(v3) = super::kernel::V3::detect() {
+        return v3.brick_block(brick, values);
+    }
+    brick_block_with(brick, values, compact_leaves)
+}
+
+/// 8 leaves' known ones (not NaN) into `values[n..]`, in order: their mask byte and count.
+/// Branch-free: every leaf is stored, and kept (`n` moves on) if known. `n` is at most
+/// [`BLOCK_CELLS`] − 8 here (it counts the cells before these 8), so the mask only spares
+/// the bounds check.
+#[inline(always)]
+pub(super) fn compact_leaves(
+    leaves: [f32; 8],
+    values: &mut [f32; BLOCK_CELLS],
+    n: usize,
+) -> (u64, usize) {
+    let (mut byte, mut m) = (0u64, n);
+    for (k, v) in leaves.into_iter().enumerate() {
+        let known = !v.is_nan();
+        values[m & (BLOCK_CELLS - 1)] = v;
+        byte |= (known as u64) << k;
+        m += known as usize;
+    }
+    (byte, m - n)
+}
+
+/// [`brick_block`] with `compact` gathering the known ones of 8 leaves (see
+/// [`compact_leaves`]).
+#[inline(always)]
+pub(super) fn brick_block_with(
+    brick: &Brick,
+    values: &mut [f32; BLOCK_CELLS],
+    compact: impl Fn([f32; 8], &mut [f32; BLOCK_CELLS], usize) -> (u64, usize),
+) -> (BlockMask, usize) {
     let mut words = [0u64; BLOCK_CELLS / 64];
     let mut n = 0;
     if brick.units.is_empty() {
@@ -144,16 +179,8 @@ pub(super) fn brick_block(brick: &Brick, values: &mut [f32; BLOCK_CELLS]) -> (Bl
                 }
                 continue;
             }
-            // Branch-free: every leaf's value is stored, and kept (`n` moves on) if known.
-            // `n` is below BLOCK_CELLS here (it counts cells before this one), so the mask
-            // only spares the bounds check.
-            let mut byte = 0u64;
-            for (k, v) in brick.leaves(c20[j]).into_iter().enumerate() {
-                let known = !v.is_nan();
-                values[n & (BLOCK_CELLS - 1)] = v;
-                byte |= (known as u64) << k;
-                n += known as usize;
-            }
+            let (byte, known) = compact(brick.leaves(c20[j]), values, n);
+            n += known;
             *word |= byte << (8 * j);
         }
     }
@@ -216,6 +243,28 @@ mod tests {
             assert_eq!(got.concat(), want, "runs of {run_blocks}");
         }
         assert!(Octree::new().runs().is_empty());
+    }
+
+    /// The CPU's compilation of a brick's gathering (AVX2 where it has it) is the portable
+    /// one, on every brick of a random scan's tree.
+    #[test]
+    fn the_gatherings_compilations_agree() {
+        let m = SensorModel::default();
+        let mut t = Octree::new();
+        let mut rng = crate::testkit::Rng::new(11);
+        for i in 0..4 {
+            let scan = crate::testkit::random_scan(&mut rng, CellKey::new(3 * i, -5, i), 30);
+            t.apply_scan(&scan, &m.hit(), &m.miss());
+        }
+        assert!(t.bricks.len() > 20);
+        for brick in &t.bricks {
+            let (mut a, mut b) = ([0.0f32; BLOCK_CELLS], [0.0f32; BLOCK_CELLS]);
+            let portable = brick_block_with(brick, &mut a, compact_leaves);
+            let fast = brick_block(brick, &mut b);
+            assert_eq!(portable, fast);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&a[..portable.1]), bits(&b[..fast.1]));
+        }
     }
 
     fn shape_has_pruned_above_bricks(t: &Octree) -> bool {
