@@ -486,6 +486,27 @@ mod tests {
         (std::fs::read(&out).unwrap(), in_memory)
     }
 
+    /// A version-3 input (every block's values each) streams beside version-4 ones: the
+    /// output is the merge of the same maps saved as version 4.
+    #[test]
+    fn version_3_inputs_stream_as_version_4_ones() {
+        let dir = tempfile::tempdir().unwrap();
+        let (a, b) = (map(Structure::Hash, None, &[0, 1]), map(Structure::Octree, None, &[2]));
+        let [v3, v4a, v4b, out3, out4] =
+            ["a3", "a4", "b4", "o3", "o4"].map(|n| dir.path().join(format!("{n}.rmap")));
+        std::fs::write(&v3, crate::file::testing::as_v3(&a)).unwrap();
+        a.save(&v4a).unwrap();
+        b.save(&v4b).unwrap();
+        assert_ne!(std::fs::read(&v3).unwrap(), std::fs::read(&v4a).unwrap());
+        let merge = |inputs: [&PathBuf; 2], out: &PathBuf| {
+            let paths = inputs.map(|p| p.clone());
+            let m = StreamingMerge::open(MergePolicy::Sum, &paths).unwrap();
+            m.expect("block files stream").write(None, out).unwrap();
+            std::fs::read(out).unwrap()
+        };
+        assert_eq!(merge([&v3, &v4b], &out3), merge([&v4a, &v4b], &out4));
+    }
+
     /// -0.0 and 0.0 are one log-odds, but an octree prunes eight equal children into one
     /// and expands it on saving with one of their bit patterns: a file holding both must
     /// merge to the same bytes whatever the structure and path (no insertion writes -0.0;

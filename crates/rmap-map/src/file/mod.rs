@@ -1111,6 +1111,7 @@ fn parse_cells(
 #[cfg(test)]
 pub(crate) mod testing {
     use super::{BLOCK_HEAD, HEADER, TRAILER, u64_at};
+    use crate::map::OccupancyMap;
     use crate::scan::BlockMask;
 
     /// A block of a version-4 file as the layout above gives it, read without this
@@ -1158,6 +1159,25 @@ pub(crate) mod testing {
         out
     }
 
+    /// A version-3 file of `m`: version 4's header and trailer, every block's values each.
+    pub(crate) fn as_v3(m: &OccupancyMap) -> Vec<u8> {
+        let mut b = m.header();
+        b[8..12].copy_from_slice(&3u32.to_le_bytes());
+        let (mut blocks, mut cells) = (0u64, 0u64);
+        m.store().for_each_block(&mut |code, known, values| {
+            b.extend_from_slice(&code.to_le_bytes());
+            known.words().iter().for_each(|w| b.extend_from_slice(&w.to_le_bytes()));
+            values.iter().for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
+            blocks += 1;
+            cells += values.len() as u64;
+        });
+        b.extend_from_slice(&blocks.to_le_bytes());
+        b.extend_from_slice(&cells.to_le_bytes());
+        let crc = crc32fast::hash(&b);
+        b.extend_from_slice(&crc.to_le_bytes());
+        b
+    }
+
     /// Copies of the file `b` (checksummed again), each with one bad value in the first
     /// block of a form, its offset and what the error says: a log-odds that is not finite
     /// (each form) and an index past its palette.
@@ -1202,7 +1222,7 @@ pub(crate) mod testing {
 
 #[cfg(test)]
 mod tests {
-    use super::testing::{listed_blocks, lying_values};
+    use super::testing::{as_v3, listed_blocks, lying_values};
     use super::*;
     use crate::scan::InsertOptions;
     use rmap_geom::Point3;
@@ -1503,25 +1523,6 @@ mod tests {
         recrc(&mut v2);
         let e = OccupancyMap::from_bytes(&v2, Path::new("old.rmap")).unwrap_err().to_string();
         assert!(e.contains("cell 1") && e.contains("not finite"), "{e}");
-    }
-
-    /// A version-3 file of `m`: version 4's header and trailer, every block's values each.
-    fn as_v3(m: &OccupancyMap) -> Vec<u8> {
-        let mut b = m.header();
-        b[8..12].copy_from_slice(&3u32.to_le_bytes());
-        let (mut blocks, mut cells) = (0u64, 0u64);
-        m.store().for_each_block(&mut |code, known, values| {
-            b.extend_from_slice(&code.to_le_bytes());
-            known.words().iter().for_each(|w| b.extend_from_slice(&w.to_le_bytes()));
-            values.iter().for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
-            blocks += 1;
-            cells += values.len() as u64;
-        });
-        b.extend_from_slice(&blocks.to_le_bytes());
-        b.extend_from_slice(&cells.to_le_bytes());
-        let crc = crc32fast::hash(&b);
-        b.extend_from_slice(&crc.to_le_bytes());
-        b
     }
 
     #[test]
