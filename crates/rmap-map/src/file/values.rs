@@ -13,7 +13,7 @@
 //! Maps hold few distinct values and blocks fewer: after the KITTI frame at 0.05 m the map
 //! holds two, and 143,008 of its 157,060 blocks one (92 % of the cells); after 20 scans of
 //! a simulated street the map holds 45, and 63 % of its blocks 2 to 5. So a block is mostly
-//! its mask, and the file is a sixth to a ninth of version 3's (docs/FORMATS.md). The
+//! its mask, and the file is a fifth to a ninth of version 3's (docs/FORMATS.md). The
 //! writer picks the form from the values alone (one when they are all equal, a palette of at
 //! most 16 in order of first appearance when it is smaller, else each), so the same cells
 //! give the same bytes; the reader takes any form of any size that decodes.
