@@ -16,6 +16,7 @@
 # the insertion's time (insertion alone, and the whole insert process).
 set -euo pipefail
 . "$(dirname "$0")/paths.sh"
+. "$(dirname "$0")/timing.sh"
 input=${1:-$data/lidar/kitti_velodyne_000000.bin}
 res=${2:-0.1}
 rounds=${3:-3}
@@ -30,16 +31,8 @@ bins="new=$RMAP_BIN"
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 rows=$work/rows.csv
-# Wall seconds on bash's microsecond clock around the run (time(1)'s %e has 10 ms steps: an
-# eighth of a 0.08 s insertion), peak RSS from time(1), both into $work/time.
-timed() {
-  local t0 t1 rss
-  t0=$EPOCHREALTIME
-  /usr/bin/time -f "%M" -o "$work/rss" "$@" >/dev/null
-  t1=$EPOCHREALTIME
-  read -r rss <"$work/rss"
-  awk -v a="$t0" -v b="$t1" -v m="$rss" 'BEGIN { printf "%.6f %s\n", b - a, m }' >"$work/time"
-}
+# Wall (microsecond clock) and peak RSS into $work/time: benches/timing.sh.
+timed() { timed_run /dev/null "$@"; }
 echo "binary,structure,step,wall_s,peak_rss_kib,insert_s,file_bytes"
 for _ in $(seq "$rounds"); do
   for s in $structures; do

@@ -19,6 +19,7 @@
 # that off; why: vs_peers_lib.sh, `timed`).
 set -euo pipefail
 . "$(dirname "$0")/paths.sh"
+. "$(dirname "$0")/timing.sh"
 . "$(dirname "$0")/vs_peers_lib.sh"
 input=${1:-$data/lidar/kitti_velodyne_000000.bin}
 res=${2:-0.1}

@@ -1,5 +1,6 @@
-# Sourced by benches/vs_peers.sh and benches/vs_peers_seq.sh (bash, after paths.sh): one run
-# of each tool as a CSV row, checked, and the medians and ratios against Bonxai.
+# Sourced by benches/vs_peers.sh and benches/vs_peers_seq.sh (bash, after paths.sh and
+# timing.sh): one run of each tool as a CSV row, checked, and the medians and ratios against
+# Bonxai.
 #
 # A row: tool,structure,threads,wall_s,peak_rss_kib,insert_s,occupied,free,scans,points.
 # Every function exits the script (status 1, one line on stderr) when a tool fails or prints
@@ -7,9 +8,8 @@
 
 peers_die() { echo "vs_peers: $*" >&2; exit 1; }
 
-# `timed OUT CMD...`: CMD's stdout into OUT; its wall seconds and peak RSS (KiB) into $work/time.
-# The wall is bash's microsecond clock around the whole run (time(1)'s own %e has 10 ms steps,
-# 5 % of a 0.2 s run); it includes time(1)'s fork and exec, so it errs against the tool.
+# `timed OUT CMD...`: CMD's stdout into OUT; its wall seconds and peak RSS (KiB) into $work/time
+# (`timed_run`, benches/timing.sh).
 #
 # With WARMUP=1 (the default) CMD first runs once untimed. A fresh process's page faults cost
 # what ran before it: the VMs this project measures on hand memory the guest has freed back to
@@ -28,13 +28,7 @@ timed() {
 
 # `timed_cold OUT CMD...`: `timed` without the warm-up run.
 timed_cold() {
-  local out=$1 t0 t1 rss
-  shift
-  t0=$EPOCHREALTIME
-  /usr/bin/time -f "%M" -o "$work/rss" "$@" >"$out" || peers_die "failed (exit $?): $*"
-  t1=$EPOCHREALTIME
-  read -r rss <"$work/rss"
-  awk -v a="$t0" -v b="$t1" -v m="$rss" 'BEGIN { printf "%.6f %s\n", b - a, m }' >"$work/time"
+  timed_run "$@" || peers_die "failed (exit $?): ${*:2}"
 }
 
 # `json_fields FILE KEY...`: the numeric values of KEYs in FILE, one JSON object on one line.

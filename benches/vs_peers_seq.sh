@@ -30,6 +30,7 @@
 # that off; why: vs_peers_lib.sh, `timed`).
 set -euo pipefail
 . "$(dirname "$0")/paths.sh"
+. "$(dirname "$0")/timing.sh"
 . "$(dirname "$0")/vs_peers_lib.sh"
 res=${1:-0.1}
 rounds=${2:-5}

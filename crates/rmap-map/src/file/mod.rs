@@ -319,7 +319,7 @@ impl OccupancyMap {
     }
 
     /// The header as a map with an empty store, and the checked cells; or, with `store`, a
-    /// hash map's blocks decoded into its store already ([`FileCells::Stored`]).
+    /// hash map's or an octree's blocks in its store already ([`FileCells::Stored`]).
     fn parse(b: &[u8], path: &Path, store: bool) -> Result<(Self, FileCells)> {
         let bad = bad_in(path);
         let version = check_start(b, b.len(), &bad)?;
@@ -345,33 +345,34 @@ impl OccupancyMap {
             return Err(checksum_mismatch(stored, crc, version, body, &bad));
         }
         let map = parse_header(b, version, &bad)?;
-        let cells = if version >= BLOCKS_SINCE && store && map.params().structure == Structure::Hash
-        {
-            let (heads, values) = parse_blocks_into_one(b, version, map.tile(), &bad)?;
-            let threshold = map.params().model.threshold_log();
-            let table = crate::hash::BlockHash::from_file_blocks(&heads, values, threshold);
-            let (params, offset) = (*map.params(), map.offset());
-            let tile = map.tile();
+        // The hash table and the octree take a block file's blocks their own way.
+        let threshold = map.params().model.threshold_log();
+        let own: Option<Box<dyn OccupancyStore>> = match map.params().structure {
+            _ if version < BLOCKS_SINCE || !store => None,
+            Structure::Hash => {
+                let (heads, values) = parse_blocks_into_one(b, version, map.tile(), &bad)?;
+                Some(Box::new(crate::hash::BlockHash::from_file_blocks(&heads, values, threshold)))
+            }
+            Structure::Octree => {
+                let mut tree = crate::octree::Octree::new();
+                tree.track_threshold(threshold);
+                build_octree(&mut tree, b, version, map.tile(), &bad)?;
+                Some(Box::new(tree))
+            }
+            Structure::KdTree | Structure::RTree => None,
+        };
+        if let Some(own) = own {
             let mut stored = OccupancyMap::from_parts(
-                params,
-                Box::new(table),
+                *map.params(),
+                own,
                 map.scans(),
                 map.points(),
-                offset,
+                map.offset(),
             );
-            stored.set_loaded_tile(tile);
+            stored.set_loaded_tile(map.tile());
             return Ok((stored, FileCells::Stored));
-        } else if version >= BLOCKS_SINCE && store && map.params().structure == Structure::Octree {
-            let mut tree = crate::octree::Octree::new();
-            tree.track_threshold(map.params().model.threshold_log());
-            build_octree(&mut tree, b, version, map.tile(), &bad)?;
-            let (params, offset) = (*map.params(), map.offset());
-            let tile = map.tile();
-            let mut stored =
-                OccupancyMap::from_parts(params, Box::new(tree), map.scans(), map.points(), offset);
-            stored.set_loaded_tile(tile);
-            return Ok((stored, FileCells::Stored));
-        } else if version >= BLOCKS_SINCE {
+        }
+        let cells = if version >= BLOCKS_SINCE {
             let blocks = parse_blocks(b, version, map.tile(), &bad)?;
             FileCells::Blocks(blocks)
         } else {
@@ -523,7 +524,8 @@ fn parse_header(
 enum FileCells {
     Blocks(Vec<CellBlock>),
     Sorted(Vec<(CellKey, f32)>),
-    /// In the map's store already (a hash map's blocks, decoded into its values' buffer).
+    /// In the map's store already (a hash map's blocks decoded into its values' buffer, an
+    /// octree's built from the file).
     Stored,
 }
 
@@ -543,6 +545,11 @@ impl FileHead {
     fn from(&self) -> usize {
         self.at + BLOCK_HEAD
     }
+
+    /// Its values' bytes in the file `b`.
+    fn bytes<'b>(&self, b: &'b [u8]) -> &'b [u8] {
+        &b[self.from()..self.from() + self.len]
+    }
 }
 
 /// The blocks (the bytes from [`HEADER`] to the trailer), checked.
@@ -556,27 +563,27 @@ fn parse_blocks(
     tile: Option<Tile>,
     bad: &dyn Fn(usize, String) -> Error,
 ) -> Result<Vec<CellBlock>> {
-    let Heads { heads, list, error: head_error } = parse_heads(b, version, bad)?;
+    let Heads { heads, end } = parse_heads(b, version, bad)?;
     let decoded: Vec<std::result::Result<CellBlock, BadValue>> = heads
         .par_iter()
         .map(|h| {
             let mut values = vec![0.0; h.known.count()];
-            values::decode(h.kind, &b[h.from()..h.from() + h.len], &mut values)?;
+            values::decode(h.kind, h.bytes(b), &mut values)?;
             Ok(CellBlock { code: h.code, known: h.known, values })
         })
         .collect();
     let mut blocks = Vec::with_capacity(decoded.len());
+    let mut bad_value = None;
     for (i, d) in decoded.into_iter().enumerate() {
         match d {
             Ok(block) => blocks.push(block),
-            Err(e) => return Err(value_error(i as u64, heads[i].from(), e, bad)),
+            Err(e) => {
+                bad_value = Some((i, e));
+                break;
+            }
         }
     }
-    if let Some(e) = head_error {
-        return Err(e);
-    }
-    list.finish(bad)?;
-    check_tile(tile, &heads, bad)?;
+    end.finish(&heads, bad_value, tile, bad)?;
     Ok(blocks)
 }
 
@@ -590,43 +597,64 @@ fn build_octree(
     tile: Option<Tile>,
     bad: &dyn Fn(usize, String) -> Error,
 ) -> Result<()> {
-    let Heads { heads, list, error: head_error } = parse_heads(b, version, bad)?;
-    let bytes = |h: &FileHead| &b[h.from()..h.from() + h.len];
+    let Heads { heads, end } = parse_heads(b, version, bad)?;
     let read = |i: usize, values: &mut Vec<f32>| {
         let h = &heads[i];
         if h.kind == Kind::One {
-            return Some((h.code, h.known, Some(values::one(bytes(h)).ok()?)));
+            return Some((h.code, h.known, Some(values::one(h.bytes(b)).ok()?)));
         }
         values.clear();
         values.resize(h.known.count(), 0.0);
-        values::decode(h.kind, bytes(h), values).ok()?;
+        values::decode(h.kind, h.bytes(b), values).ok()?;
         Some((h.code, h.known, None))
     };
-    if let Err(i) = tree.build_from_file(heads.len(), &read) {
+    let bad_value = tree.build_from_file(heads.len(), &read).err().map(|i| {
         // Decoded again for its error: the build keeps only which block failed.
         let h = &heads[i];
         let mut values = vec![0.0; h.known.count()];
-        let e = values::decode(h.kind, bytes(h), &mut values).expect_err("the block failed");
-        return Err(value_error(i as u64, h.from(), e, bad));
-    }
-    if let Some(e) = head_error {
-        return Err(e);
-    }
-    list.finish(bad)?;
-    check_tile(tile, &heads, bad)
+        (i, values::decode(h.kind, h.bytes(b), &mut values).expect_err("the block failed"))
+    });
+    end.finish(&heads, bad_value, tile, bad)
 }
 
 /// A block's code, its mask of known cells, and where its values start in a buffer of
 /// values (a hash table's).
 type BlockHead = (u64, BlockMask, usize);
 
-/// The blocks' heads, read up to the first bad one.
+/// The blocks' heads, read up to the first bad one, and what is left to check once their
+/// values are decoded.
 struct Heads {
     heads: Vec<FileHead>,
-    /// The list after them, to finish once the values are checked.
+    end: ListEnd,
+}
+
+/// The checks of a block list after its values: the first bad head's error (reported after a
+/// bad value before it), the list's end, then the tile.
+struct ListEnd {
     list: BlockList,
-    /// The first bad head's error, reported after a bad value before it.
     error: Option<Error>,
+}
+
+impl ListEnd {
+    /// The error a block-by-block check meets first, given `bad_value`, the first block
+    /// (index among `heads`) whose values failed: that value's, else the first bad head's,
+    /// else the list's end's, else a block outside `tile`.
+    fn finish(
+        self,
+        heads: &[FileHead],
+        bad_value: Option<(usize, BadValue)>,
+        tile: Option<Tile>,
+        bad: &dyn Fn(usize, String) -> Error,
+    ) -> Result<()> {
+        if let Some((i, e)) = bad_value {
+            return Err(value_error(i as u64, heads[i].from(), e, bad));
+        }
+        if let Some(e) = self.error {
+            return Err(e);
+        }
+        self.list.finish(bad)?;
+        check_tile(tile, heads, bad)
+    }
 }
 
 /// The blocks' heads, checked one after the other, up to the first bad head (returned beside
@@ -653,7 +681,7 @@ fn parse_heads(b: &[u8], version: u32, bad: &dyn Fn(usize, String) -> Error) -> 
             }
         }
     }
-    Ok(Heads { heads, list, error: head_error })
+    Ok(Heads { heads, end: ListEnd { list, error: head_error } })
 }
 
 /// [`parse_blocks`] into one buffer of values, a hash table's (see
@@ -668,7 +696,7 @@ fn parse_blocks_into_one(
     tile: Option<Tile>,
     bad: &dyn Fn(usize, String) -> Error,
 ) -> Result<(Vec<BlockHead>, Vec<f32>)> {
-    let Heads { heads, list, error: head_error } = parse_heads(b, version, bad)?;
+    let Heads { heads, end } = parse_heads(b, version, bad)?;
     // Per block: its head and the start of its values in the buffer.
     let mut total = 0;
     let parts: Vec<(&FileHead, usize)> = heads
@@ -685,17 +713,10 @@ fn parse_blocks_into_one(
         &mut values,
         &parts,
         &|&(h, start)| start..start + h.known.count(),
-        &|out, &(h, _)| values::decode(h.kind, &b[h.from()..h.from() + h.len], out),
+        &|out, &(h, _)| values::decode(h.kind, h.bytes(b), out),
     );
-    if let Some((i, e)) = decoded.into_iter().enumerate().find_map(|(i, d)| d.err().map(|e| (i, e)))
-    {
-        return Err(value_error(i as u64, heads[i].from(), e, bad));
-    }
-    if let Some(e) = head_error {
-        return Err(e);
-    }
-    list.finish(bad)?;
-    check_tile(tile, &heads, bad)?;
+    let bad_value = decoded.into_iter().enumerate().find_map(|(i, d)| d.err().map(|e| (i, e)));
+    end.finish(&heads, bad_value, tile, bad)?;
     Ok((parts.iter().map(|&(h, start)| (h.code, h.known, start)).collect(), values))
 }
 
@@ -794,16 +815,8 @@ impl BlockList {
         if from >= self.end {
             return Err(past());
         }
-        let mut first_err = None;
-        let len = kind.len(k, || {
-            first().unwrap_or_else(|e| {
-                first_err = Some(e);
-                0
-            })
-        });
-        if let Some(e) = first_err {
-            return Err(e);
-        }
+        let first = if kind == Kind::Palette { first()? } else { 0 };
+        let len = kind.len(k, first);
         if from + len > self.end {
             return Err(past());
         }
@@ -1124,6 +1137,12 @@ pub(crate) mod testing {
         pub(crate) values: Vec<f32>,
     }
 
+    /// The bits of a palette of `p` values' indices, as the layout gives them: the least of
+    /// 1, 2, 4, 8 with 2^w ≥ p.
+    fn index_bits(p: usize) -> usize {
+        [1, 2, 4, 8].into_iter().find(|&w| 1 << w >= p).expect("at most 256 values")
+    }
+
     pub(crate) fn listed_blocks(b: &[u8]) -> Vec<ListedBlock> {
         let f32_at = |o: usize| f32::from_le_bytes(b[o..o + 4].try_into().unwrap());
         let (mut at, end, mut out) = (HEADER, b.len() - TRAILER, Vec::new());
@@ -1137,7 +1156,7 @@ pub(crate) mod testing {
                 2 => {
                     // p values, then k indices of w bits (2^w ≥ p), from bit 0 up.
                     let p = b[from] as usize + 1;
-                    let w = [1, 2, 4, 8].into_iter().find(|&w| 1 << w >= p).unwrap();
+                    let w = index_bits(p);
                     let at = from + 1 + 4 * p;
                     let index =
                         |i: usize| (b[at + i * w / 8] >> (i * w % 8)) as usize & ((1 << w) - 1);
@@ -1213,7 +1232,7 @@ pub(crate) mod testing {
             .find_map(|blk| palette(blk).filter(|p| !p.is_power_of_two()).map(|p| (blk, p)))
         {
             let at = blk.at + BLOCK_HEAD + 1 + 4 * p;
-            let w = [1, 2, 4, 8].into_iter().find(|&w| 1 << w >= p).unwrap();
+            let w = index_bits(p);
             edit(at, &[b[at] & !((1u8 << w) - 1) | p as u8], "past its palette");
         }
         edits

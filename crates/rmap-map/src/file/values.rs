@@ -55,13 +55,13 @@ impl Kind {
     }
 
     /// The bytes `k` values take in this form; `first` is the first of them (a palette's
-    /// size), read only for a palette.
-    pub(super) fn len(self, k: usize, first: impl FnOnce() -> u8) -> usize {
+    /// size), looked at only for a palette.
+    pub(super) fn len(self, k: usize, first: u8) -> usize {
         match self {
             Kind::Each => 4 * k,
             Kind::One => 4,
             Kind::Palette => {
-                let p = usize::from(first()) + 1;
+                let p = usize::from(first) + 1;
                 1 + 4 * p + (k * index_bits(p)).div_ceil(8)
             }
         }
@@ -95,12 +95,12 @@ pub(super) fn encode(out: &mut Vec<u8>, values: &[f32]) -> Kind {
         out.extend_from_slice(&first.to_le_bytes());
         return Kind::One;
     }
-    if let Some((palette, index)) = palette(values) {
-        let (p, k) = (palette.len(), values.len());
+    if let Some(Palette { values: palette, len: p, index }) = palette(values) {
+        let k = values.len();
         let w = index_bits(p);
         if 1 + 4 * p + (k * w).div_ceil(8) < 4 * k {
             out.push((p - 1) as u8);
-            for v in &palette {
+            for v in &palette[..p] {
                 out.extend_from_slice(&v.to_le_bytes());
             }
             let at = out.len();
@@ -119,28 +119,35 @@ pub(super) fn encode(out: &mut Vec<u8>, values: &[f32]) -> Kind {
     Kind::Each
 }
 
-/// The distinct values (as bits, in order of first appearance) and each value's index
-/// among them; `None` past [`PALETTE_MAX`].
-fn palette(values: &[f32]) -> Option<(Vec<u32>, [u8; BLOCK_CELLS])> {
-    let mut palette: Vec<u32> = Vec::with_capacity(PALETTE_MAX);
-    let mut index = [0u8; BLOCK_CELLS];
+/// A block's distinct values (as bits, in order of first appearance: `values[..len]`) and
+/// each cell's index among them. On the stack: a save makes one per block.
+struct Palette {
+    values: [u32; PALETTE_MAX],
+    len: usize,
+    index: [u8; BLOCK_CELLS],
+}
+
+/// The palette of `values`; `None` past [`PALETTE_MAX`] distinct values.
+fn palette(values: &[f32]) -> Option<Palette> {
+    let mut p = Palette { values: [0; PALETTE_MAX], len: 0, index: [0; BLOCK_CELLS] };
     let mut last = 0;
     for (i, v) in values.iter().take(BLOCK_CELLS).enumerate() {
         let bits = v.to_bits();
         // Neighbours mostly share a value: try the last one first.
-        if palette.get(last) != Some(&bits) {
-            last = match palette.iter().position(|&p| p == bits) {
+        if p.len == 0 || p.values[last] != bits {
+            last = match p.values[..p.len].iter().position(|&q| q == bits) {
                 Some(j) => j,
-                None if palette.len() < PALETTE_MAX => {
-                    palette.push(bits);
-                    palette.len() - 1
+                None if p.len < PALETTE_MAX => {
+                    p.values[p.len] = bits;
+                    p.len += 1;
+                    p.len - 1
                 }
                 None => return None,
             };
         }
-        index[i] = last as u8;
+        p.index[i] = last as u8;
     }
-    Some((palette, index))
+    Some(p)
 }
 
 /// Decode the values' bytes (`bytes` exactly as long as [`Kind::len`] says) into `out` (one
@@ -210,7 +217,7 @@ mod tests {
     fn round_trip(values: &[f32]) -> (Kind, usize) {
         let mut bytes = vec![7u8];
         let kind = encode(&mut bytes, values);
-        let len = kind.len(values.len(), || bytes[1]);
+        let len = kind.len(values.len(), bytes[1]);
         assert_eq!(bytes.len(), 1 + len, "{kind:?}");
         let mut out = vec![0.0; values.len()];
         decode(kind, &bytes[1..], &mut out).unwrap();
