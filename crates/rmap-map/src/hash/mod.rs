@@ -15,6 +15,8 @@ use crate::par::for_each_disjoint_slice;
 use crate::scan::{BLOCK_CELLS, BLOCK_LEVEL, BlockMask, ScanUpdate, UpdateBlock};
 use crate::store::{CellBlock, OccupancyStore};
 
+mod kernel;
+
 /// One entry per cell: `HashMap<morton, log-odds>`.
 #[derive(Debug, Default, Clone)]
 pub struct PlainHash {
@@ -798,80 +800,6 @@ impl OccupancyStore for BlockHash {
     }
 }
 
-/// [`apply_block`] compiled twice: as is, for any x86-64 (whose baseline has no `popcnt`, so
-/// `count_ones` is a dozen instructions), and with `popcnt` enabled, chosen at run time.
-mod kernel {
-    #![allow(unsafe_code)] // calling a `#[target_feature]` function once the feature is detected
-
-    use super::{BlockMask, Update, UpdateBlock, apply_block};
-
-    /// Which compilation of [`apply_block`] runs. Only [`Kernel::detect`] makes one that
-    /// asks for `popcnt`, so holding it proves the CPU has the instruction.
-    #[derive(Debug, Clone, Copy)]
-    pub(super) struct Kernel {
-        popcnt: bool,
-    }
-
-    impl Kernel {
-        /// The portable compilation, whatever the CPU (the fallback, and the tests' reference).
-        #[cfg_attr(not(test), allow(dead_code))]
-        pub(super) const PORTABLE: Kernel = Kernel { popcnt: false };
-
-        /// The fastest compilation this CPU runs (std caches the CPUID query, so this is one
-        /// atomic load).
-        #[inline]
-        pub(super) fn detect() -> Kernel {
-            #[cfg(target_arch = "x86_64")]
-            let popcnt = std::arch::is_x86_feature_detected!("popcnt");
-            #[cfg(not(target_arch = "x86_64"))]
-            let popcnt = false;
-            Kernel { popcnt }
-        }
-
-        /// Whether this is the `popcnt` compilation.
-        #[cfg_attr(not(test), allow(dead_code))]
-        pub(super) fn has_popcnt(self) -> bool {
-            self.popcnt
-        }
-
-        /// `apply_block(...)` in this compilation.
-        #[inline(always)]
-        pub(super) fn apply(
-            self,
-            values: &mut [f32],
-            known: &BlockMask,
-            ub: &UpdateBlock,
-            hit: &Update,
-            miss: &Update,
-            threshold: f32,
-        ) -> isize {
-            #[cfg(target_arch = "x86_64")]
-            if self.popcnt {
-                // SAFETY: `popcnt` is true only in a `Kernel` from `detect`, which found the
-                // CPU has the instruction.
-                return unsafe { apply_popcnt(values, known, ub, hit, miss, threshold) };
-            }
-            #[cfg(not(target_arch = "x86_64"))]
-            let _ = self.popcnt;
-            apply_block(values, known, ub, hit, miss, threshold)
-        }
-    }
-
-    /// [`apply_block`] (inlined whole) with `popcnt`: `count_ones` is one instruction.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "popcnt")]
-    fn apply_popcnt(
-        values: &mut [f32],
-        known: &BlockMask,
-        ub: &UpdateBlock,
-        hit: &Update,
-        miss: &Update,
-        threshold: f32,
-    ) -> isize {
-        apply_block(values, known, ub, hit, miss, threshold)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -941,29 +869,83 @@ mod tests {
     }
 
     #[test]
-    fn the_popcnt_update_matches_the_portable_one() {
-        // On a CPU without `popcnt` both tables take the portable path and this checks nothing
-        // more than the test above; every x86-64 CPU of the last fifteen years has it.
+    fn every_compilation_of_the_update_matches_the_portable_one() {
+        // Each compilation this CPU runs (on one without `popcnt`, only the portable one:
+        // every x86-64 CPU of the last fifteen years has it, and AVX2 since 2013–2015).
         let m = crate::model::SensorModel::default();
-        let (mut portable, mut detected) = (BlockHash::new(), BlockHash::new());
-        portable.track_threshold(m.threshold_log());
-        detected.track_threshold(m.threshold_log());
-        let (fast, slow) = (kernel::Kernel::detect(), kernel::Kernel::PORTABLE);
-        assert!(!slow.has_popcnt());
-        for (round, scan) in scans_of_every_density().iter().enumerate() {
-            portable.apply_scan_with(slow, scan, &m.hit(), &m.miss());
-            detected.apply_scan_with(fast, scan, &m.hit(), &m.miss());
-            let cells = sorted_cells(&portable);
-            // Bit for bit, NaN-free: a value that differed in its last bit would show.
-            let bits =
-                |c: &[(u64, f32)]| c.iter().map(|&(k, v)| (k, v.to_bits())).collect::<Vec<_>>();
-            assert_eq!(bits(&sorted_cells(&detected)), bits(&cells), "round {round}");
-            assert_eq!(portable.len(), detected.len(), "round {round}");
-            let threshold = m.threshold_log();
-            assert_eq!(portable.count_split(threshold), detected.count_split(threshold));
-            assert_eq!(portable.memory_bytes(), detected.memory_bytes(), "round {round}");
+        let kernels = kernel::Kernel::all_detected();
+        assert_eq!(kernels[0], kernel::Kernel::PORTABLE);
+        let mut tables: Vec<BlockHash> = kernels.iter().map(|_| BlockHash::new()).collect();
+        for t in &mut tables {
+            t.track_threshold(m.threshold_log());
         }
-        assert!(portable.len() > 1000);
+        let bits = |c: &[(u64, f32)]| c.iter().map(|&(k, v)| (k, v.to_bits())).collect::<Vec<_>>();
+        for (round, scan) in scans_of_every_density().iter().enumerate() {
+            for (t, &k) in tables.iter_mut().zip(&kernels) {
+                t.apply_scan_with(k, scan, &m.hit(), &m.miss());
+            }
+            let (portable, others) = tables.split_first().expect("the portable table");
+            let cells = bits(&sorted_cells(portable));
+            let threshold = m.threshold_log();
+            for (t, k) in others.iter().zip(&kernels[1..]) {
+                // Bit for bit, NaN-free: a value that differed in its last bit would show.
+                assert_eq!(bits(&sorted_cells(t)), cells, "round {round}, {k:?}");
+                assert_eq!(portable.len(), t.len(), "round {round}, {k:?}");
+                assert_eq!(portable.count_split(threshold), t.count_split(threshold));
+                assert_eq!(portable.memory_bytes(), t.memory_bytes(), "round {round}, {k:?}");
+            }
+        }
+        assert!(tables[0].len() > 1000);
+    }
+
+    /// One block's update by every compilation against the portable one, on blocks and
+    /// scans drawn at random: any mix of known, touched and occupied cells, values at and
+    /// beyond the clamping bounds, hit and miss with bounds of their own, thresholds that
+    /// cells sit on.
+    #[test]
+    fn one_block_updates_agree_bit_for_bit() {
+        let mut rng = crate::testkit::Rng::new(41);
+        let kernels = kernel::Kernel::all_detected();
+        // Each word of a mask empty, full, or with a cell in 2, 3, 9 or 64 set.
+        let mask = |rng: &mut crate::testkit::Rng| {
+            let mut m = BlockMask::EMPTY;
+            for w in 0..BLOCK_CELLS / 64 {
+                let one_in = [0u64, 1, 1, 2, 3, 9, 64][rng.range(0, 7) as usize];
+                for bit in 0..64 {
+                    if one_in > 0 && rng.next_u64().is_multiple_of(one_in) {
+                        m.set(w * 64 + bit);
+                    }
+                }
+            }
+            m
+        };
+        for round in 0..400 {
+            let known = if round % 7 == 0 { BlockMask::EMPTY } else { mask(&mut rng) };
+            let (free, occupied) = (mask(&mut rng), mask(&mut rng));
+            let free: BlockMask = free.iter().filter(|&b| !occupied.contains(b)).collect();
+            let ub = UpdateBlock { code: 0, free, occupied };
+            let new_known = known | free | occupied;
+            let picks = [-2.0f32, -1.25, -0.4, 0.0, 0.85, 1.5, 3.5, -3.5];
+            let pick = |rng: &mut crate::testkit::Rng| picks[rng.range(0, 8) as usize];
+            let hit = Update { delta: 0.85, min: -2.0, max: 3.5 };
+            let miss = Update { delta: -0.4, min: pick(&mut rng).min(-1.25), max: 1.5 };
+            let threshold = if round % 5 == 0 { f32::NAN } else { pick(&mut rng) };
+            let mut start = vec![0f32; new_known.count()];
+            for v in start.iter_mut().take(known.count()) {
+                // Some values off the grid of sums, some on the bounds.
+                *v = pick(&mut rng) + (rng.range(0, 3) as f32) * 0.1;
+            }
+            let mut reference = start.clone();
+            let change =
+                kernel::Kernel::PORTABLE.apply(&mut reference, &known, &ub, &hit, &miss, threshold);
+            for &k in &kernels[1..] {
+                let mut values = start.clone();
+                let c = k.apply(&mut values, &known, &ub, &hit, &miss, threshold);
+                let bits = |v: &[f32]| v.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&values), bits(&reference), "round {round}, {k:?}");
+                assert_eq!(c, change, "round {round}, {k:?}");
+            }
+        }
     }
 
     #[test]
