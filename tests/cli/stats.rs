@@ -139,3 +139,111 @@ fn las_density_is_per_file_unit_with_keep_units() {
     let table = ok(&rmap(&["stats", "--keep-units", &las]));
     assert!(table.contains("points per cubic file unit"), "{table}");
 }
+
+/// `rmap stats` of a map file: the counts `rmap insert` reported, the same for every
+/// structure, and the file as it lies on disk.
+#[test]
+fn map_files_show_what_insert_put_in_them() {
+    let uos = need_data!("uos_3dtk");
+    let dir = TestDir::new();
+    let mut seen: Option<serde_json::Value> = None;
+    for s in structures() {
+        let map = dir.join(&format!("{s}.rmap"));
+        let m = map.to_str().unwrap();
+        let metrics = ok(&rmap(&["insert", &uos, "--res", "0.5", "--structure", s, "--out", m]));
+        let (head, row) = metrics.split_once('\n').unwrap();
+        let col = |k: &str| {
+            let i = head.split(',').position(|h| h == k).unwrap();
+            row.trim().split(',').nth(i).unwrap().parse::<u64>().unwrap()
+        };
+        let v = &json_lines(&ok(&rmap(&["stats", m, "--format", "json"])))[0];
+        assert_eq!((v["format"].as_str(), v["version"].as_u64()), (Some("rmap"), Some(4)), "{v}");
+        assert_eq!(v["structure"], s);
+        assert_eq!(v["resolution"], 0.5);
+        for k in ["scans", "points", "cells", "occupied", "free"] {
+            assert_eq!(v[k].as_u64(), Some(col(k)), "{s}: {k}");
+        }
+        assert_eq!(v["scans"], 3);
+        assert_eq!(v["file_bytes"].as_u64(), Some(std::fs::metadata(&map).unwrap().len()));
+        assert!(v["blocks"].as_u64().unwrap() > 0 && v["memory_bytes"].as_u64().unwrap() > 0);
+        // Every structure holds the same cells: the same counts, boxes and file size (the R-tree alone
+        // has an anchor).
+        let same: serde_json::Map<_, _> = v
+            .as_object()
+            .unwrap()
+            .iter()
+            .filter(|(k, _)| {
+                !["path", "structure", "rtree_anchor", "memory_bytes"].contains(&k.as_str())
+            })
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect();
+        let same = serde_json::Value::Object(same);
+        match &seen {
+            Some(first) => assert_eq!(&same, first, "{s}"),
+            None => seen = Some(same),
+        }
+    }
+}
+
+#[test]
+fn a_map_files_boxes_are_its_cells_edges() {
+    // Two points, rays from 0,0,0.25 at 0.5 m cells: the occupied cells are the points' own,
+    // the known ones reach back to the origin's cell.
+    let dir = TestDir::new();
+    let cloud = dir.create("c.xyz", "2.2 0.1 0.3\n-1.1 1.6 0.4\n");
+    let map = dir.join("m.rmap");
+    let m = map.to_str().unwrap();
+    let c = cloud.to_str().unwrap();
+    ok(&rmap(&["insert", c, "--origin", "0,0,0.25", "--res", "0.5", "--out", m]));
+    let v = &json_lines(&ok(&rmap(&["stats", m, "--format", "json"])))[0];
+    let vec3 = |k: &str| -> Vec<f64> {
+        v[k].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()
+    };
+    assert_eq!(vec3("occupied_bbox_min"), [-1.5, 0.0, 0.0]);
+    assert_eq!(vec3("occupied_bbox_max"), [2.5, 2.0, 0.5]);
+    assert_eq!(vec3("bbox_min"), [-1.5, 0.0, 0.0]);
+    assert_eq!(vec3("bbox_max"), [2.5, 2.0, 0.5]);
+    assert_eq!((v["occupied"].as_u64(), v["points"].as_u64()), (Some(2), Some(2)));
+    // The table and CSV say the same; CSV has one header for several maps.
+    let table = ok(&rmap(&["stats", m]));
+    assert!(table.contains("occupied_bbox_max  2.500000 2.000000 0.500000"), "{table}");
+    let csv = ok(&rmap(&["stats", m, m, "--format", "csv"]));
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines.len(), 3, "{csv}");
+    assert!(lines[0].starts_with("path,format,version,structure,resolution,cell_size_x"));
+    assert_eq!(lines[1], lines[2]);
+    eqnice(&csv, &ok(&rmap(&["stats", m, m, "--format", "csv"])));
+}
+
+#[test]
+fn a_map_file_is_known_by_its_magic_and_bad_ones_are_one_line_errors() {
+    let dir = TestDir::new();
+    let cloud = dir.create("c.xyz", "2.2 0.1 0.3\n-1.1 1.6 0.4\n");
+    let map = dir.join("m.rmap");
+    let c = cloud.to_str().unwrap();
+    ok(&rmap(&[
+        "insert",
+        c,
+        "--origin",
+        "0,0,0.25",
+        "--res",
+        "0.5",
+        "--out",
+        map.to_str().unwrap(),
+    ]));
+    let bytes = std::fs::read(&map).unwrap();
+    // Named otherwise, it is still read as a map.
+    let renamed = dir.create("m.bin", &bytes);
+    let v = &json_lines(&ok(&rmap(&["stats", renamed.to_str().unwrap(), "--format", "json"])))[0];
+    assert_eq!(v["format"], "rmap");
+    let cut = dir.create("cut.rmap", &bytes[..bytes.len() - 7]);
+    let err = fails(&rmap(&["stats", cut.to_str().unwrap()]), 1, &["cut.rmap", "byte"]);
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    let mut flipped = bytes.clone();
+    flipped[130] ^= 1;
+    let bad = dir.create("crc.rmap", flipped);
+    let err = fails(&rmap(&["stats", bad.to_str().unwrap()]), 1, &["crc.rmap"]);
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    let text = dir.create("text.rmap", "0 0 0\n");
+    fails(&rmap(&["stats", text.to_str().unwrap()]), 1, &["text.rmap"]);
+}

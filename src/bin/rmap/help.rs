@@ -14,7 +14,12 @@ pub const STATS: &str = "\
 Examples:
   rmap stats scan.pcd
   rmap stats ../shared/data/uos_3dtk --scan-range 0..2 --format json
-  rmap stats ../shared/data/pcl/ map.bt --format csv > clouds.csv";
+  rmap stats ../shared/data/pcl/ map.bt --format csv > clouds.csv
+  rmap stats map.rmap
+
+A map file (`.rmap`) shows its version, structure, cell size, sensor model, scans and points
+integrated, blocks, cells (occupied, free), the world boxes of its cells and of its occupied
+cells, offset, tile, and its size on disk and in memory once loaded.";
 
 pub const INSERT: &str = "\
 Examples:

@@ -34,9 +34,10 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Describe point-cloud files: format, counts, bounds, density, poses.
+    /// Describe point-cloud files (format, counts, bounds, density, poses) and map files.
     #[command(after_help = help::STATS, mut_arg("paths", |a| a.help(
-        "Point-cloud files, scan folders, `.graph` files or OctoMap maps (`-` reads stdin)."
+        "Point-cloud files, scan folders, `.graph` files, rmap maps (`.rmap`) or OctoMap maps \
+         (`-` reads stdin)."
     )))]
     Stats(cmd::stats::Args),
     /// Integrate scans into a probabilistic occupancy map.

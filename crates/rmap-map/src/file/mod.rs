@@ -80,6 +80,16 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
     move |source| Error::Io { path: path.to_path_buf(), source }
 }
 
+/// The version a map file's header names: `Some` when the file at `path` starts with the map
+/// files' magic (`RMAPOCC\0`) and a version, `None` when it does not (a point cloud, an
+/// OctoMap file, a file shorter than that). Reads 12 bytes; the rest is not checked
+/// ([`OccupancyMap::load`] does that).
+pub fn map_file_version(path: &Path) -> Result<Option<u32>> {
+    let mut head = Vec::with_capacity(12);
+    File::open(path).and_then(|f| f.take(12).read_to_end(&mut head)).map_err(io_err(path))?;
+    Ok(head.strip_prefix(MAGIC.as_slice()).and_then(|v| v.try_into().ok()).map(u32::from_le_bytes))
+}
+
 /// An [`rmap_io::AtomicFile`] error as this crate's, naming `path` (the file the user asked
 /// for, not the temporary one) and keeping the I/O source.
 pub(crate) fn atomic_err(path: &Path) -> impl Fn(rmap_io::Error) -> Error + Copy + '_ {
@@ -1271,6 +1281,30 @@ mod tests {
         cells.sort_unstable_by_key(|c| c.0);
         m.store_mut().set_cells(&cells);
         m
+    }
+
+    #[test]
+    fn a_file_names_its_version_only_after_the_magic() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("m.rmap");
+        let m = sample(Structure::Hash);
+        m.save(&p).unwrap();
+        assert_eq!(map_file_version(&p).unwrap(), Some(VERSION));
+        let v3 = dir.path().join("v3.rmap");
+        std::fs::write(&v3, as_v3(&m)).unwrap();
+        assert_eq!(map_file_version(&v3).unwrap(), Some(3));
+        for (name, bytes) in [
+            ("cloud.xyz", &b"1 2 3\n4 5 6\n"[..]),
+            ("short.rmap", &b"RMAPOCC\0\x04\0"[..]),
+            ("empty.rmap", &b""[..]),
+        ] {
+            let q = dir.path().join(name);
+            std::fs::write(&q, bytes).unwrap();
+            assert_eq!(map_file_version(&q).unwrap(), None, "{name}");
+        }
+        let missing = dir.path().join("missing.rmap");
+        let e = map_file_version(&missing).unwrap_err().to_string();
+        assert!(e.contains("missing.rmap"), "{e}");
     }
 
     #[test]

@@ -1,4 +1,5 @@
-//! `rmap stats`: what is in a point-cloud input — format, counts, bounds, density, poses.
+//! `rmap stats`: what is in a point-cloud input — format, counts, bounds, density, poses — or
+//! in a map file (rmap's own or OctoMap's).
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -145,6 +146,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     for (path, opts) in args.inputs.paths.iter().zip(&read_opts) {
         let record = if rmap_io::OctomapFormat::is_octomap_file(path) {
             map_record(&collect_octomap(path)?)
+        } else if is_rmap_file(path) {
+            rmap_record(&collect_rmap(path)?)
         } else {
             cloud_record(&collect(path, opts, args.quiet.quiet)?)?
         };
@@ -289,5 +292,145 @@ fn map_record(s: &MapStats) -> Record {
         r.push_in(not_csv, key, Field::Vec3(v, 6)).push_in(Shown::CSV, csv, Field::Vec3(v, 6));
     }
     r.push("memory_bytes", Field::U64(s.memory_bytes as u64));
+    r
+}
+
+/// Whether `path` is read as an rmap map file: named `.rmap`, or starting as one does.
+fn is_rmap_file(path: &Path) -> bool {
+    path.extension().is_some_and(|e| e.eq_ignore_ascii_case("rmap"))
+        || (path != Path::new("-") && matches!(rmap_map::map_file_version(path), Ok(Some(_))))
+}
+
+/// The statistics of an rmap map file.
+#[derive(Debug)]
+struct RmapStats {
+    path: String,
+    version: u32,
+    file_bytes: u64,
+    params: rmap_map::MapParams,
+    offset: [f64; 3],
+    tile: Option<String>,
+    scans: u64,
+    points: u64,
+    blocks: u64,
+    counts: rmap_map::CellCounts,
+    /// The world box of the known cells, and of the occupied ones.
+    known_box: Option<([f64; 3], [f64; 3])>,
+    occupied_box: Option<([f64; 3], [f64; 3])>,
+    memory_bytes: usize,
+}
+
+/// The smallest box holding the cells `min`..=`max` (keys) of `map`, in world coordinates.
+fn world_box(map: &rmap_map::OccupancyMap, min: [i32; 3], max: [i32; 3]) -> ([f64; 3], [f64; 3]) {
+    use rmap_geom::CellKey;
+    let half = map.params().grid.cell_size().map(|s| s / 2.0);
+    let (lo, hi) = (
+        map.world_center(CellKey::new(min[0], min[1], min[2])),
+        map.world_center(CellKey::new(max[0], max[1], max[2])),
+    );
+    (
+        [lo.x - half[0], lo.y - half[1], lo.z - half[2]],
+        [hi.x + half[0], hi.y + half[1], hi.z + half[2]],
+    )
+}
+
+fn collect_rmap(path: &Path) -> anyhow::Result<RmapStats> {
+    let map = rmap_map::OccupancyMap::load(path)?;
+    let name = path.display().to_string();
+    let version = rmap_map::map_file_version(path)?
+        .with_context(|| format!("{name}: not a map file any more"))?;
+    let file_bytes = std::fs::metadata(path).with_context(|| name.clone())?.len();
+    let threshold = map.params().model.threshold_log();
+    // Key bounds of all known cells and of the occupied ones.
+    let mut bounds: [Option<([i32; 3], [i32; 3])>; 2] = [None, None];
+    map.store().for_each_cell(&mut |k, v| {
+        let k = [k.x, k.y, k.z];
+        for b in &mut bounds[..1 + usize::from(v >= threshold)] {
+            let (lo, hi) = b.get_or_insert((k, k));
+            for a in 0..3 {
+                lo[a] = lo[a].min(k[a]);
+                hi[a] = hi[a].max(k[a]);
+            }
+        }
+    });
+    let mut blocks = 0u64;
+    map.store().for_each_block(&mut |_, _, _| blocks += 1);
+    let [known, occupied] = bounds.map(|b| b.map(|(lo, hi)| world_box(&map, lo, hi)));
+    let o = map.offset();
+    Ok(RmapStats {
+        path: name,
+        version,
+        file_bytes,
+        params: *map.params(),
+        offset: [o.x, o.y, o.z],
+        tile: map.tile().map(|t| t.to_string()),
+        scans: map.scans(),
+        points: map.points(),
+        blocks,
+        counts: map.counts(),
+        known_box: known,
+        occupied_box: occupied,
+        memory_bytes: map.memory_bytes(),
+    })
+}
+
+/// An rmap map file's statistics as the printer shows them (the same fields for every file).
+fn rmap_record(s: &RmapStats) -> Record {
+    let p = &s.params;
+    let grid = p.grid;
+    let mut r = Record::with_key_width(18);
+    r.push("path", Field::text(s.path.clone()))
+        .push("format", Field::text("rmap"))
+        .push("version", Field::U64(s.version.into()))
+        .push("structure", Field::text(p.structure.name()))
+        .push(
+            "resolution",
+            if grid.is_cubic() { Field::F64(grid.cell_size()[0]) } else { Field::Empty },
+        )
+        .push("cell_size", Field::Vec3(Some(grid.cell_size()), 6))
+        .push("free_space", Field::text(p.free_space.to_string()))
+        .push(
+            "rtree_anchor",
+            if p.structure == rmap_map::Structure::RTree {
+                Field::text(p.rtree_anchor.to_string())
+            } else {
+                Field::Empty
+            },
+        );
+    let m = &p.model;
+    for (k, v) in [
+        ("p_hit", m.p_hit),
+        ("p_miss", m.p_miss),
+        ("clamp_min", m.clamp_min),
+        ("clamp_max", m.clamp_max),
+        ("occupied_threshold", m.occupied_threshold),
+    ] {
+        r.push(k, Field::F64(v));
+    }
+    for (k, v) in [
+        ("scans", s.scans),
+        ("points", s.points),
+        ("blocks", s.blocks),
+        ("cells", s.counts.total() as u64),
+        ("occupied", s.counts.occupied as u64),
+        ("free", s.counts.free as u64),
+    ] {
+        r.push(k, Field::U64(v));
+    }
+    let not_csv = Shown::TABLE.and(Shown::JSON);
+    for (key, csv, b) in [("bbox", "", s.known_box), ("occupied_bbox", "occupied_", s.occupied_box)]
+    {
+        for (end, v) in [("min", b.map(|b| b.0)), ("max", b.map(|b| b.1))] {
+            r.push_in(not_csv, format!("{key}_{end}"), Field::Vec3(v, 6)).push_in(
+                Shown::CSV,
+                format!("{csv}{end}"),
+                Field::Vec3(v, 6),
+            );
+        }
+    }
+    r.push("offset", Field::Vec3(Some(s.offset), 6))
+        .push("tile", s.tile.clone().map_or(Field::Empty, Field::text))
+        .push("file_bytes", Field::U64(s.file_bytes))
+        .push("memory_bytes", Field::U64(s.memory_bytes as u64));
     r
 }
