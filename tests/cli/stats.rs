@@ -185,23 +185,28 @@ fn map_files_show_what_insert_put_in_them() {
     }
 }
 
-#[test]
-fn a_map_files_boxes_are_its_cells_edges() {
-    // Two points, rays from 0,0,0.25 at 0.5 m cells: the occupied cells are the points' own,
-    // the known ones reach back to the origin's cell.
-    let dir = TestDir::new();
+/// Two points, their rays from 0,−1.8,0.25 at 0.5 m cells, as `m.rmap` in `dir`.
+fn small_map(dir: &TestDir) -> std::path::PathBuf {
     let cloud = dir.create("c.xyz", "2.2 0.1 0.3\n-1.1 1.6 0.4\n");
     let map = dir.join("m.rmap");
+    let (c, m) = (cloud.to_str().unwrap(), map.to_str().unwrap());
+    ok(&rmap(&["insert", c, "--origin", "0,-1.8,0.25", "--res", "0.5", "--out", m]));
+    map
+}
+
+#[test]
+fn a_map_files_boxes_are_its_cells_edges() {
+    // The occupied cells are the points' own; the known ones reach back to the origin's.
+    let dir = TestDir::new();
+    let map = small_map(&dir);
     let m = map.to_str().unwrap();
-    let c = cloud.to_str().unwrap();
-    ok(&rmap(&["insert", c, "--origin", "0,0,0.25", "--res", "0.5", "--out", m]));
     let v = &json_lines(&ok(&rmap(&["stats", m, "--format", "json"])))[0];
     let vec3 = |k: &str| -> Vec<f64> {
         v[k].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()
     };
     assert_eq!(vec3("occupied_bbox_min"), [-1.5, 0.0, 0.0]);
     assert_eq!(vec3("occupied_bbox_max"), [2.5, 2.0, 0.5]);
-    assert_eq!(vec3("bbox_min"), [-1.5, 0.0, 0.0]);
+    assert_eq!(vec3("bbox_min"), [-1.5, -2.0, 0.0]);
     assert_eq!(vec3("bbox_max"), [2.5, 2.0, 0.5]);
     assert_eq!((v["occupied"].as_u64(), v["points"].as_u64()), (Some(2), Some(2)));
     // The table and CSV say the same; CSV has one header for several maps.
@@ -218,19 +223,7 @@ fn a_map_files_boxes_are_its_cells_edges() {
 #[test]
 fn a_map_file_is_known_by_its_magic_and_bad_ones_are_one_line_errors() {
     let dir = TestDir::new();
-    let cloud = dir.create("c.xyz", "2.2 0.1 0.3\n-1.1 1.6 0.4\n");
-    let map = dir.join("m.rmap");
-    let c = cloud.to_str().unwrap();
-    ok(&rmap(&[
-        "insert",
-        c,
-        "--origin",
-        "0,0,0.25",
-        "--res",
-        "0.5",
-        "--out",
-        map.to_str().unwrap(),
-    ]));
+    let map = small_map(&dir);
     let bytes = std::fs::read(&map).unwrap();
     // Named otherwise, it is still read as a map.
     let renamed = dir.create("m.bin", &bytes);
