@@ -340,12 +340,12 @@ fn collect_rmap(path: &Path) -> anyhow::Result<RmapStats> {
     let version = rmap_map::map_file_version(path)?
         .with_context(|| format!("{name}: not a map file any more"))?;
     let file_bytes = std::fs::metadata(path).with_context(|| name.clone())?.len();
-    let threshold = map.params().model.threshold_log();
     // Key bounds of all known cells and of the occupied ones.
     let mut bounds: [Option<([i32; 3], [i32; 3])>; 2] = [None, None];
     map.store().for_each_cell(&mut |k, v| {
         let k = [k.x, k.y, k.z];
-        for b in &mut bounds[..1 + usize::from(v >= threshold)] {
+        let occupied = map.state(Some(v)) == rmap_map::CellState::Occupied;
+        for b in &mut bounds[..1 + usize::from(occupied)] {
             let (lo, hi) = b.get_or_insert((k, k));
             for a in 0..3 {
                 lo[a] = lo[a].min(k[a]);
