@@ -44,7 +44,7 @@ impl Kernel {
         let best = detect_level();
         [Level::Portable, Level::Popcnt, Level::V3]
             .into_iter()
-            .filter(|&l| l == Level::Portable || l == Level::Popcnt && has_popcnt() || l == best)
+            .filter(|&l| l == Level::Portable || (l == Level::Popcnt && has_popcnt()) || l == best)
             .map(Kernel)
             .collect()
     }
