@@ -1,7 +1,7 @@
 //! [`apply_block`] compiled three ways, chosen at run time: as is, for any x86-64 (whose
 //! baseline has no `popcnt`, so `count_ones` is a dozen instructions); with `popcnt`; and
-//! for x86-64-v3 (AVX2, BMI1/2, `popcnt`) with a known block's touched cells updated 8 lanes
-//! at a time.
+//! for x86-64-v3 (AVX2, BMI1/2, `popcnt`), where a known block's values make room for its new
+//! cells and its touched cells are updated in one pass, 8 lanes at a time.
 //!
 //! Why the AVX2 update: a later scan's cells mostly fall in blocks known already, where the
 //! portable update visits each touched cell on its own (its rank among the known cells, its
