@@ -293,3 +293,41 @@ fn a_rectangle_query_prints_the_map_querys_json_shape() {
         }
     }
 }
+
+#[test]
+fn a_map_piped_in_answers_as_its_file_does() {
+    let dir = TestDir::new();
+    let m = wall_map(&dir);
+    let bytes = std::fs::read(&m).unwrap();
+    // `insert --out -` writes the file's bytes to stdout.
+    let scan = dir.join("wall.xyz");
+    let piped =
+        rmap(&["insert", scan.to_str().unwrap(), "--origin", "0.05,0.05,0.05", "--out", "-"]);
+    assert!(piped.status.success(), "insert --out - failed: {}", stderr(&piped));
+    assert!(piped.stdout == bytes, "insert --out - wrote other bytes than --out FILE");
+    let questions =
+        ["--at", "2.05,0.35,0.15", "--box", "1.9,0,0,2.2,1,0.5", "--ray", "0.05,0.05,0.05,1,0,0"];
+    fn ask<'a>(map: &'a str, questions: &[&'a str]) -> Vec<&'a str> {
+        [&["query", map][..], questions].concat()
+    }
+    let ask = |map| ask(map, &questions);
+    let from_file = ok(&rmap(&ask(&m)));
+    assert!(from_file.contains("occupied"), "{from_file}");
+    eqnice(&from_file, &ok(&rmap_with_stdin(&ask("-"), bytes.clone())));
+    // OctoMap's files on stdin are told by their header.
+    let bt = dir.join("wall.bt");
+    ok(&rmap(&["convert", &m, bt.to_str().unwrap()]));
+    let from_bt = ok(&rmap(&ask(bt.to_str().unwrap())));
+    eqnice(&from_bt, &ok(&rmap_with_stdin(&ask("-"), std::fs::read(&bt).unwrap())));
+    // convert and diff read stdin too.
+    let again = dir.join("again.bt");
+    ok(&rmap_with_stdin(&["convert", "-", again.to_str().unwrap()], bytes.clone()));
+    assert!(std::fs::read(&again).unwrap() == std::fs::read(&bt).unwrap(), "convert - differs");
+    ok(&rmap_with_stdin(&["diff", "-", &m], bytes.clone()));
+    // A cut map, an empty stdin, and stdin named twice.
+    let cut = rmap_with_stdin(&ask("-"), &bytes[..bytes.len() / 2]);
+    fails(&cut, 1, &["<stdin>: byte", "truncated"]);
+    fails(&rmap_with_stdin(&ask("-"), ""), 1, &["<stdin>: byte 0"]);
+    fails(&rmap_with_stdin(&["query", "-", "--points", "-"], ""), 2, &["both read stdin"]);
+    fails(&rmap_with_stdin(&["diff", "-", "-"], ""), 2, &["both read stdin"]);
+}

@@ -240,3 +240,32 @@ fn a_map_file_is_known_by_its_magic_and_bad_ones_are_one_line_errors() {
     let text = dir.create("text.rmap", "0 0 0\n");
     fails(&rmap(&["stats", text.to_str().unwrap()]), 1, &["text.rmap"]);
 }
+
+#[test]
+fn a_map_on_stdin_is_told_by_its_first_bytes() {
+    let dir = TestDir::new();
+    let map = small_map(&dir);
+    let m = map.to_str().unwrap();
+    let bytes = std::fs::read(&map).unwrap();
+    let row = |o: &std::process::Output| {
+        let mut v = json_lines(&ok(o)).remove(0);
+        let path = v["path"].take();
+        (path, v)
+    };
+    let (path, from_file) = row(&rmap(&["stats", m, "--format", "json"]));
+    assert_eq!(path, m);
+    let (path, from_stdin) =
+        row(&rmap_with_stdin(&["stats", "-", "--format", "json"], bytes.clone()));
+    assert_eq!(path, "<stdin>");
+    assert_eq!(from_stdin, from_file);
+    assert_eq!(from_stdin["format"], "rmap");
+    // An OctoMap tree, and a cut map: one line naming stdin and the byte.
+    let bt = dir.join("m.bt");
+    ok(&rmap(&["convert", m, bt.to_str().unwrap()]));
+    let (_, tree) =
+        row(&rmap_with_stdin(&["stats", "-", "--format", "json"], std::fs::read(&bt).unwrap()));
+    assert_eq!(tree["format"], "octomap-bt");
+    assert_eq!(tree["occupied_leaves"], from_file["occupied"]);
+    let cut = rmap_with_stdin(&["stats", "-"], &bytes[..bytes.len() - 3]);
+    fails(&cut, 1, &["<stdin>: byte"]);
+}

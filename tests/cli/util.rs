@@ -90,8 +90,21 @@ pub fn rmap(args: &[&str]) -> Output {
 /// [`rmap`] with its own time limit.
 #[track_caller]
 pub fn run_limited(args: &[&str], limit: Duration) -> Output {
+    finish(args, rmap_cmd_with_timeout(limit).args(args), limit)
+}
+
+/// [`rmap`] with `stdin` as its standard input.
+#[track_caller]
+pub fn rmap_with_stdin(args: &[&str], stdin: impl Into<Vec<u8>>) -> Output {
+    let limit = timeout();
+    finish(args, rmap_cmd_with_timeout(limit).args(args).write_stdin(stdin.into()), limit)
+}
+
+/// Run `cmd` (`rmap args...`), panicking when it ran past `limit`.
+#[track_caller]
+fn finish(args: &[&str], cmd: &mut assert_cmd::Command, limit: Duration) -> Output {
     let start = Instant::now();
-    let out = rmap_cmd_with_timeout(limit).args(args).output().expect("run rmap");
+    let out = cmd.output().expect("run rmap");
     if timed_out(&out, start.elapsed(), limit) {
         panic!(
             "rmap {} timed out after {:.0} s (a hang?)\n~~~ stderr ~~~\n{}",

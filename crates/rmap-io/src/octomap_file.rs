@@ -49,7 +49,21 @@ impl OctomapFormat {
         let mut head = [0u8; 16];
         std::fs::File::open(path)
             .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))
-            .is_ok_and(|()| OT_HEADER.as_bytes().starts_with(&head))
+            .is_ok_and(|()| OctomapFormat::is_octomap_header(&head))
+    }
+
+    /// True when `head`, a file's first bytes, starts like an OctoMap file: at least the 16
+    /// bytes `# Octomap OcTre` that both headers start with.
+    ///
+    /// ```
+    /// use rmap_io::OctomapFormat;
+    /// assert!(OctomapFormat::is_octomap_header(b"# Octomap OcTree binary file\n"));
+    /// assert!(OctomapFormat::is_octomap_header(b"# Octomap OcTree file\n"));
+    /// assert!(!OctomapFormat::is_octomap_header(b"# Octomap"));
+    /// assert!(!OctomapFormat::is_octomap_header(b"1.0 2.0 3.0\n"));
+    /// ```
+    pub fn is_octomap_header(head: &[u8]) -> bool {
+        head.get(..16).is_some_and(|h| OT_HEADER.as_bytes().starts_with(h))
     }
 }
 

@@ -37,7 +37,7 @@ enum Command {
     /// Describe point-cloud files (format, counts, bounds, density, poses) and map files.
     #[command(after_help = help::STATS, mut_arg("paths", |a| a.help(
         "Point-cloud files, scan folders, `.graph` files, rmap maps (`.rmap`) or OctoMap maps \
-         (`-` reads stdin)."
+         (`-` reads stdin; a map there is told by its first bytes)."
     )))]
     Stats(cmd::stats::Args),
     /// Integrate scans into a probabilistic occupancy map.

@@ -87,7 +87,14 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
 pub fn map_file_version(path: &Path) -> Result<Option<u32>> {
     let mut head = Vec::with_capacity(12);
     File::open(path).and_then(|f| f.take(12).read_to_end(&mut head)).map_err(io_err(path))?;
-    Ok(head.strip_prefix(MAGIC.as_slice()).and_then(|v| v.try_into().ok()).map(u32::from_le_bytes))
+    Ok(map_header_version(&head))
+}
+
+/// [`map_file_version`] of a file's first bytes `head` (12 are enough; more are not looked
+/// at): for a map read from a stream, or already in memory.
+pub fn map_header_version(head: &[u8]) -> Option<u32> {
+    let version = head.strip_prefix(MAGIC.as_slice())?.get(..4)?;
+    Some(u32::from_le_bytes(version.try_into().ok()?))
 }
 
 /// An [`rmap_io::AtomicFile`] error as this crate's, naming `path` (the file the user asked
@@ -1290,9 +1297,15 @@ mod tests {
         let m = sample(Structure::Hash);
         m.save(&p).unwrap();
         assert_eq!(map_file_version(&p).unwrap(), Some(VERSION));
+        // From bytes: the whole file, or its first 12 bytes alone.
+        let bytes = std::fs::read(&p).unwrap();
+        assert_eq!(map_header_version(&bytes), Some(VERSION));
+        assert_eq!(map_header_version(&bytes[..12]), Some(VERSION));
+        assert_eq!(map_header_version(&bytes[..11]), None);
         let v3 = dir.path().join("v3.rmap");
         std::fs::write(&v3, as_v3(&m)).unwrap();
         assert_eq!(map_file_version(&v3).unwrap(), Some(3));
+        assert_eq!(map_header_version(&as_v3(&m)), Some(3));
         for (name, bytes) in [
             ("cloud.xyz", &b"1 2 3\n4 5 6\n"[..]),
             ("short.rmap", &b"RMAPOCC\0\x04\0"[..]),
@@ -1301,6 +1314,7 @@ mod tests {
             let q = dir.path().join(name);
             std::fs::write(&q, bytes).unwrap();
             assert_eq!(map_file_version(&q).unwrap(), None, "{name}");
+            assert_eq!(map_header_version(bytes), None, "{name}");
         }
         let missing = dir.path().join("missing.rmap");
         let e = map_file_version(&missing).unwrap_err().to_string();

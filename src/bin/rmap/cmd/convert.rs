@@ -1,5 +1,6 @@
 //! `rmap convert`: a map from one file format to another (`.rmap`, OctoMap's `.bt`, `.ot`).
 
+use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -12,7 +13,7 @@ use crate::usage;
 /// Arguments of `rmap convert`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The map to read: `.rmap`, `.bt` or `.ot`.
+    /// The map to read: `.rmap`, `.bt` or `.ot` (`-` reads stdin, told by its first bytes).
     #[arg(value_name = "IN")]
     pub input: PathBuf,
     /// The map to write (format by extension: `.rmap`, `.bt`, `.ot`), atomically.
@@ -34,15 +35,79 @@ pub enum MapFile {
     Octomap(OctomapTree),
 }
 
-/// Read a map file of any kind rmap knows (OctoMap's told by name or first line).
+/// Read a map file of any kind rmap knows (OctoMap's told by name or first line); `-` reads
+/// one from standard input (`rmap insert ... --out - | rmap query - ...`).
 pub fn read_map_file(path: &Path) -> anyhow::Result<MapFile> {
-    let octomap = OctomapFormat::is_octomap_file(path);
-    let bytes = std::fs::read(path).with_context(|| path.display().to_string())?;
-    if octomap {
-        let (tree, _) = rmap_io::read_octomap(&bytes, &path.display().to_string())?;
+    let (bytes, name) = read_map_bytes(path)?;
+    if OctomapFormat::from_path(path).is_some() || OctomapFormat::is_octomap_header(&bytes) {
+        let (tree, _) = rmap_io::read_octomap(&bytes, &name.display().to_string())?;
         return Ok(MapFile::Octomap(tree));
     }
-    Ok(MapFile::Rmap(OccupancyMap::from_bytes(&bytes, path)?))
+    Ok(MapFile::Rmap(OccupancyMap::from_bytes(&bytes, &name)?))
+}
+
+/// The name messages give a map read from standard input.
+pub const STDIN_NAME: &str = "<stdin>";
+
+/// A map file's bytes, and the name messages give it: `-` is standard input, read to its
+/// end and named [`STDIN_NAME`]. Maps are parsed from memory, so a stream costs nothing more
+/// than a file.
+pub fn read_map_bytes(path: &Path) -> anyhow::Result<(Vec<u8>, PathBuf)> {
+    if path == Path::new("-") {
+        let mut bytes = Vec::new();
+        std::io::stdin().lock().read_to_end(&mut bytes).context(STDIN_NAME)?;
+        return Ok((bytes, PathBuf::from(STDIN_NAME)));
+    }
+    let bytes = std::fs::read(path).with_context(|| path.display().to_string())?;
+    Ok((bytes, path.to_path_buf()))
+}
+
+/// The kinds of map file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MapKind {
+    /// rmap's own (`RMAPOCC\0`, any version).
+    Rmap,
+    /// OctoMap's `.bt` or `.ot`.
+    Octomap,
+}
+
+impl MapKind {
+    /// The kind of map the first bytes `head` of a file start, if any.
+    pub fn of_header(head: &[u8]) -> Option<MapKind> {
+        if rmap_map::map_header_version(head).is_some() {
+            Some(MapKind::Rmap)
+        } else if OctomapFormat::is_octomap_header(head) {
+            Some(MapKind::Octomap)
+        } else {
+            None
+        }
+    }
+
+    /// The kind of map `path` holds, if any: by name (`.rmap`, `.bt`, `.ot`), else by its
+    /// first bytes; `-` by standard input's ([`MapKind::of_stdin`]). A file that cannot be
+    /// read is none (its reader then names the error).
+    pub fn of_path(path: &Path) -> Option<MapKind> {
+        if path == Path::new("-") {
+            return MapKind::of_stdin();
+        }
+        if OctomapFormat::from_path(path).is_some() {
+            return Some(MapKind::Octomap);
+        }
+        if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("rmap")) {
+            return Some(MapKind::Rmap);
+        }
+        let mut head = Vec::with_capacity(16);
+        std::fs::File::open(path).and_then(|f| f.take(16).read_to_end(&mut head)).ok()?;
+        MapKind::of_header(&head)
+    }
+
+    /// The kind of map standard input starts with, looked at without taking it: a point
+    /// cloud on stdin is then read whole by its reader. Only what the first read brought
+    /// is looked at (a pipe's first write; the map writer's first is a whole buffer).
+    pub fn of_stdin() -> Option<MapKind> {
+        use std::io::BufRead;
+        MapKind::of_header(std::io::stdin().lock().fill_buf().ok()?)
+    }
 }
 
 impl MapFile {

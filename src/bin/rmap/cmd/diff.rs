@@ -14,10 +14,10 @@ use crate::usage;
 /// Arguments of `rmap diff`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The first map (`.rmap`, `.bt`, `.ot`).
+    /// The first map (`.rmap`, `.bt`, `.ot`; `-` reads stdin).
     #[arg(value_name = "A")]
     pub a: PathBuf,
-    /// The second map, of the same resolution.
+    /// The second map, of the same resolution (`-` reads stdin).
     #[arg(value_name = "B")]
     pub b: PathBuf,
     #[command(flatten)]
@@ -68,6 +68,9 @@ fn kld(p1: f64, p2: f64) -> f64 {
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if !(args.tolerance.is_finite() && args.tolerance >= 0.0) {
         usage!("--tolerance {}: must be a finite number ≥ 0", args.tolerance);
+    }
+    if args.a == std::path::Path::new("-") && args.b == args.a {
+        usage!("A and B both read stdin: name a file for one of them");
     }
     // Opened (so checked) before the maps are read.
     let out = args.out.open([args.a.as_path(), args.b.as_path()])?;

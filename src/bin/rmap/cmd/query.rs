@@ -19,7 +19,8 @@ use crate::usage;
 #[command(group(clap::ArgGroup::new("what").required(true).multiple(true)
     .args(["at", "points", "box_", "ray", "depth"])))]
 pub struct Args {
-    /// The map file: `.rmap` (`rmap insert --out`), or OctoMap's `.bt`/`.ot`.
+    /// The map file: `.rmap` (`rmap insert --out`), or OctoMap's `.bt`/`.ot`; `-` reads it
+    /// from stdin.
     #[arg(value_name = "MAP")]
     pub map: PathBuf,
     /// Points `x,y,z` to look up (repeatable): state and probability of each one's cell.
@@ -115,6 +116,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     if args.inflate != 0.0 {
         usage!("--inflate applies to rectangle sets (.csv/.json), not to occupancy maps");
+    }
+    let stdin = std::path::Path::new("-");
+    if args.map == stdin && args.points.as_deref() == Some(stdin) {
+        usage!("MAP and --points both read stdin: name a file for one of them");
     }
     if let Some(d) = args.depth
         && d > KEY_BITS

@@ -5,12 +5,12 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use anyhow::Context;
 use rmap_geom::{Aabb3, Point3, Vector3};
 use rmap_io::{Chunk, ReadOptions, Reader};
 use serde::Serialize;
 
 use super::common::{CloudInputs, FormatArg, OutArg, print_warnings, warn_skipped};
+use super::convert::{MapKind, read_map_bytes};
 use super::printer::{Field, Printer, Record, Shown};
 use super::progress::{self, QuietArg};
 
@@ -144,12 +144,15 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     // `--poses` pairs with the point-cloud inputs' scans, not with OctoMap trees.
     let read_opts = args.inputs.read_options()?;
     for (path, opts) in args.inputs.paths.iter().zip(&read_opts) {
-        let record = if rmap_io::OctomapFormat::is_octomap_file(path) {
-            map_record(&collect_octomap(path)?)
-        } else if is_rmap_file(path) {
-            rmap_record(&collect_rmap(path)?)
-        } else {
-            cloud_record(&collect(path, opts, args.quiet.quiet)?)?
+        let record = match MapKind::of_path(path) {
+            Some(kind) => {
+                let (bytes, name) = read_map_bytes(path)?;
+                match kind {
+                    MapKind::Octomap => map_record(&collect_octomap(&name, bytes)?),
+                    MapKind::Rmap => rmap_record(&collect_rmap(&name, &bytes)?),
+                }
+            }
+            None => cloud_record(&collect(path, opts, args.quiet.quiet)?)?,
         };
         printer.print(&record)?;
         printer.out().flush()?;
@@ -240,9 +243,8 @@ struct MapStats {
     memory_bytes: usize,
 }
 
-fn collect_octomap(path: &Path) -> anyhow::Result<MapStats> {
-    let name = path.display().to_string();
-    let bytes = std::fs::read(path).with_context(|| name.clone())?;
+fn collect_octomap(name: &Path, bytes: Vec<u8>) -> anyhow::Result<MapStats> {
+    let name = name.display().to_string();
     let (tree, format) = rmap_io::read_octomap(&bytes, &name)?;
     drop(bytes);
     // OctoMap's default occupancy threshold (p = 0.5).
@@ -295,12 +297,6 @@ fn map_record(s: &MapStats) -> Record {
     r
 }
 
-/// Whether `path` is read as an rmap map file: named `.rmap`, or starting as one does.
-fn is_rmap_file(path: &Path) -> bool {
-    path.extension().is_some_and(|e| e.eq_ignore_ascii_case("rmap"))
-        || (path != Path::new("-") && matches!(rmap_map::map_file_version(path), Ok(Some(_))))
-}
-
 /// The statistics of an rmap map file.
 #[derive(Debug)]
 struct RmapStats {
@@ -334,12 +330,12 @@ fn world_box(map: &rmap_map::OccupancyMap, min: [i32; 3], max: [i32; 3]) -> ([f6
     )
 }
 
-fn collect_rmap(path: &Path) -> anyhow::Result<RmapStats> {
-    let map = rmap_map::OccupancyMap::load(path)?;
-    let name = path.display().to_string();
-    let version = rmap_map::map_file_version(path)?
-        .with_context(|| format!("{name}: not a map file any more"))?;
-    let file_bytes = std::fs::metadata(path).with_context(|| name.clone())?.len();
+fn collect_rmap(name: &Path, bytes: &[u8]) -> anyhow::Result<RmapStats> {
+    let map = rmap_map::OccupancyMap::from_bytes(bytes, name)?;
+    let name = name.display().to_string();
+    // A map that parsed has a header.
+    let version = rmap_map::map_header_version(bytes).unwrap_or_default();
+    let file_bytes = bytes.len() as u64;
     // Key bounds of all known cells and of the occupied ones.
     let mut bounds: [Option<([i32; 3], [i32; 3])>; 2] = [None, None];
     map.store().for_each_cell(&mut |k, v| {
