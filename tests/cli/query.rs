@@ -327,7 +327,7 @@ fn a_map_piped_in_answers_as_its_file_does() {
     // A cut map, an empty stdin, and stdin named twice.
     let cut = rmap_with_stdin(&ask("-"), &bytes[..bytes.len() / 2]);
     fails(&cut, 1, &["<stdin>: byte", "truncated"]);
-    fails(&rmap_with_stdin(&ask("-"), ""), 1, &["<stdin>: byte 0"]);
+    fails(&rmap_with_stdin(&ask("-"), ""), 1, &["<stdin>: empty, not a map"]);
     fails(&rmap_with_stdin(&["query", "-", "--points", "-"], ""), 2, &["both read stdin"]);
     fails(&rmap_with_stdin(&["diff", "-", "-"], ""), 2, &["both read stdin"]);
 }

@@ -53,13 +53,20 @@ pub const STDIN_NAME: &str = "<stdin>";
 /// end and named [`STDIN_NAME`]. Maps are parsed from memory, so a stream costs nothing more
 /// than a file.
 pub fn read_map_bytes(path: &Path) -> anyhow::Result<(Vec<u8>, PathBuf)> {
-    if path == Path::new("-") {
+    let (bytes, name) = if path == Path::new("-") {
         let mut bytes = Vec::new();
         std::io::stdin().lock().read_to_end(&mut bytes).context(STDIN_NAME)?;
-        return Ok((bytes, PathBuf::from(STDIN_NAME)));
+        (bytes, PathBuf::from(STDIN_NAME))
+    } else {
+        let bytes = std::fs::read(path).with_context(|| path.display().to_string())?;
+        (bytes, path.to_path_buf())
+    };
+    // Said apart from a bad header: an empty pipe is most often a command before it that
+    // failed (its error is on the line above).
+    if bytes.is_empty() {
+        anyhow::bail!("{}: empty, not a map", name.display());
     }
-    let bytes = std::fs::read(path).with_context(|| path.display().to_string())?;
-    Ok((bytes, path.to_path_buf()))
+    Ok((bytes, name))
 }
 
 /// The kinds of map file.
