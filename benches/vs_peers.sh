@@ -28,7 +28,7 @@ peers=${PEERS_DIR:-$root/../shared/peers}
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 bonxai_dir=${BONXAI_DIR:-$work}
-[ -x "$bonxai_dir/bonxai_bench" ] || sh "$peers/build.sh" "$bonxai_dir" >/dev/null
+[ -x "$bonxai_dir/bonxai_bench" ] || { mkdir -p "$bonxai_dir" && sh "$peers/build.sh" "$bonxai_dir" >/dev/null; }
 
 cargo build --release -q --manifest-path "$root/Cargo.toml" --bin rmap
 cargo build --release -q --manifest-path "$root/Cargo.toml" -p rmap-octomap --example octomap_insert

@@ -35,6 +35,7 @@ Examples:
   rmap query map.rmap --at 1,2,0.5 --at 3,0,1
   rmap query map.rmap --box 0,0,0,5,5,2 --format json
   rmap query map.rmap --ray 0,0,1,1,0,0 --max-range 30 --at 4,0,1
+  rmap insert scan.bin --out - | rmap query - --at 10,0,0
   rmap query rects.csv --at 1,2,0.5 --inflate 0.3";
 
 pub const APPROXIMATE3D: &str = "\
