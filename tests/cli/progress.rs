@@ -1,4 +1,5 @@
-//! Long runs: `insert --metrics-per-scan`, progress bars on a terminal only, `--quiet`.
+//! Long runs: `insert --metrics-per-scan`, progress bars on a terminal only, `--quiet`; and
+//! what a terminal is not sent (a binary map).
 
 use crate::util::*;
 
@@ -217,9 +218,17 @@ fn compare_plots_per_scan_files_and_is_quiet_when_asked() {
     fails(&o, 1, &["bad.csv", "line 1"]);
 }
 
-/// Run `rmap args...` on a pseudo-terminal (util-linux `script`), returning everything
-/// it drew there; `None` where `script` is missing.
+/// Run `rmap args...` on a pseudo-terminal (util-linux `script`), asserting success and
+/// returning everything it drew there; `None` where `script` is missing.
 fn on_terminal(args: &[&str]) -> Option<String> {
+    let (code, shown) = ended_on_terminal(args)?;
+    assert_eq!(code, Some(0), "{shown}");
+    Some(shown)
+}
+
+/// [`on_terminal`] whatever the exit code: the code (`script -e` passes it on) and what was
+/// drawn.
+fn ended_on_terminal(args: &[&str]) -> Option<(Option<i32>, String)> {
     let bin = env!("CARGO_BIN_EXE_rmap");
     let command = std::iter::once(bin)
         .chain(args.iter().copied())
@@ -233,8 +242,7 @@ fn on_terminal(args: &[&str]) -> Option<String> {
         .env("TERM", "xterm")
         .output()
         .ok()?;
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
-    Some(String::from_utf8_lossy(&o.stdout).into_owned())
+    Some((o.status.code(), String::from_utf8_lossy(&o.stdout).into_owned()))
 }
 
 #[test]
@@ -255,4 +263,21 @@ fn a_terminal_gets_a_bar_unless_quiet() {
     assert!(!shown.contains("/4 scans") && !shown.contains('\x1b'), "{shown:?}");
     // What is left is the summary row on the terminal's stdout.
     assert!(shown.starts_with("structure,resolution,"), "{shown:?}");
+}
+
+#[test]
+fn a_map_is_not_written_to_a_terminal() {
+    let dir = TestDir::new();
+    let (drive, _) = drive(&dir, 2);
+    let Some((code, shown)) = ended_on_terminal(&["insert", &drive, "--res", "0.5", "--out", "-"])
+    else {
+        eprintln!("skipped: no `script` to run rmap on a terminal");
+        return;
+    };
+    assert_eq!(code, Some(2), "{shown}");
+    assert!(shown.contains("--out -: the map is binary and stdout is a terminal"), "{shown}");
+    assert!(!shown.contains("RMAPOCC"), "{shown:?}");
+    // Off a terminal the same command writes the map.
+    let o = rmap(&["insert", &drive, "--res", "0.5", "--out", "-"]);
+    assert!(o.status.success() && o.stdout.starts_with(b"RMAPOCC\0"), "{}", stderr(&o));
 }

@@ -288,6 +288,16 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.append && args.out.as_deref() == Some(Path::new("-")) {
         usage!("--append reads the map at --out: name a file, not stdout");
     }
+    // A map is binary: on a terminal it would be noise (and might leave the terminal in an
+    // odd state), as gzip and zstd refuse too.
+    if args.out.as_deref() == Some(Path::new("-"))
+        && std::io::IsTerminal::is_terminal(&std::io::stdout())
+    {
+        usage!(
+            "--out -: the map is binary and stdout is a terminal; redirect it (> map.rmap) or \
+             pipe it (| rmap query - ...)"
+        );
+    }
     if args.voxels && dump_fmt != Some(WriteFormat::PlyBinary) {
         usage!("--voxels: the dump must be a .ply file");
     }
