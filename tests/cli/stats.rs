@@ -269,3 +269,68 @@ fn a_map_on_stdin_is_told_by_its_first_bytes() {
     let cut = rmap_with_stdin(&["stats", "-"], &bytes[..bytes.len() - 3]);
     fails(&cut, 1, &["<stdin>: byte"]);
 }
+
+/// A named pipe `name` in `dir` that a thread fills with `bytes` once a reader opens it. The
+/// thread is not joined: were rmap to open the pipe twice, its second open would wait for a
+/// writer that never comes, and the harness's timeout, not a join, should end that.
+#[cfg(unix)]
+fn named_pipe(dir: &TestDir, name: &str, bytes: Vec<u8>) -> String {
+    let p = dir.join(name);
+    let made = std::process::Command::new("mkfifo").arg(&p).status().expect("run mkfifo");
+    assert!(made.success(), "mkfifo {}", p.display());
+    let to = p.clone();
+    std::thread::spawn(move || {
+        let _ = std::fs::write(&to, bytes);
+    });
+    p.to_str().unwrap().to_owned()
+}
+
+/// `rmap stats --format json ARGS...`, the row without the names of its input and scans.
+fn stats_row(args: &[&str]) -> serde_json::Value {
+    let mut v =
+        json_lines(&ok(&rmap(&[&["stats", "--format", "json"][..], args].concat()))).remove(0);
+    v["path"].take();
+    for pose in v["scan_poses"].as_array_mut().unwrap() {
+        pose["name"].take();
+    }
+    v
+}
+
+#[cfg(unix)]
+#[test]
+fn a_named_pipe_reads_as_its_file_does() {
+    // Telling a map from a cloud by its first bytes took them from a pipe, so the cloud
+    // lost them: numbers long enough that a cut one would still parse, as a wrong point.
+    let dir = TestDir::new();
+    let text: String =
+        (0..200).map(|i| format!("{}.{:06} -{}.5 {}.25\n", 1000 + i, i * 7, i, i % 9)).collect();
+    let file = dir.create("cloud.xyz", &text);
+    let from_file = stats_row(&["--input-format", "xyz", file.to_str().unwrap()]);
+    assert_eq!(from_file["points"], 200);
+    let pipe = named_pipe(&dir, "cloud.pipe", text.clone().into_bytes());
+    assert_eq!(stats_row(&["--input-format", "xyz", &pipe]), from_file);
+    // insert's map from the pipe is the file's.
+    let insert = |input: &str, out: &std::path::Path| {
+        let o = out.to_str().unwrap();
+        ok(&rmap(&["insert", "--input-format", "xyz", input, "--origin", "0,0,0", "--out", o]));
+        std::fs::read(out).unwrap()
+    };
+    let map = insert(file.to_str().unwrap(), &dir.join("file.rmap"));
+    let pipe = named_pipe(&dir, "cloud2.pipe", text.into_bytes());
+    assert!(insert(&pipe, &dir.join("pipe.rmap")) == map, "the pipe's map differs");
+}
+
+#[cfg(unix)]
+#[test]
+fn formats_read_twice_are_read_from_a_named_pipe() {
+    // A graph is read in two passes and LAS seeks: a pipe is copied to a temporary file
+    // first (it failed with "empty file" and "Illegal seek").
+    let dir = TestDir::new();
+    for (rel, format) in [("octomap/spherical_scan.graph", "graph"), ("las/autzen_trim.las", "las")]
+    {
+        let real = need_data!(rel);
+        let from_file = stats_row(&["--input-format", format, "--quiet", &real]);
+        let pipe = named_pipe(&dir, &format!("{format}.pipe"), std::fs::read(&real).unwrap());
+        assert_eq!(stats_row(&["--input-format", format, "--quiet", &pipe]), from_file, "{rel}");
+    }
+}

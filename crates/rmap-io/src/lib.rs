@@ -76,8 +76,8 @@ pub use poses::{
     write_kitti, write_tum,
 };
 pub use reader::{
-    BinLayout, Chunk, Details, ReadOptions, Reader, Scan, ScanInfo, ScanIter, locate_point,
-    read_all,
+    BinLayout, Chunk, Details, ReadOptions, Reader, Scan, ScanInfo, ScanIter, file_head,
+    locate_point, read_all,
 };
 pub use rect_files::{
     CuboidRecord, PlanarRectRecord, PlaneRecord, RectFormat, load_polygons, load_rects,

@@ -42,14 +42,13 @@ impl OctomapFormat {
 
     /// True when `path` names an OctoMap file: by extension, or by its first bytes (both
     /// headers start `# Octomap OcTree`), so a map under another name is still told apart.
+    /// A pipe or device is told by its name alone: nothing is read from it.
     pub fn is_octomap_file(path: &std::path::Path) -> bool {
         if OctomapFormat::from_path(path).is_some() {
             return true;
         }
-        let mut head = [0u8; 16];
-        std::fs::File::open(path)
-            .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))
-            .is_ok_and(|()| OctomapFormat::is_octomap_header(&head))
+        // A regular file's first bytes only (`file_head`: a pipe's would be lost).
+        crate::file_head(path, 16).is_some_and(|head| OctomapFormat::is_octomap_header(&head))
     }
 
     /// True when `head`, a file's first bytes, starts like an OctoMap file: at least the 16

@@ -1,5 +1,5 @@
 use std::fs::File;
-use std::io::{BufRead, BufReader, Seek, SeekFrom};
+use std::io::{BufRead, BufReader, Read, Seek, SeekFrom};
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
@@ -297,13 +297,16 @@ impl Input {
     }
 
     /// The input as a seekable file, for formats read in more than one pass (graphs, LAS):
-    /// a path is opened; a stream is copied to a temporary file in the system's temporary
-    /// folder (`TMPDIR`), unlinked at once, so memory stays bounded and nothing is left
-    /// behind, even by a killed run.
+    /// a regular file is opened; a stream, or a path that is a pipe or device (`<(...)`, a
+    /// FIFO: it can neither seek nor tell its length), is copied to a temporary file in the
+    /// system's temporary folder (`TMPDIR`), unlinked at once, so memory stays bounded and
+    /// nothing is left behind, even by a killed run.
     pub(crate) fn into_file(self, ctx: &Ctx) -> Result<File> {
-        let mut stream = match self {
-            Input::Path(p) => return open(&p, ctx),
-            Input::Stream(s) => s,
+        let mut stream: Box<dyn Read + Send> = match self {
+            Input::Path(p) if is_regular_file(&p) => return open(&p, ctx),
+            // A missing path is opened too, so that its error is the one `open` gives.
+            Input::Path(p) => Box::new(open(&p, ctx)?),
+            Input::Stream(s) => Box::new(s),
         };
         let dir = std::env::temp_dir();
         let why = |e: std::io::Error| {
@@ -341,6 +344,40 @@ fn describe_missing(path: &Path, err: std::io::Error) -> std::io::Error {
         }
     };
     std::io::Error::new(err.kind(), msg)
+}
+
+/// The first `n` bytes of the regular file at `path` (fewer if it is shorter), to tell its
+/// format by: `None` for anything else — a pipe (`<(...)`, a FIFO), a device, a folder —
+/// or a file that cannot be read. A pipe is never read here: bytes taken from it to look at
+/// would be gone for the reader that comes next, which would then read the input without
+/// its first line or with a cut number.
+///
+/// ```
+/// let dir = std::env::temp_dir().join(format!("rmap-doc-head-{}", std::process::id()));
+/// std::fs::create_dir_all(&dir).unwrap();
+/// let f = dir.join("a.xyz");
+/// std::fs::write(&f, "1 2 3\n").unwrap();
+/// assert_eq!(rmap_io::file_head(&f, 3).as_deref(), Some(&b"1 2"[..]));
+/// assert_eq!(rmap_io::file_head(&f, 99).as_deref(), Some(&b"1 2 3\n"[..]));
+/// assert_eq!(rmap_io::file_head(&dir, 3), None);
+/// assert_eq!(rmap_io::file_head(&dir.join("missing"), 3), None);
+/// std::fs::remove_dir_all(&dir).unwrap();
+/// ```
+pub fn file_head(path: &Path, n: usize) -> Option<Vec<u8>> {
+    // Asked of the name, before any open: opening a named pipe waits for its writer, and a
+    // reader that closes it unread can make the writer fail.
+    if !is_regular_file(path) {
+        return None;
+    }
+    let file = File::open(path).ok()?;
+    let mut head = Vec::with_capacity(n);
+    file.take(n as u64).read_to_end(&mut head).ok()?;
+    Some(head)
+}
+
+/// Whether `path` names a regular file (a link followed): not a pipe, a device or a folder.
+fn is_regular_file(path: &Path) -> bool {
+    std::fs::metadata(path).is_ok_and(|m| m.is_file())
 }
 
 /// Open a file for reading, naming it in the error.

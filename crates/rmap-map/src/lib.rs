@@ -112,7 +112,7 @@ mod tile;
 
 pub use alloc::{CountingAlloc, prefer_huge_heap_pages};
 pub use error::{Error, Result};
-pub use file::{map_file_version, map_header_version};
+pub use file::map_header_version;
 pub use hash::BlockHash;
 // One entry per cell: the baseline `benches/insert.rs` sets the blocked hash against. Not
 // part of the API (no structure builds it), hence hidden.

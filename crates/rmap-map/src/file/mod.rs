@@ -80,18 +80,12 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
     move |source| Error::Io { path: path.to_path_buf(), source }
 }
 
-/// The version a map file's header names: `Some` when the file at `path` starts with the map
-/// files' magic (`RMAPOCC\0`) and a version, `None` when it does not (a point cloud, an
-/// OctoMap file, a file shorter than that). Reads 12 bytes; the rest is not checked
-/// ([`OccupancyMap::load`] does that).
-pub fn map_file_version(path: &Path) -> Result<Option<u32>> {
-    let mut head = Vec::with_capacity(12);
-    File::open(path).and_then(|f| f.take(12).read_to_end(&mut head)).map_err(io_err(path))?;
-    Ok(map_header_version(&head))
-}
-
-/// [`map_file_version`] of a file's first bytes `head` (12 are enough; more are not looked
-/// at): for a map read from a stream, or already in memory.
+/// The version a map file's header names, from the file's first bytes `head`: `Some` when
+/// they start with the map files' magic (`RMAPOCC\0`) and a version, `None` when they do not
+/// (a point cloud, an OctoMap file, fewer than 12 bytes). More than 12 are not looked at, and
+/// the rest of the file is not checked ([`OccupancyMap::from_bytes`] does that). It takes
+/// bytes, not a path, so that a caller reads a pipe once: bytes read from a pipe to look at
+/// are gone for the reader after it.
 pub fn map_header_version(head: &[u8]) -> Option<u32> {
     let version = head.strip_prefix(MAGIC.as_slice())?.get(..4)?;
     Some(u32::from_le_bytes(version.try_into().ok()?))
@@ -1292,33 +1286,20 @@ mod tests {
 
     #[test]
     fn a_file_names_its_version_only_after_the_magic() {
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("m.rmap");
         let m = sample(Structure::Hash);
-        m.save(&p).unwrap();
-        assert_eq!(map_file_version(&p).unwrap(), Some(VERSION));
-        // From bytes: the whole file, or its first 12 bytes alone.
-        let bytes = std::fs::read(&p).unwrap();
+        let bytes = m.to_bytes();
         assert_eq!(map_header_version(&bytes), Some(VERSION));
         assert_eq!(map_header_version(&bytes[..12]), Some(VERSION));
         assert_eq!(map_header_version(&bytes[..11]), None);
-        let v3 = dir.path().join("v3.rmap");
-        std::fs::write(&v3, as_v3(&m)).unwrap();
-        assert_eq!(map_file_version(&v3).unwrap(), Some(3));
         assert_eq!(map_header_version(&as_v3(&m)), Some(3));
         for (name, bytes) in [
             ("cloud.xyz", &b"1 2 3\n4 5 6\n"[..]),
             ("short.rmap", &b"RMAPOCC\0\x04\0"[..]),
             ("empty.rmap", &b""[..]),
+            ("other magic", &b"RMAPOCD\0\x04\0\0\0"[..]),
         ] {
-            let q = dir.path().join(name);
-            std::fs::write(&q, bytes).unwrap();
-            assert_eq!(map_file_version(&q).unwrap(), None, "{name}");
             assert_eq!(map_header_version(bytes), None, "{name}");
         }
-        let missing = dir.path().join("missing.rmap");
-        let e = map_file_version(&missing).unwrap_err().to_string();
-        assert!(e.contains("missing.rmap"), "{e}");
     }
 
     #[test]

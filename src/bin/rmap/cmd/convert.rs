@@ -90,9 +90,10 @@ impl MapKind {
         }
     }
 
-    /// The kind of map `path` holds, if any: by name (`.rmap`, `.bt`, `.ot`), else by its
-    /// first bytes; `-` by standard input's ([`MapKind::of_stdin`]). A file that cannot be
-    /// read is none (its reader then names the error).
+    /// The kind of map `path` holds, if any: by name (`.rmap`, `.bt`, `.ot`), else by the
+    /// first bytes of a regular file ([`rmap_io::file_head`]: a pipe's are not taken from its
+    /// reader); `-` by standard input's ([`MapKind::of_stdin`]). A file that cannot be read
+    /// is none (its reader then names the error).
     pub fn of_path(path: &Path) -> Option<MapKind> {
         if path == Path::new("-") {
             return MapKind::of_stdin();
@@ -103,9 +104,7 @@ impl MapKind {
         if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("rmap")) {
             return Some(MapKind::Rmap);
         }
-        let mut head = Vec::with_capacity(16);
-        std::fs::File::open(path).and_then(|f| f.take(16).read_to_end(&mut head)).ok()?;
-        MapKind::of_header(&head)
+        MapKind::of_header(&rmap_io::file_head(path, 16)?)
     }
 
     /// The kind of map standard input starts with, looked at without taking it: a point
