@@ -330,4 +330,12 @@ fn a_map_piped_in_answers_as_its_file_does() {
     fails(&rmap_with_stdin(&ask("-"), ""), 1, &["<stdin>: empty, not a map"]);
     fails(&rmap_with_stdin(&["query", "-", "--points", "-"], ""), 2, &["both read stdin"]);
     fails(&rmap_with_stdin(&["diff", "-", "-"], ""), 2, &["both read stdin"]);
+    // The point-cloud commands alike.
+    for cmd in [
+        &["stats", "-", "-"][..],
+        &["insert", "-", "-", "--origin", "0,0,0"],
+        &["approximate3d", "-", "-"],
+    ] {
+        fails(&rmap_with_stdin(cmd, "1 2 3\n"), 2, &["`-` (stdin) is named more than once"]);
+    }
 }

@@ -102,7 +102,11 @@ pub struct CloudInputs {
 impl CloudInputs {
     /// One set of reader options per input, `--poses` paired with the point clouds' scans
     /// (an OctoMap map file, which stats also takes, gets the plain options and no poses).
+    /// Stdin named twice is a usage error: the second would read an exhausted stream.
     pub fn read_options(&self) -> anyhow::Result<Vec<ReadOptions>> {
+        if self.paths.iter().filter(|p| p.as_path() == Path::new("-")).count() > 1 {
+            usage!("`-` (stdin) is named more than once: stdin can be read only once");
+        }
         let base = self.read.read_options();
         let is_map = |p: &PathBuf| rmap_io::OctomapFormat::is_octomap_file(p);
         let clouds: Vec<&PathBuf> = self.paths.iter().filter(|p| !is_map(p)).collect();
