@@ -49,6 +49,11 @@ const PIECE_RECORDS: usize = 4096;
 
 impl KittiBackend {
     pub(crate) fn open(input: Input, ctx: Ctx, opts: &ReadOptions) -> Result<KittiBackend> {
+        if let Input::Path(p) = &input
+            && crate::reader::is_regular_file(p)
+        {
+            check_not_text(p, &ctx)?;
+        }
         let by_name = ctx.name.to_ascii_lowercase().ends_with(".pcd.bin");
         let (layout, source) = match (opts.bin_layout, by_name) {
             (Some(l), _) => (l, "given"),
@@ -56,11 +61,12 @@ impl KittiBackend {
                 (BinLayout::NUSCENES, "*.pcd.bin name (nuScenes: x y z intensity ring)")
             }
             (None, false) => match &input {
-                Input::Path(p) => {
+                // A pipe's bytes, once sampled, would be gone for the reader: it is a stream.
+                Input::Path(p) if crate::reader::is_regular_file(p) => {
                     check_kitti_guess(p, &ctx)?;
                     (BinLayout::KITTI, "guessed as KITTI's x y z reflectance, checked")
                 }
-                Input::Stream(_) => {
+                Input::Path(_) | Input::Stream(_) => {
                     ctx.warn(format!(
                         "record layout not checked (a stream): read as KITTI's f32x4 (x y z reflectance); {FLAGS} sets it"
                     ));
@@ -114,6 +120,10 @@ fn check_kitti_guess(path: &Path, ctx: &Ctx) -> Result<()> {
     if len == 0 {
         return Ok(()); // the reader reports the empty file
     }
+    let mut sample = vec![0u8; SAMPLE_BYTES.min(len as usize)];
+    let mut f = crate::reader::open(path, ctx)?;
+    let got = read_full(&mut f, &mut sample).map_err(|e| ctx.io(e))?;
+    sample.truncate(got);
     if !fits.contains(&4) {
         if others.is_empty() {
             return Ok(()); // the reader reports the partial record at its offset
@@ -126,10 +136,6 @@ fn check_kitti_guess(path: &Path, ctx: &Ctx) -> Result<()> {
             ),
         ));
     }
-    let mut sample = vec![0u8; SAMPLE_BYTES.min(len as usize)];
-    let mut f = crate::reader::open(path, ctx)?;
-    let got = read_full(&mut f, &mut sample).map_err(|e| ctx.io(e))?;
-    sample.truncate(got);
     let floats: Vec<f32> =
         sample.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
     if floats.len() / 4 < MIN_SAMPLE_RECORDS {
@@ -174,6 +180,32 @@ fn check_kitti_guess(path: &Path, ctx: &Ctx) -> Result<()> {
             names(&others)
         ),
     ))
+}
+
+/// An error when the file at `path` starts with text (its first [`TEXT_SAMPLE_BYTES`]),
+/// whatever layout it is read with.
+fn check_not_text(path: &Path, ctx: &Ctx) -> Result<()> {
+    let mut head = [0u8; TEXT_SAMPLE_BYTES];
+    let mut f = crate::reader::open(path, ctx)?;
+    let got = read_full(&mut f, &mut head).map_err(|e| ctx.io(e))?;
+    if looks_like_text(&head[..got]) {
+        return Err(ctx.invalid(
+            Location::Byte(0),
+            "text in a binary float32 file (wrong format? see --input-format)",
+        ));
+    }
+    Ok(())
+}
+
+/// Bytes of a file's start looked at by [`check_not_text`].
+const TEXT_SAMPLE_BYTES: usize = 4096;
+
+/// Whether `bytes` (at least 16 of them) are text: printable ASCII, tabs and line ends only.
+/// Float32 records are not: their bytes take all 256 values, and common ones hold zero bytes
+/// (1.0 is `00 00 80 3f`); a text cloud read as floats would be plausible-looking garbage
+/// (`1.0 ` is 1.5e-19).
+fn looks_like_text(bytes: &[u8]) -> bool {
+    bytes.len() >= 16 && bytes.iter().all(|&b| matches!(b, b'\t' | b'\n' | b'\r' | 0x20..=0x7e))
 }
 
 /// How much each column of `floats`, read as records of `n` values, jumps from one
@@ -268,10 +300,23 @@ mod tests {
 
     use proptest::prelude::*;
 
+    use super::looks_like_text;
     use crate::{Chunk, Format, ReadOptions, Reader};
 
     fn record(x: f32, y: f32, z: f32) -> Vec<u8> {
         [x, y, z, 0.5].iter().flat_map(|v| v.to_le_bytes()).collect()
+    }
+
+    #[test]
+    fn text_is_told_from_float_records() {
+        assert!(looks_like_text(b"1.0 2.0 3.0\n4.0 5.0 6.0\n"));
+        assert!(looks_like_text(b"x\ty\tz\r\n1\t2\t3\r\n10\t20\t30"));
+        assert!(!looks_like_text(b"1.0 2.0 3.0\n")); // too short to judge
+        assert!(!looks_like_text(&[record(1.0, 2.0, 3.0), record(4.0, 5.0, 6.0)].concat()));
+        // Records of floats whose bytes are printable, with a reflectance whose are not.
+        let printable = f32::from_le_bytes(*b"1.0 ");
+        assert!(!looks_like_text(&record(printable, printable, printable)));
+        assert!(looks_like_text(&printable.to_le_bytes().repeat(4)));
     }
 
     #[test]

@@ -376,7 +376,7 @@ pub fn file_head(path: &Path, n: usize) -> Option<Vec<u8>> {
 }
 
 /// Whether `path` names a regular file (a link followed): not a pipe, a device or a folder.
-fn is_regular_file(path: &Path) -> bool {
+pub(crate) fn is_regular_file(path: &Path) -> bool {
     std::fs::metadata(path).is_ok_and(|m| m.is_file())
 }
 
