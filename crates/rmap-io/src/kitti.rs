@@ -49,30 +49,36 @@ const PIECE_RECORDS: usize = 4096;
 
 impl KittiBackend {
     pub(crate) fn open(input: Input, ctx: Ctx, opts: &ReadOptions) -> Result<KittiBackend> {
-        if let Input::Path(p) = &input
-            && crate::reader::is_regular_file(p)
+        // A regular file's first bytes, read once for the checks. A pipe's, once sampled,
+        // would be gone for the reader: it is read as a stream, unchecked.
+        let sample = match &input {
+            Input::Path(p) if crate::reader::is_regular_file(p) => Some(read_sample(p, &ctx)?),
+            Input::Path(_) | Input::Stream(_) => None,
+        };
+        if let Some(sample) = &sample
+            && looks_like_text(&sample[..sample.len().min(TEXT_SAMPLE_BYTES)])
         {
-            check_not_text(p, &ctx)?;
+            return Err(ctx.invalid(
+                Location::Byte(0),
+                "text in a binary float32 file (wrong format? see --input-format)",
+            ));
         }
         let by_name = ctx.name.to_ascii_lowercase().ends_with(".pcd.bin");
-        let (layout, source) = match (opts.bin_layout, by_name) {
-            (Some(l), _) => (l, "given"),
-            (None, true) => {
+        let (layout, source) = match (opts.bin_layout, by_name, &input, sample) {
+            (Some(l), ..) => (l, "given"),
+            (None, true, ..) => {
                 (BinLayout::NUSCENES, "*.pcd.bin name (nuScenes: x y z intensity ring)")
             }
-            (None, false) => match &input {
-                // A pipe's bytes, once sampled, would be gone for the reader: it is a stream.
-                Input::Path(p) if crate::reader::is_regular_file(p) => {
-                    check_kitti_guess(p, &ctx)?;
-                    (BinLayout::KITTI, "guessed as KITTI's x y z reflectance, checked")
-                }
-                Input::Path(_) | Input::Stream(_) => {
-                    ctx.warn(format!(
-                        "record layout not checked (a stream): read as KITTI's f32x4 (x y z reflectance); {FLAGS} sets it"
-                    ));
-                    (BinLayout::KITTI, "guessed as KITTI's x y z reflectance, not checked")
-                }
-            },
+            (None, false, Input::Path(p), Some(sample)) => {
+                check_kitti_guess(p, &sample, &ctx)?;
+                (BinLayout::KITTI, "guessed as KITTI's x y z reflectance, checked")
+            }
+            (None, false, ..) => {
+                ctx.warn(format!(
+                    "record layout not checked (a stream): read as KITTI's f32x4 (x y z reflectance); {FLAGS} sets it"
+                ));
+                (BinLayout::KITTI, "guessed as KITTI's x y z reflectance, not checked")
+            }
         };
         let len = match &input {
             Input::Path(p) => std::fs::metadata(p).ok().map(|m| m.len()),
@@ -105,9 +111,19 @@ impl KittiBackend {
     }
 }
 
-/// Check that a file read as KITTI's 4 floats is plausibly one; an error names the
-/// layouts that fit better, a warning says when the check could not tell.
-fn check_kitti_guess(path: &Path, ctx: &Ctx) -> Result<()> {
+/// The first [`SAMPLE_BYTES`] of the file at `path` (all of a shorter one).
+fn read_sample(path: &Path, ctx: &Ctx) -> Result<Vec<u8>> {
+    let mut sample = vec![0u8; SAMPLE_BYTES];
+    let mut f = crate::reader::open(path, ctx)?;
+    let got = read_full(&mut f, &mut sample).map_err(|e| ctx.io(e))?;
+    sample.truncate(got);
+    Ok(sample)
+}
+
+/// Check that a file read as KITTI's 4 floats is plausibly one, from its size and `sample`
+/// (its first bytes, [`read_sample`]); an error names the layouts that fit better, a
+/// warning says when the check could not tell.
+fn check_kitti_guess(path: &Path, sample: &[u8], ctx: &Ctx) -> Result<()> {
     let len = std::fs::metadata(path).map_err(|e| ctx.io(e))?.len();
     let fits: Vec<usize> = [4, 5, 6].into_iter().filter(|n| len % (4 * n) as u64 == 0).collect();
     let others: Vec<usize> = fits.iter().copied().filter(|&n| n != 4).collect();
@@ -120,10 +136,6 @@ fn check_kitti_guess(path: &Path, ctx: &Ctx) -> Result<()> {
     if len == 0 {
         return Ok(()); // the reader reports the empty file
     }
-    let mut sample = vec![0u8; SAMPLE_BYTES.min(len as usize)];
-    let mut f = crate::reader::open(path, ctx)?;
-    let got = read_full(&mut f, &mut sample).map_err(|e| ctx.io(e))?;
-    sample.truncate(got);
     if !fits.contains(&4) {
         if others.is_empty() {
             return Ok(()); // the reader reports the partial record at its offset
@@ -182,22 +194,7 @@ fn check_kitti_guess(path: &Path, ctx: &Ctx) -> Result<()> {
     ))
 }
 
-/// An error when the file at `path` starts with text (its first [`TEXT_SAMPLE_BYTES`]),
-/// whatever layout it is read with.
-fn check_not_text(path: &Path, ctx: &Ctx) -> Result<()> {
-    let mut head = [0u8; TEXT_SAMPLE_BYTES];
-    let mut f = crate::reader::open(path, ctx)?;
-    let got = read_full(&mut f, &mut head).map_err(|e| ctx.io(e))?;
-    if looks_like_text(&head[..got]) {
-        return Err(ctx.invalid(
-            Location::Byte(0),
-            "text in a binary float32 file (wrong format? see --input-format)",
-        ));
-    }
-    Ok(())
-}
-
-/// Bytes of a file's start looked at by [`check_not_text`].
+/// Bytes of a file's start that must not all be text ([`looks_like_text`]).
 const TEXT_SAMPLE_BYTES: usize = 4096;
 
 /// Whether `bytes` (at least 16 of them) are text: printable ASCII, tabs and line ends only.

@@ -38,13 +38,17 @@ impl Kernel {
         *DETECTED.get_or_init(|| Kernel(detect_level()))
     }
 
-    /// Every compilation this CPU runs, the portable one first (for the tests).
+    /// Every compilation this CPU runs, the portable one first (for the tests): the AVX2
+    /// one wherever the features are, also where `detect` passes it over for a slow `pext`.
     #[cfg(test)]
     pub(super) fn all_detected() -> Vec<Kernel> {
-        let best = detect_level();
         [Level::Portable, Level::Popcnt, Level::V3]
             .into_iter()
-            .filter(|&l| l == Level::Portable || (l == Level::Popcnt && has_popcnt()) || l == best)
+            .filter(|&l| match l {
+                Level::Portable => true,
+                Level::Popcnt => has_popcnt(),
+                Level::V3 => has_v3_features(),
+            })
             .map(Kernel)
             .collect()
     }
@@ -84,16 +88,23 @@ fn has_popcnt() -> bool {
     false
 }
 
-fn detect_level() -> Level {
+/// Whether the CPU has the features of the x86-64-v3 compilation (AVX2, BMI1/2, `popcnt`).
+fn has_v3_features() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        let v3 = std::arch::is_x86_feature_detected!("avx2")
+        std::arch::is_x86_feature_detected!("avx2")
             && std::arch::is_x86_feature_detected!("bmi1")
             && std::arch::is_x86_feature_detected!("bmi2")
-            && has_popcnt();
-        if v3 && pext_is_fast() {
-            return Level::V3;
-        }
+            && has_popcnt()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
+fn detect_level() -> Level {
+    #[cfg(target_arch = "x86_64")]
+    if has_v3_features() && pext_is_fast() {
+        return Level::V3;
     }
     if has_popcnt() { Level::Popcnt } else { Level::Portable }
 }

@@ -906,6 +906,9 @@ mod tests {
     fn one_block_updates_agree_bit_for_bit() {
         let mut rng = crate::testkit::Rng::new(41);
         let kernels = kernel::Kernel::all_detected();
+        // Every x86-64 machine this runs on has `popcnt` at least: something is compared.
+        #[cfg(target_arch = "x86_64")]
+        assert!(kernels.len() > 1, "only the portable compilation: {kernels:?}");
         // Each word of a mask empty, full, or with a cell in 2, 3, 9 or 64 set.
         let mask = |rng: &mut crate::testkit::Rng| {
             let mut m = BlockMask::EMPTY;

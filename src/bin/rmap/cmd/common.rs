@@ -108,13 +108,15 @@ impl CloudInputs {
             usage!("`-` (stdin) is named more than once: stdin can be read only once");
         }
         let base = self.read.read_options();
-        let is_map = |p: &PathBuf| rmap_io::OctomapFormat::is_octomap_file(p);
-        let clouds: Vec<&PathBuf> = self.paths.iter().filter(|p| !is_map(p)).collect();
+        // Asked once a path: a file's head is read to tell.
+        let is_map: Vec<bool> =
+            self.paths.iter().map(|p| rmap_io::OctomapFormat::is_octomap_file(p)).collect();
+        let clouds: Vec<&PathBuf> =
+            self.paths.iter().zip(&is_map).filter(|(_, m)| !**m).map(|(p, _)| p).collect();
         let mut paired = self.poses.read_options(&clouds, base.clone())?.into_iter();
-        Ok(self
-            .paths
+        Ok(is_map
             .iter()
-            .map(|p| if is_map(p) { base.clone() } else { paired.next().unwrap_or(base.clone()) })
+            .map(|&m| if m { base.clone() } else { paired.next().unwrap_or(base.clone()) })
             .collect())
     }
 }

@@ -316,18 +316,16 @@ struct RmapStats {
     memory_bytes: usize,
 }
 
-/// The smallest box holding the cells `min`..=`max` (keys) of `map`, in world coordinates.
+/// The smallest box holding the cells `min`..=`max` (keys) of `map`, in world coordinates:
+/// the grid's cell boxes, moved by the map's offset.
 fn world_box(map: &rmap_map::OccupancyMap, min: [i32; 3], max: [i32; 3]) -> ([f64; 3], [f64; 3]) {
     use rmap_geom::CellKey;
-    let half = map.params().grid.cell_size().map(|s| s / 2.0);
+    let grid = map.params().grid;
     let (lo, hi) = (
-        map.world_center(CellKey::new(min[0], min[1], min[2])),
-        map.world_center(CellKey::new(max[0], max[1], max[2])),
+        grid.cell_box(CellKey::new(min[0], min[1], min[2])).min + map.offset(),
+        grid.cell_box(CellKey::new(max[0], max[1], max[2])).max + map.offset(),
     );
-    (
-        [lo.x - half[0], lo.y - half[1], lo.z - half[2]],
-        [hi.x + half[0], hi.y + half[1], hi.z + half[2]],
-    )
+    ([lo.x, lo.y, lo.z], [hi.x, hi.y, hi.z])
 }
 
 fn collect_rmap(name: &Path, bytes: &[u8]) -> anyhow::Result<RmapStats> {
